@@ -1,0 +1,5 @@
+import sys
+
+from gradientd.cli import main
+
+sys.exit(main())

@@ -1,0 +1,67 @@
+"""Load and validate a gradientd config once, at start-up, into frozen dataclasses.
+
+A config file has these sections; each is parsed by the module that owns it:
+``vehicle`` and ``estimator`` (gradientd.params), ``can`` and ``signals``
+(gradientd.can.mapping), ``daemon`` and ``metrics`` (gradientd.settings).
+Any error is a `ConfigError` naming the file, line and key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from gradientd.can.mapping import CanSettings, SignalMap, parse_can
+from gradientd.params import EstimatorSettings, VehicleParams, parse_estimator, parse_vehicle
+from gradientd.settings import DaemonSettings, MetricsSettings, parse_daemon, parse_metrics
+from gradientd.validate import ConfigError, Section, load_yaml, parse_yaml
+
+__all__ = ["Config", "ConfigError", "default_config_path", "load_config", "parse_config"]
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole, validated gradientd configuration."""
+
+    path: Path
+    vehicle: VehicleParams
+    estimator: EstimatorSettings
+    can: CanSettings
+    signals: SignalMap
+    daemon: DaemonSettings
+    metrics: MetricsSettings
+
+
+def default_config_path() -> Path:
+    """The bundled example config (the paper's Jaguar XKR on dbc/gradientd.dbc)."""
+    return Path(__file__).resolve().parent / "data" / "jaguar-xkr.yaml"
+
+
+def _build(root: Section, path: Path) -> Config:
+    vehicle = parse_vehicle(root.section("vehicle"))
+    estimator = parse_estimator(root.section("estimator", None), vehicle)
+    can, signals = parse_can(root.section("can"), root.section("signals"), path.parent)
+    daemon = parse_daemon(root.section("daemon", None))
+    metrics = parse_metrics(root.section("metrics", None))
+    root.finish()
+    # The CAN side knows which inputs exist and how fast they come; the estimator
+    # needs both to tell "stale" from "not fitted" (e.g. no turbine speed: lock-up).
+    estimator = dataclasses.replace(
+        estimator,
+        staleness_s=dict(signals.staleness_s),
+        mapped_signals=frozenset(signals.mapped),
+    )
+    return Config(path, vehicle, estimator, can, signals, daemon, metrics)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read, validate and return the config at `path`; raises ConfigError."""
+    path = Path(path)
+    return _build(load_yaml(path), path)
+
+
+def parse_config(text: str, path: str | Path) -> Config:
+    """Validate config text as if read from `path` (relative DBC paths resolve from it)."""
+    path = Path(path)
+    return _build(parse_yaml(text, path), path)

@@ -1,0 +1,266 @@
+"""Config validation at the boundary: YAML with line numbers, typed getters, one-line errors.
+
+Every section parser reads its keys through a `Section`, which knows the file, the
+dotted key path and the line of each key, so an error reads
+``configs/car.yaml:12: vehicle.mass_kg: expected a number > 0, got -5``.
+Unused keys are refused by `Section.finish()` with close matches suggested.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+_MISSING: Any = object()
+
+
+class ConfigError(ValueError):
+    """A config or DBC problem, reported on one line naming the file, line and key."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | Path | None = None,
+        line: int | None = None,
+        key: str | None = None,
+    ) -> None:
+        self.message = message
+        self.file = str(file) if file is not None else None
+        self.line = line
+        self.key = key
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        where = ""
+        if self.file:
+            where = self.file + (f":{self.line}" if self.line else "") + ": "
+        key = f"{self.key}: " if self.key else ""
+        return f"{where}{key}{self.message}"
+
+
+class _LineMap(dict):
+    """A dict that remembers the (1-based) line of each key."""
+
+    lines: dict[Any, int]
+    line: int
+
+
+class _LineList(list):
+    lines: list[int]
+    line: int
+
+
+def _from_node(node: yaml.Node, constructor: yaml.constructor.SafeConstructor, file: str) -> Any:
+    if isinstance(node, yaml.MappingNode):
+        out = _LineMap()
+        out.lines = {}
+        out.line = node.start_mark.line + 1
+        for key_node, value_node in node.value:
+            key = constructor.construct_object(key_node, deep=True)
+            if isinstance(key, list | dict):
+                raise ConfigError(
+                    "a mapping key must be a scalar", file=file, line=key_node.start_mark.line + 1
+                )
+            if key in out:
+                raise ConfigError(
+                    f"duplicate key {key!r}", file=file, line=key_node.start_mark.line + 1
+                )
+            out[key] = _from_node(value_node, constructor, file)
+            out.lines[key] = key_node.start_mark.line + 1
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        seq = _LineList(_from_node(n, constructor, file) for n in node.value)
+        seq.lines = [n.start_mark.line + 1 for n in node.value]
+        seq.line = node.start_mark.line + 1
+        return seq
+    return constructor.construct_object(node, deep=True)
+
+
+def parse_yaml(text: str, file: str | Path = "<string>") -> Section:
+    """Parse YAML text safely (no object tags) into a root `Section` with line numbers."""
+    file = str(file)
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        constructor = yaml.SafeLoader("")  # a SafeConstructor for scalars only
+        data = {} if node is None else _from_node(node, constructor, file)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = mark.line + 1 if mark is not None else None
+        problem = exc.problem or exc.context or "invalid YAML"
+        raise ConfigError(f"invalid YAML: {problem}", file=file, line=line) from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"invalid YAML: {exc}", file=file) from None
+    if not isinstance(data, dict):
+        raise ConfigError("the top level must be a mapping of sections", file=file, line=1)
+    if not isinstance(data, _LineMap):
+        data = _LineMap()
+        data.lines, data.line = {}, 1
+    return Section(data, "", file)
+
+
+def load_yaml(path: str | Path) -> Section:
+    """Read and parse a YAML config file; a missing or unreadable file is a ConfigError."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config: {exc.strerror}", file=path) from None
+    except UnicodeDecodeError:
+        raise ConfigError("config is not UTF-8 text", file=path) from None
+    return parse_yaml(text, path)
+
+
+def _fmt(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+class Section:
+    """One YAML mapping with typed, validating getters; call `finish()` when done."""
+
+    def __init__(self, data: _LineMap, path: str, file: str) -> None:
+        self._data = data
+        self.path = path
+        self.file = file
+        self._used: set[Any] = set()
+
+    # -- plumbing -------------------------------------------------------------
+    def key_path(self, key: Any) -> str:
+        return f"{self.path}.{key}" if self.path else str(key)
+
+    def line_of(self, key: Any) -> int:
+        return self._data.lines.get(key, getattr(self._data, "line", 0))
+
+    def error(self, key: Any, message: str) -> ConfigError:
+        return ConfigError(message, file=self.file, line=self.line_of(key), key=self.key_path(key))
+
+    def __contains__(self, key: Any) -> bool:
+        return key in self._data
+
+    def keys(self) -> Iterator[Any]:
+        return iter(list(self._data.keys()))
+
+    def raw(self, key: Any, default: Any = _MISSING) -> Any:
+        self._used.add(key)
+        if key not in self._data or self._data[key] is None:
+            if default is _MISSING:
+                raise ConfigError(
+                    "missing required key",
+                    file=self.file,
+                    line=getattr(self._data, "line", None),
+                    key=self.key_path(key),
+                )
+            return default
+        return self._data[key]
+
+    def finish(self) -> None:
+        """Refuse keys nobody asked for, naming the first and suggesting a close match."""
+        for key in self._data:
+            if key not in self._used:
+                known = [str(k) for k in self._used]
+                close = difflib.get_close_matches(str(key), known, n=3)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                if not close and known:
+                    hint = f" (known keys: {', '.join(sorted(known))})"
+                raise self.error(key, f"unknown key{hint}")
+
+    def mark_used(self, *keys: Any) -> None:
+        self._used.update(keys)
+
+    # -- typed getters -------------------------------------------------------
+    def number(
+        self,
+        key: Any,
+        default: Any = _MISSING,
+        *,
+        gt: float | None = None,
+        ge: float | None = None,
+        lt: float | None = None,
+        le: float | None = None,
+    ) -> float:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(key, f"expected a number, got {_fmt(value)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.error(key, f"expected a finite number, got {_fmt(value)}")
+        for bound, ok, sym in (
+            (gt, lambda b: value > b, ">"),
+            (ge, lambda b: value >= b, ">="),
+            (lt, lambda b: value < b, "<"),
+            (le, lambda b: value <= b, "<="),
+        ):
+            if bound is not None and not ok(bound):
+                raise self.error(key, f"expected a number {sym} {bound:g}, got {value:g}")
+        return value
+
+    def integer(
+        self, key: Any, default: Any = _MISSING, *, ge: int | None = None, le: int | None = None
+    ) -> int:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"expected an integer, got {_fmt(value)}")
+        if ge is not None and value < ge:
+            raise self.error(key, f"expected an integer >= {ge}, got {value}")
+        if le is not None and value > le:
+            raise self.error(key, f"expected an integer <= {le}, got {value}")
+        return value
+
+    def string(self, key: Any, default: Any = _MISSING, *, choices: tuple[str, ...] = ()) -> str:
+        value = self.raw(key, default)
+        if not isinstance(value, str) or not value:
+            raise self.error(key, f"expected a non-empty string, got {_fmt(value)}")
+        if choices and value not in choices:
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def boolean(self, key: Any, default: Any = _MISSING) -> bool:
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {_fmt(value)}")
+        return value
+
+    def numbers(self, key: Any, default: Any = _MISSING, *, min_len: int = 1) -> tuple[float, ...]:
+        value = self.raw(key, default)
+        if not isinstance(value, list) or len(value) < min_len:
+            raise self.error(key, f"expected a list of at least {min_len} numbers")
+        out = []
+        for item in value:
+            if isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(
+                float(item)
+            ):
+                raise self.error(key, f"expected a list of numbers, found {_fmt(item)}")
+            out.append(float(item))
+        return tuple(out)
+
+    def strings(self, key: Any, default: Any = _MISSING) -> tuple[str, ...]:
+        value = self.raw(key, default)
+        if isinstance(value, str):
+            return (value,)
+        if not isinstance(value, list) or not value or not all(
+            isinstance(v, str) and v for v in value
+        ):
+            raise self.error(key, "expected a string or a list of strings")
+        return tuple(value)
+
+    def section(self, key: Any, default: Any = _MISSING) -> Section:
+        """A nested mapping; with a default of None an absent key gives an empty section."""
+        value = self.raw(key, _LineMap() if default is None else default)
+        if not isinstance(value, dict):
+            raise self.error(key, f"expected a mapping, got {_fmt(value)}")
+        if not isinstance(value, _LineMap):
+            lm = _LineMap(value)
+            lm.lines, lm.line = {}, self.line_of(key)
+            value = lm
+        return Section(value, self.key_path(key), self.file)
+
+    def optional_section(self, key: Any) -> Section | None:
+        if key not in self._data or self._data[key] is None:
+            self._used.add(key)
+            return None
+        return self.section(key)
