@@ -1,0 +1,92 @@
+"""Daemon and metrics settings: the `daemon:` and `metrics:` config sections.
+
+Both sections may be empty or absent; every key has a default that suits a car.
+Values are validated once here so the daemon never meets a bad number at run time.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from dataclasses import dataclass
+
+from gradientd.validate import Section
+
+LOG_LEVELS = ("debug", "info", "warning", "error")
+QUEUE_OVERFLOW = ("drop_oldest", "drop_newest")
+
+
+@dataclass(frozen=True)
+class DaemonSettings:
+    """How `gradientd run` reads the bus, publishes, reconnects and talks to systemd."""
+
+    output_period_s: float = 0.020  # one output frame per cycle, valid or not
+    rx_queue_frames: int = 4096  # bound of the receive queue between socket and estimator
+    queue_overflow: str = "drop_oldest"  # which frame a full queue drops (counted either way)
+    rx_batch_frames: int = 256  # frames read from the socket per event-loop wake-up, at most
+    rcvbuf_bytes: int = 1_048_576  # SO_RCVBUF asked for (the kernel caps it at rmem_max); 0 = keep
+    reconnect_interval_s: float = 0.25  # retry period for opening the bus while it is gone
+    error_frames: bool = True  # subscribe to CAN error frames (CAN_RAW_ERR_FILTER) and count them
+    bus_fault_hold_s: float = 1.0  # output says BUS_FAULT this long after bus-off / controller err
+    send_error_log_interval_s: float = 10.0  # at most one log line per interval per error kind
+    watchdog: bool = True  # send WATCHDOG=1 when systemd asks for it ($WATCHDOG_USEC)
+    # Pings stop once the pipeline made no progress for this long; None = the watchdog
+    # interval itself (WatchdogSec), so a hung pipeline is restarted after about 1.5x it.
+    stall_timeout_s: float | None = None
+    status_interval_s: float = 5.0  # STATUS= line period (systemctl status)
+    log_level: str = "info"
+
+
+@dataclass(frozen=True)
+class MetricsSettings:
+    """Where the Prometheus /metrics endpoint listens; localhost only unless configured."""
+
+    enabled: bool = True
+    address: str = "127.0.0.1"
+    port: int = 9108  # 0 = an ephemeral port (tests); the bound port is logged
+
+
+def parse_daemon(section: Section) -> DaemonSettings:
+    """Validate the `daemon:` section (may be empty) into DaemonSettings."""
+    d = DaemonSettings()
+    stall = section.raw("stall_timeout_s", None)
+    out = DaemonSettings(
+        output_period_s=section.number("output_period_s", d.output_period_s, ge=0.001, le=10.0),
+        rx_queue_frames=section.integer("rx_queue_frames", d.rx_queue_frames, ge=16, le=1_000_000),
+        queue_overflow=section.string("queue_overflow", d.queue_overflow, choices=QUEUE_OVERFLOW),
+        rx_batch_frames=section.integer("rx_batch_frames", d.rx_batch_frames, ge=1, le=65536),
+        rcvbuf_bytes=section.integer("rcvbuf_bytes", d.rcvbuf_bytes, ge=0, le=1 << 30),
+        reconnect_interval_s=section.number(
+            "reconnect_interval_s", d.reconnect_interval_s, ge=0.01, le=60.0
+        ),
+        error_frames=section.boolean("error_frames", d.error_frames),
+        bus_fault_hold_s=section.number("bus_fault_hold_s", d.bus_fault_hold_s, ge=0.0, le=60.0),
+        send_error_log_interval_s=section.number(
+            "send_error_log_interval_s", d.send_error_log_interval_s, ge=0.0, le=3600.0
+        ),
+        watchdog=section.boolean("watchdog", d.watchdog),
+        stall_timeout_s=(
+            None if stall is None else section.number("stall_timeout_s", gt=0.0, le=3600.0)
+        ),
+        status_interval_s=section.number(
+            "status_interval_s", d.status_interval_s, ge=0.1, le=3600.0
+        ),
+        log_level=section.string("log_level", d.log_level, choices=LOG_LEVELS),
+    )
+    section.finish()
+    return out
+
+
+def parse_metrics(section: Section) -> MetricsSettings:
+    """Validate the `metrics:` section (may be empty) into MetricsSettings."""
+    d = MetricsSettings()
+    enabled = section.boolean("enabled", d.enabled)
+    address = section.string("address", d.address)
+    try:
+        ipaddress.ip_address(address)
+    except ValueError:
+        raise section.error(
+            "address", f"expected an IP address such as 127.0.0.1 or ::1, got {address!r}"
+        ) from None
+    port = section.integer("port", d.port, ge=0, le=65535)
+    section.finish()
+    return MetricsSettings(enabled=enabled, address=address, port=port)
