@@ -1,0 +1,285 @@
+"""Vehicle parameters and estimator settings: typed, frozen, validated once at config load.
+
+`parse_vehicle` reads the ``vehicle:`` section (the paper's flat-road models (1) and (2),
+eta of (3), driveline and torque converter); `parse_estimator` reads ``estimator:``
+(method, model, speed gate, filter, operating envelope). Every error is a one-line
+`ConfigError` naming the file, line and key; unknown keys are refused.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+from gradientd.samples import Signal
+from gradientd.validate import Section
+
+GRAVITY_MPS2 = 9.80665
+
+# Gear positions that carry an eta of eq. (3): 1-5 forward, 6 reverse, 7 shift in progress.
+ETA_GEARS = (1, 2, 3, 4, 5, 6, 7)
+
+# Inputs the paper's method cannot do without; optional ones only refine mu.
+REQUIRED_SIGNALS = frozenset(
+    {Signal.VEHICLE_SPEED, Signal.ENGINE_TORQUE, Signal.GEAR, Signal.BRAKE_PRESSURE}
+)
+CONVERTER_SIGNALS = frozenset({Signal.ENGINE_SPEED, Signal.TURBINE_SPEED, Signal.TC_SLIP})
+
+# Used when the signal map gives no timeout for a signal (load_config overwrites these
+# with the CAN side's values, derived from DBC cycle times).
+DEFAULT_STALENESS_S = 0.5
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """An estimation method: where its factory lives, and an optional options parser.
+
+    Both are "module:attribute" strings resolved lazily, so this module imports no
+    estimator code. The options parser, if any, reads ``estimator.<method>:`` as
+    ``parse(section, vehicle) -> options`` (stored in EstimatorSettings.options).
+    """
+
+    factory: str
+    options_parser: str | None = None
+
+
+# name -> MethodSpec. A new method (e.g. issue #6's "robust") adds one entry here or
+# calls register_method() before the config is parsed.
+METHODS: dict[str, MethodSpec] = {
+    "mangan2007": MethodSpec("gradientd.estimator:StreamingEstimator"),
+}
+
+
+def register_method(name: str, factory: str, options_parser: str | None = None) -> None:
+    """Make `name` a valid ``estimator.method``; factory/parser are "module:attr" paths."""
+    METHODS[name] = MethodSpec(factory, options_parser)
+
+
+def resolve(path: str) -> Any:
+    """Import "module:attribute" and return the attribute."""
+    import importlib
+
+    module_name, _, attr = path.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+@dataclass(frozen=True)
+class TorqueConverter:
+    """Converter chart: torque multiplication mu vs speed ratio (turbine / engine speed).
+
+    Below `coupling_speed_ratio` mu is interpolated in the chart (held at the ends);
+    at and above it the converter couples (or locks up) and mu = 1.
+    """
+
+    speed_ratio: tuple[float, ...] = (0.0, 0.85)
+    torque_ratio: tuple[float, ...] = (2.0, 1.0)
+    coupling_speed_ratio: float = 0.85
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Everything the flat-road models (1), (2) and (3) need, in SI units (bar for brakes)."""
+
+    mass_kg: float
+    coastdown_a_n: float
+    coastdown_b_n_per_mps: float
+    coastdown_c_n_per_mps2: float
+    rolling_resistance_f: float
+    drag_coefficient_cw: float
+    frontal_area_m2: float
+    air_density_kg_per_m3: float
+    brake_coefficient_n_per_bar: float
+    gear_ratios: tuple[float, float, float, float, float]  # gears 1..5
+    reverse_ratio: float
+    final_drive_ratio: float
+    tyre_radius_m: float
+    converter: TorqueConverter
+    eta_mps2: tuple[float, float, float, float, float, float, float]  # gear positions 1..7
+
+    def gear_ratio(self, gear: int) -> float:
+        """Ratio of gear position 1-5 or 6 (reverse); 0.0 for anything else."""
+        if 1 <= gear <= 5:
+            return self.gear_ratios[gear - 1]
+        if gear == 6:
+            return self.reverse_ratio
+        return 0.0
+
+    def eta(self, gear: int) -> float:
+        """Per-gear acceleration offset eta of eq. (3); 0.0 outside positions 1..7."""
+        return self.eta_mps2[gear - 1] if 1 <= gear <= 7 else 0.0
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """The causal least-squares differentiator (gradientd.filters.SlopeWindow).
+
+    Its group delay is about window_s / 2 for evenly spaced samples.
+    """
+
+    window_s: float = 0.5
+    max_samples: int = 64  # cap on samples kept in the window (bounds per-sample cost)
+
+
+@dataclass(frozen=True)
+class EnvelopeSettings:
+    """Where the paper's model is trusted (designed for ACC-like driving)."""
+
+    max_brake_bar: float = 25.0  # harder braking than this: OUTSIDE_ENVELOPE
+    max_abs_accel_mps2: float = 3.0  # |filtered measured acceleration| above this
+    max_abs_grade_deg: float = 25.0  # implausible result: model or input fault
+    holdoff_s: float = 0.5  # stays OUTSIDE_ENVELOPE this long after the condition ends
+
+
+def _default_staleness() -> Mapping[Signal, float]:
+    return MappingProxyType({s: DEFAULT_STALENESS_S for s in Signal})
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """How the estimator runs; staleness_s and mapped_signals come from the signal map."""
+
+    method: str = "mangan2007"
+    model: str = "coastdown"  # "coastdown" (eq. 2) or "standard" (eq. 1)
+    speed_gate_mps: float = 8.0
+    filter: FilterSettings = field(default_factory=FilterSettings)
+    envelope: EnvelopeSettings = field(default_factory=EnvelopeSettings)
+    shift_holdoff_s: float = 0.5  # after the last gear = 7 sample; >= window_s clears the window
+    warmup_s: float = 0.5  # continuous filter history needed after a (re)start
+    staleness_s: Mapping[Signal, float] = field(default_factory=_default_staleness)
+    mapped_signals: frozenset[Signal] = frozenset(Signal)
+    options: Any = None  # method-specific options (see MethodSpec.options_parser)
+
+    def staleness(self, signal: Signal) -> float:
+        return self.staleness_s.get(signal, DEFAULT_STALENESS_S)
+
+
+MODELS = ("coastdown", "standard")
+
+
+def _positive(section: Section, key: str, **kw: Any) -> float:
+    return section.number(key, gt=0.0, **kw)
+
+
+def _gear_ratios(section: Section) -> tuple[tuple[float, ...], float]:
+    ratios = tuple(section.number(g, gt=0.0) for g in (1, 2, 3, 4, 5))
+    reverse = section.number("reverse", gt=0.0)
+    section.finish()
+    return ratios, reverse
+
+
+def _converter(section: Section) -> TorqueConverter:
+    sr = section.numbers("speed_ratio", min_len=2)
+    tr = section.numbers("torque_ratio", min_len=2)
+    if len(sr) != len(tr):
+        raise section.error(
+            "torque_ratio", f"expected {len(sr)} values (one per speed_ratio), got {len(tr)}"
+        )
+    for a, b in itertools.pairwise(sr):
+        if not b > a:
+            raise section.error(
+                "speed_ratio", f"expected strictly increasing speed ratios, got {a:g} then {b:g}"
+            )
+    if sr[0] < 0.0 or sr[-1] > 1.0:
+        raise section.error("speed_ratio", "expected speed ratios within 0..1")
+    if min(tr) < 1.0:
+        raise section.error("torque_ratio", f"expected torque multiplication >= 1, got {min(tr):g}")
+    coupling = section.number("coupling_speed_ratio", gt=0.0, le=1.0)
+    section.finish()
+    return TorqueConverter(sr, tr, coupling)
+
+
+def _eta(section: Section) -> tuple[float, ...]:
+    out = tuple(section.number(g, 0.0, ge=-2.0, le=2.0) for g in ETA_GEARS)
+    section.finish()
+    return out
+
+
+def parse_vehicle(section: Section) -> VehicleParams:
+    """Parse and validate the ``vehicle:`` section."""
+    mass = _positive(section, "mass_kg")
+    a = section.number("coastdown_a_n", ge=0.0)
+    b = section.number("coastdown_b_n_per_mps", ge=0.0)
+    c = section.number("coastdown_c_n_per_mps2", ge=0.0)
+    f = section.number("rolling_resistance_f", ge=0.0, lt=1.0)
+    cw = section.number("drag_coefficient_cw", ge=0.0, lt=3.0)
+    area = _positive(section, "frontal_area_m2", le=20.0)
+    rho = _positive(section, "air_density_kg_per_m3", le=2.0)
+    kb = section.number("brake_coefficient_n_per_bar", ge=0.0)
+    ratios, reverse = _gear_ratios(section.section("gear_ratios"))
+    final = _positive(section, "final_drive_ratio")
+    radius = _positive(section, "tyre_radius_m", le=2.0)
+    conv = (
+        _converter(section.section("torque_converter"))
+        if "torque_converter" in section
+        else TorqueConverter()
+    )
+    section.mark_used("torque_converter")
+    eta = _eta(section.section("eta_mps2", None))
+    section.finish()
+    return VehicleParams(
+        mass_kg=mass,
+        coastdown_a_n=a,
+        coastdown_b_n_per_mps=b,
+        coastdown_c_n_per_mps2=c,
+        rolling_resistance_f=f,
+        drag_coefficient_cw=cw,
+        frontal_area_m2=area,
+        air_density_kg_per_m3=rho,
+        brake_coefficient_n_per_bar=kb,
+        gear_ratios=ratios,  # type: ignore[arg-type]
+        reverse_ratio=reverse,
+        final_drive_ratio=final,
+        tyre_radius_m=radius,
+        converter=conv,
+        eta_mps2=eta,  # type: ignore[arg-type]
+    )
+
+
+def parse_estimator(section: Section, vehicle: VehicleParams) -> EstimatorSettings:
+    """Parse and validate the ``estimator:`` section (every key has a default)."""
+    d = EstimatorSettings()
+    method = section.string("method", d.method, choices=tuple(METHODS))
+    model = section.string("model", d.model, choices=MODELS)
+    gate = section.number("speed_gate_mps", d.speed_gate_mps, ge=0.0, le=100.0)
+
+    fs = section.section("filter", None)
+    df = FilterSettings()
+    flt = FilterSettings(
+        window_s=fs.number("window_s", df.window_s, gt=0.0, le=10.0),
+        max_samples=fs.integer("max_samples", df.max_samples, ge=3, le=4096),
+    )
+    fs.finish()
+
+    es = section.section("envelope", None)
+    de = EnvelopeSettings()
+    env = EnvelopeSettings(
+        max_brake_bar=es.number("max_brake_bar", de.max_brake_bar, gt=0.0),
+        max_abs_accel_mps2=es.number("max_abs_accel_mps2", de.max_abs_accel_mps2, gt=0.0),
+        max_abs_grade_deg=es.number("max_abs_grade_deg", de.max_abs_grade_deg, gt=0.0, le=90.0),
+        holdoff_s=es.number("holdoff_s", de.holdoff_s, ge=0.0, le=60.0),
+    )
+    es.finish()
+
+    holdoff = section.number("shift_holdoff_s", d.shift_holdoff_s, ge=0.0, le=60.0)
+    warmup = section.number("warmup_s", d.warmup_s, ge=0.0, le=600.0)
+
+    spec = METHODS[method]
+    options = None
+    if spec.options_parser is not None:
+        sub = section.section(method, None)
+        options = resolve(spec.options_parser)(sub, vehicle)
+        sub.finish()
+    section.finish()
+    return EstimatorSettings(
+        method=method,
+        model=model,
+        speed_gate_mps=gate,
+        filter=flt,
+        envelope=env,
+        shift_holdoff_s=holdoff,
+        warmup_s=warmup,
+        options=options,
+    )

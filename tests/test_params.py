@@ -1,0 +1,147 @@
+"""Tests for gradientd.params: the vehicle and estimator sections of the config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gradientd.params import (
+    METHODS,
+    EstimatorSettings,
+    VehicleParams,
+    parse_estimator,
+    parse_vehicle,
+    register_method,
+)
+from gradientd.validate import ConfigError, parse_yaml
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "jaguar-xkr.yaml"
+
+VEHICLE = """\
+vehicle:
+  mass_kg: 1950.0
+  coastdown_a_n: 207.2
+  coastdown_b_n_per_mps: 2.1085
+  coastdown_c_n_per_mps2: 0.5809
+  rolling_resistance_f: 0.0108
+  drag_coefficient_cw: 0.44
+  frontal_area_m2: 2.2
+  air_density_kg_per_m3: 1.202
+  brake_coefficient_n_per_bar: 253.5
+  gear_ratios: {1: 3.59, 2: 2.19, 3: 1.41, 4: 1.00, 5: 0.83, reverse: 3.16}
+  final_drive_ratio: 3.06
+  tyre_radius_m: 0.335
+  torque_converter:
+    speed_ratio: [0.0, 0.5, 0.87]
+    torque_ratio: [2.0, 1.5, 1.0]
+    coupling_speed_ratio: 0.87
+  eta_mps2: {1: 0.1, 2: 0.07, 3: 0.05, 4: 0.04, 5: 0.04, 6: 0.1, 7: 0.05}
+"""
+
+
+def vehicle_from(text: str) -> VehicleParams:
+    return parse_vehicle(parse_yaml(text, "x.yaml").section("vehicle"))
+
+
+def estimator_from(text: str) -> EstimatorSettings:
+    root = parse_yaml(VEHICLE + text, "x.yaml")
+    vehicle = parse_vehicle(root.section("vehicle"))
+    return parse_estimator(root.section("estimator", None), vehicle)
+
+
+def test_parses_paper_values() -> None:
+    v = vehicle_from(VEHICLE)
+    assert v.mass_kg == 1950.0
+    assert v.coastdown_a_n == 207.2
+    assert v.gear_ratios == (3.59, 2.19, 1.41, 1.0, 0.83)
+    assert v.reverse_ratio == 3.16
+    assert v.gear_ratio(3) == 1.41 and v.gear_ratio(6) == 3.16 and v.gear_ratio(7) == 0.0
+    assert v.eta(1) == 0.1 and v.eta(7) == 0.05 and v.eta(0) == 0.0
+    assert v.converter.speed_ratio == (0.0, 0.5, 0.87)
+
+
+def test_bundled_config_sections_parse() -> None:
+    root = parse_yaml(CONFIG.read_text(), CONFIG)
+    v = parse_vehicle(root.section("vehicle"))
+    s = parse_estimator(root.section("estimator", None), v)
+    assert v.brake_coefficient_n_per_bar == 253.5
+    assert s.method == "mangan2007" and s.model == "coastdown" and s.speed_gate_mps == 8.0
+
+
+def test_negative_mass_names_key() -> None:
+    with pytest.raises(ConfigError) as exc:
+        vehicle_from(VEHICLE.replace("mass_kg: 1950.0", "mass_kg: -5"))
+    msg = str(exc.value)
+    assert "vehicle.mass_kg" in msg and "x.yaml:2" in msg and "\n" not in msg
+
+
+def test_missing_gear_ratio_names_key() -> None:
+    with pytest.raises(ConfigError) as exc:
+        vehicle_from(VEHICLE.replace("3: 1.41, ", ""))
+    assert "vehicle.gear_ratios.3" in str(exc.value)
+    assert "missing" in str(exc.value)
+
+
+def test_missing_reverse_ratio_names_key() -> None:
+    with pytest.raises(ConfigError, match=r"vehicle\.gear_ratios\.reverse"):
+        vehicle_from(VEHICLE.replace(", reverse: 3.16", ""))
+
+
+def test_non_monotonic_converter_table_names_key() -> None:
+    with pytest.raises(ConfigError) as exc:
+        vehicle_from(VEHICLE.replace("[0.0, 0.5, 0.87]", "[0.0, 0.6, 0.5]"))
+    msg = str(exc.value)
+    assert "vehicle.torque_converter.speed_ratio" in msg and "increasing" in msg
+    assert "x.yaml:15" in msg
+
+
+def test_converter_multiplication_below_one_refused() -> None:
+    with pytest.raises(ConfigError, match=r"torque_converter\.torque_ratio.*>= 1"):
+        vehicle_from(VEHICLE.replace("[2.0, 1.5, 1.0]", "[2.0, 1.5, 0.9]"))
+
+
+def test_converter_table_lengths_must_match() -> None:
+    with pytest.raises(ConfigError, match=r"torque_converter\.torque_ratio"):
+        vehicle_from(VEHICLE.replace("[2.0, 1.5, 1.0]", "[2.0, 1.0]"))
+
+
+def test_unknown_vehicle_key_refused_with_suggestion() -> None:
+    with pytest.raises(ConfigError) as exc:
+        vehicle_from(VEHICLE + "  mass_kgs: 3\n")
+    msg = str(exc.value)
+    assert "vehicle.mass_kgs" in msg and "unknown key" in msg and "mass_kg" in msg
+
+
+def test_unknown_nested_key_refused() -> None:
+    with pytest.raises(ConfigError, match=r"vehicle\.eta_mps2\.8: unknown key"):
+        vehicle_from(VEHICLE.replace("7: 0.05}", "7: 0.05, 8: 0.1}"))
+
+
+def test_estimator_defaults() -> None:
+    s = estimator_from("")
+    assert s.method == "mangan2007"
+    assert s.model == "coastdown"
+    assert s.speed_gate_mps == 8.0
+    assert s.filter.window_s > 0
+    assert s.staleness(next(iter(s.staleness_s))) > 0
+
+
+def test_estimator_unknown_key_and_bad_choice() -> None:
+    with pytest.raises(ConfigError, match=r"estimator\.speed_gate: unknown key"):
+        estimator_from("estimator:\n  speed_gate: 3\n")
+    with pytest.raises(ConfigError, match=r"estimator\.model: expected one of coastdown"):
+        estimator_from("estimator:\n  model: fancy\n")
+    with pytest.raises(ConfigError, match=r"estimator\.filter\.window_s"):
+        estimator_from("estimator:\n  filter: {window_s: -1}\n")
+
+
+def test_register_method_extends_choices() -> None:
+    register_method("unit_test_method", "gradientd.params:EstimatorSettings")
+    try:
+        s = estimator_from("estimator:\n  method: unit_test_method\n")
+        assert s.method == "unit_test_method"
+    finally:
+        del METHODS["unit_test_method"]
+    with pytest.raises(ConfigError, match=r"estimator\.method"):
+        estimator_from("estimator:\n  method: unit_test_method\n")
