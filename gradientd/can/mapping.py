@@ -1,0 +1,454 @@
+"""The `can:` and `signals:` config sections: which DBC, and which DBC signal feeds which input.
+
+A car with another DBC (e.g. one of opendbc's) needs only a config: each logical input
+(`gradientd.samples.Signal`) names a DBC message and signal, its unit (converted to the
+estimator's unit) and, for the gear, how raw codes map to gear positions. Everything is
+checked against the DBC once, at load; names that are not in the DBC are refused with
+close matches. Staleness timeouts come from the DBC cycle times (GenMsgCycleTime).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cantools.database import Database
+
+from gradientd.can.dbc import BUNDLED_DIR, load_dbc
+from gradientd.samples import Gear, Sample, Signal
+from gradientd.validate import ConfigError, Section
+
+INTEGRITY_MODES = ("auto", "strict", "off")
+
+# DBC unit spellings -> factor to the estimator's unit for that signal (value * factor).
+_SPEED_UNITS = {"m/s": 1.0, "mps": 1.0, "km/h": 1 / 3.6, "kph": 1 / 3.6, "kmh": 1 / 3.6,
+                "km/hr": 1 / 3.6, "mph": 0.44704}  # fmt: skip
+_TORQUE_UNITS = {"nm": 1.0, "n.m": 1.0, "n*m": 1.0, "n m": 1.0, "n-m": 1.0,
+                 "lbft": 1.3558179483314004, "lb-ft": 1.3558179483314004,
+                 "lb.ft": 1.3558179483314004, "ft-lb": 1.3558179483314004}  # fmt: skip
+_ROTATION_UNITS = {"rpm": 1.0, "1/min": 1.0, "min-1": 1.0, "u/min": 1.0, "rev/min": 1.0,
+                   "rad/s": 60.0 / (2.0 * math.pi)}  # fmt: skip
+_PRESSURE_UNITS = {"bar": 1.0, "mbar": 1e-3, "kpa": 1e-2, "mpa": 10.0, "pa": 1e-5,
+                   "hpa": 1e-3, "psi": 0.0689475729}  # fmt: skip
+_ANGLE_UNITS = {"deg": 1.0, "degree": 1.0, "degrees": 1.0, "°": 1.0,
+                "rad": 180.0 / math.pi}  # fmt: skip
+
+UNITS: dict[Signal, dict[str, float]] = {
+    Signal.VEHICLE_SPEED: _SPEED_UNITS,
+    Signal.ENGINE_TORQUE: _TORQUE_UNITS,
+    Signal.ENGINE_SPEED: _ROTATION_UNITS,
+    Signal.TURBINE_SPEED: _ROTATION_UNITS,
+    Signal.TC_SLIP: _ROTATION_UNITS,
+    Signal.BRAKE_PRESSURE: _PRESSURE_UNITS,
+    Signal.INCLINOMETER: _ANGLE_UNITS,
+}
+
+_GEAR_NAMES = {g.name.lower(): g for g in Gear} | {"park": Gear.NEUTRAL, "shift": Gear.SHIFTING}
+
+
+@dataclass(frozen=True)
+class CanSettings:
+    """Bus and output-frame settings from the `can:` section, with the loaded DBC."""
+
+    dbc_path: Path
+    db: Database = field(compare=False, repr=False)
+    interface: str = "socketcan"
+    channel: str = "can0"
+    output_message: str = "GRADIENTD_OUTPUT"
+    output_period_s: float = 0.02
+    integrity: str = "auto"  # default for every protected input message
+    integrity_overrides: Mapping[str, str] = field(default_factory=dict)
+
+    def integrity_for(self, message_name: str) -> str:
+        """auto | strict | off for one message (per-message override, else the default)."""
+        return self.integrity_overrides.get(message_name, self.integrity)
+
+
+@dataclass(frozen=True, slots=True)
+class SignalSource:
+    """One logical input fed by one DBC message: value = mean(dbc signals) * scale + offset.
+
+    For the gear, `gear_codes` maps the DBC signal's (integer) value to a Gear; codes not
+    in the table give no sample (e.g. an INVALID code), so the gear goes stale instead.
+    """
+
+    signal: Signal
+    message: str
+    dbc_signals: tuple[str, ...]
+    scale: float = 1.0
+    offset: float = 0.0
+    gear_codes: Mapping[int, Gear] | None = None
+
+    def convert(self, values: Sequence[float]) -> float | None:
+        """Estimator-unit value from the DBC physical values of `dbc_signals`; None if unusable."""
+        x = values[0] if len(values) == 1 else math.fsum(values) / len(values)
+        if not math.isfinite(x):
+            return None
+        if self.gear_codes is not None:
+            gear = self.gear_codes.get(round(x))
+            return None if gear is None else float(gear)
+        return x * self.scale + self.offset
+
+
+@dataclass(frozen=True)
+class MessageMapping:
+    """A DBC message that feeds at least one input."""
+
+    name: str
+    frame_id: int
+    is_extended: bool
+    length: int
+    cycle_time_s: float | None
+    sources: tuple[SignalSource, ...]
+
+    @property
+    def dbc_signals(self) -> tuple[str, ...]:
+        """Every DBC signal of this message that some input needs, in first-use order."""
+        return tuple(dict.fromkeys(n for s in self.sources for n in s.dbc_signals))
+
+
+@dataclass(frozen=True)
+class SignalMap:
+    """Which DBC signals feed which estimator input, with staleness timeouts."""
+
+    messages: Mapping[str, MessageMapping]
+    staleness_s: dict[Signal, float]
+    mapped: frozenset[Signal]
+
+    @property
+    def receive_ids(self) -> frozenset[int]:
+        """CAN IDs of the mapped messages (for kernel receive filters)."""
+        return frozenset(m.frame_id for m in self.messages.values())
+
+    def receive_filters(self) -> list[dict[str, Any]]:
+        """python-can `can_filters` that pass exactly the mapped messages."""
+        return [
+            {
+                "can_id": m.frame_id,
+                "can_mask": 0x1FFFFFFF if m.is_extended else 0x7FF,
+                "extended": m.is_extended,
+            }
+            for m in self.messages.values()
+        ]
+
+    def by_id(self) -> dict[tuple[int, bool], MessageMapping]:
+        return {(m.frame_id, m.is_extended): m for m in self.messages.values()}
+
+    def samples_from_message(
+        self, message_name: str, t_s: float, physical_values: Mapping[str, float]
+    ) -> list[Sample]:
+        """Samples carried by one decoded message (DBC physical values by signal name)."""
+        mm = self.messages.get(message_name)
+        if mm is None:
+            return []
+        out = []
+        for src in mm.sources:
+            try:
+                values = [float(physical_values[n]) for n in src.dbc_signals]
+            except (KeyError, TypeError, ValueError):
+                continue
+            value = src.convert(values)
+            if value is not None:
+                out.append(Sample(t_s, src.signal, value))
+        return out
+
+    def samples_from_drive(self, drive: Any) -> list[Sample]:
+        """Time-ordered samples straight from a simulator Drive's arrays (no CAN frames).
+
+        Ties in time keep the order of drive.messages, then the order of the sources
+        within a message, the same order `write_drive_log` gives the frames.
+        """
+        import numpy as np
+
+        times, order, rows = [], [], []
+        for rank, (name, trace) in enumerate(drive.messages.items()):
+            mm = self.messages.get(name)
+            if mm is None:
+                continue
+            t = np.asarray(trace.t_s, dtype=float)
+            for k, src in enumerate(mm.sources):
+                if not all(n in trace.signals for n in src.dbc_signals):
+                    continue
+                x = np.mean([np.asarray(trace.signals[n], dtype=float) for n in src.dbc_signals], 0)
+                if src.gear_codes is not None:
+                    codes = np.where(np.isfinite(x), np.round(x), -1).astype(np.int64)
+                    vals = np.array([float(src.gear_codes.get(int(c), np.nan)) for c in codes])
+                else:
+                    vals = x * src.scale + src.offset
+                keep = np.isfinite(vals) & np.isfinite(t)
+                times.append(t[keep])
+                order.append(np.full(int(keep.sum()), rank * 64 + k))
+                rows.append((src.signal, vals[keep]))
+        if not times:
+            return []
+        t_all = np.concatenate(times)
+        key_all = np.concatenate(order)
+        sig_all = np.concatenate([np.full(len(v), i) for i, (_, v) in enumerate(rows)])
+        val_all = np.concatenate([v for _, v in rows])
+        idx = np.lexsort((key_all, t_all))
+        signals = [s for s, _ in rows]
+        return [
+            Sample(float(t), signals[i], float(v))
+            for t, i, v in zip(t_all[idx], sig_all[idx], val_all[idx], strict=True)
+        ]
+
+
+# -- parsing -------------------------------------------------------------------------------
+
+
+def _close(name: str, candidates: Iterable[str]) -> str:
+    candidates = list(candidates)
+    close = difflib.get_close_matches(name, candidates, n=3, cutoff=0.5)
+    if not close:
+        close = [c for c in candidates if name.lower() in c.lower()][:3]
+    return f" (did you mean {', '.join(close)}?)" if close else ""
+
+
+def _resolve_dbc(sec: Section, config_dir: Path) -> Path:
+    value = sec.string("dbc")
+    path = Path(value).expanduser()
+    if not path.is_absolute():
+        path = (Path(config_dir) / path).resolve()
+    if not path.exists():
+        # The bundled config (gradientd/data/) carries the same text as configs/; its
+        # DBC is bundled next to it, so look there by name, but only for bundled configs.
+        bundled = BUNDLED_DIR / Path(value).name
+        if Path(config_dir).resolve() == BUNDLED_DIR and bundled.exists():
+            return bundled
+        raise sec.error("dbc", f"DBC file not found: {value} (looked for {path})")
+    return path
+
+
+def _integrity(sec: Section, db: Database) -> tuple[str, dict[str, str]]:
+    def mode(s: Section, key: str, value: Any) -> str:
+        if value is False:  # YAML 1.1 reads a bare `off` as false
+            return "off"
+        if not isinstance(value, str) or value not in INTEGRITY_MODES:
+            raise s.error(key, f"expected one of {', '.join(INTEGRITY_MODES)}, got {value!r}")
+        return value
+
+    if "integrity" not in sec:
+        sec.mark_used("integrity")
+        return "auto", {}
+    raw = sec.raw("integrity")
+    if not isinstance(raw, dict):
+        return mode(sec, "integrity", raw), {}
+    sub = sec.section("integrity")
+    default = mode(sub, "default", sub.raw("default", "auto"))
+    names = [m.name for m in db.messages]
+    overrides = {}
+    for key in tuple(sub.keys()):
+        if key == "default":
+            continue
+        if key not in names:
+            raise sub.error(key, f"message {key!r} is not in the DBC{_close(str(key), names)}")
+        overrides[str(key)] = mode(sub, key, sub.raw(key))
+    sub.finish()
+    return default, overrides
+
+
+def _gear_codes(sec: Section, dbc_signal: Any) -> dict[int, Gear]:
+    choices = {str(v): int(k) for k, v in (dbc_signal.choices or {}).items()}
+    if "gears" not in sec:
+        sec.mark_used("gears")
+        return {g.value: g for g in Gear}
+    gears = sec.section("gears")
+    table: dict[int, Gear] = {}
+    for key in tuple(gears.keys()):
+        if isinstance(key, bool):
+            raise gears.error(key, "a gear code must be an integer or a value-table name")
+        if isinstance(key, int):
+            code = key
+        elif isinstance(key, str) and key in choices:
+            code = round(choices[key] * dbc_signal.scale + dbc_signal.offset)
+        else:
+            raise gears.error(
+                key,
+                f"{key!r} is not a value of {dbc_signal.name}'s value table"
+                f"{_close(str(key), choices)}",
+            )
+        target = gears.raw(key, None)
+        if target is None or target == "ignore":
+            gears.mark_used(key)
+            continue  # this code gives no sample (the gear goes stale)
+        if isinstance(target, int) and not isinstance(target, bool) and 0 <= target <= 7:
+            table[code] = Gear(target)
+        elif isinstance(target, str) and target.lower() in _GEAR_NAMES:
+            table[code] = _GEAR_NAMES[target.lower()]
+        else:
+            raise gears.error(
+                key,
+                f"expected a gear position 0-7 or one of {', '.join(sorted(_GEAR_NAMES))}, "
+                f"or ignore, got {target!r}",
+            )
+    gears.finish()
+    return table
+
+
+def _parse_source(sec: Section, signal: Signal, db: Database) -> SignalSource:
+    names = [m.name for m in db.messages]
+    message_name = sec.string("message")
+    if message_name not in names:
+        raise sec.error(
+            "message", f"message {message_name!r} is not in the DBC{_close(message_name, names)}"
+        )
+    message = db.get_message_by_name(message_name)
+    signal_names = sec.strings("signal")
+    if len(signal_names) > 1 and signal is not Signal.VEHICLE_SPEED:
+        raise sec.error("signal", "only vehicle_speed may average a list of signals")
+    known = [s.name for s in message.signals]
+    dbc_signals = []
+    for name in signal_names:
+        if name not in known:
+            raise sec.error(
+                "signal",
+                f"signal {name!r} is not in message {message_name}{_close(name, known)}",
+            )
+        dbc_signal = message.get_signal_by_name(name)
+        if dbc_signal.multiplexer_ids:
+            raise sec.error("signal", f"signal {name!r} is multiplexed, which is not supported")
+        dbc_signals.append(dbc_signal)
+
+    if signal is Signal.GEAR:
+        for key in ("unit", "scale", "offset"):
+            if key in sec:
+                raise sec.error(key, "the gear takes no unit conversion; map codes with gears:")
+        codes = _gear_codes(sec, dbc_signals[0])
+        return SignalSource(signal, message_name, tuple(signal_names), gear_codes=codes)
+
+    if "gears" in sec:
+        raise sec.error("gears", "gears: applies to the gear signal only")
+    units = UNITS[signal]
+    explicit = "scale" in sec or "offset" in sec
+    if explicit and "unit" in sec:
+        raise sec.error("unit", "give either unit: or scale:/offset:, not both")
+    if explicit:
+        scale = sec.number("scale", 1.0)
+        offset = sec.number("offset", 0.0)
+        if scale == 0.0:
+            raise sec.error("scale", "expected a non-zero number")
+        return SignalSource(signal, message_name, tuple(signal_names), scale, offset)
+    dbc_units = {(s.unit or "").strip() for s in dbc_signals}
+    if "unit" in sec:
+        unit = sec.string("unit")
+    elif len(dbc_units) == 1:
+        unit = dbc_units.pop()
+    else:
+        raise sec.error("signal", f"the signals have different DBC units {sorted(dbc_units)}")
+    factor = units.get(unit.lower())
+    if factor is None:
+        where = "unit" if "unit" in sec else "signal"
+        shown = f"{unit!r}" if unit else "no unit"
+        raise sec.error(
+            where,
+            f"{shown} cannot be converted for {signal.value} (known: "
+            f"{', '.join(sorted(units))}); give unit: or scale:/offset:",
+        )
+    return SignalSource(signal, message_name, tuple(signal_names), factor, 0.0)
+
+
+def _cycle_time_s(message: Any) -> float | None:
+    cycle = message.cycle_time
+    return cycle / 1000.0 if cycle else None
+
+
+def parse_can(
+    can_section: Section, signals_section: Section, config_dir: str | Path
+) -> tuple[CanSettings, SignalMap]:
+    """Validate the `can:` and `signals:` sections against the DBC they name."""
+    sec = can_section
+    config_dir = Path(config_dir)
+    dbc_path = _resolve_dbc(sec, config_dir)
+    try:
+        db = load_dbc(dbc_path)
+    except ConfigError as exc:
+        # Keep cantools' message and line, and say which config key pointed there.
+        raise ConfigError(
+            f"{exc.message} (from {sec.key_path('dbc')} in {sec.file}:{sec.line_of('dbc')})",
+            file=exc.file,
+            line=exc.line,
+        ) from None
+    interface = sec.string("interface", "socketcan")
+    channel = sec.raw("channel", "can0")
+    if isinstance(channel, int) and not isinstance(channel, bool):
+        channel = str(channel)  # e.g. `channel: 0` for vector/pcan-style interfaces
+    if not isinstance(channel, str) or not channel:
+        raise sec.error("channel", f"expected a channel name such as can0, got {channel!r}")
+    names = [m.name for m in db.messages]
+    output_message = sec.string("output_message", "GRADIENTD_OUTPUT")
+    if output_message not in names:
+        raise sec.error(
+            "output_message",
+            f"message {output_message!r} is not in the DBC{_close(output_message, names)}",
+        )
+    out_signals = {s.name for s in db.get_message_by_name(output_message).signals}
+    for needed in ("RoadGradient", "GradientStatus"):
+        if needed not in out_signals:
+            raise sec.error("output_message", f"message {output_message} has no {needed} signal")
+    output_period_s = sec.number("output_period_s", 0.02, gt=0.0, le=10.0)
+    integrity, overrides = _integrity(sec, db)
+    cycles = sec.number("staleness_cycles", 5.0, gt=0.0)
+    min_s = sec.number("staleness_min_s", 0.1, gt=0.0)
+    default_s = sec.number("staleness_default_s", 1.0, gt=0.0)
+    sec.finish()
+
+    sources: dict[Signal, SignalSource] = {}
+    staleness: dict[Signal, float] = {}
+    valid = [s.value for s in Signal]
+    for key in tuple(signals_section.keys()):
+        if key not in valid:
+            raise signals_section.error(key, f"unknown input{_close(str(key), valid)}")
+    for signal in Signal:
+        sub = signals_section.optional_section(signal.value)
+        if sub is None:
+            continue
+        src = _parse_source(sub, signal, db)
+        cycle_s = _cycle_time_s(db.get_message_by_name(src.message))
+        if "timeout_s" in sub:
+            staleness[signal] = sub.number("timeout_s", gt=0.0)
+        else:
+            sub.mark_used("timeout_s")
+            staleness[signal] = max(min_s, cycles * cycle_s) if cycle_s else default_s
+        sub.finish()
+        sources[signal] = src
+    signals_section.finish()
+    if Signal.VEHICLE_SPEED not in sources:
+        raise ConfigError(
+            "missing required input vehicle_speed",
+            file=signals_section.file,
+            line=signals_section.line_of("vehicle_speed"),
+            key=signals_section.key_path("vehicle_speed"),
+        )
+    if Signal.TURBINE_SPEED in sources and Signal.TC_SLIP in sources:
+        raise signals_section.error("tc_slip", "map either turbine_speed or tc_slip, not both")
+
+    by_message: dict[str, list[SignalSource]] = {}
+    for src in sources.values():
+        by_message.setdefault(src.message, []).append(src)
+    messages = {}
+    for name, srcs in by_message.items():
+        m = db.get_message_by_name(name)
+        messages[name] = MessageMapping(
+            name=name,
+            frame_id=m.frame_id,
+            is_extended=bool(m.is_extended_frame),
+            length=m.length,
+            cycle_time_s=_cycle_time_s(m),
+            sources=tuple(srcs),
+        )
+    settings = CanSettings(
+        dbc_path=dbc_path,
+        db=db,
+        interface=interface,
+        channel=channel,
+        output_message=output_message,
+        output_period_s=output_period_s,
+        integrity=integrity,
+        integrity_overrides=overrides,
+    )
+    smap = SignalMap(messages=messages, staleness_s=staleness, mapped=frozenset(sources))
+    return settings, smap
