@@ -19,7 +19,6 @@ QUEUE_OVERFLOW = ("drop_oldest", "drop_newest")
 class DaemonSettings:
     """How `gradientd run` reads the bus, publishes, reconnects and talks to systemd."""
 
-    output_period_s: float = 0.020  # one output frame per cycle, valid or not
     rx_queue_frames: int = 4096  # bound of the receive queue between socket and estimator
     queue_overflow: str = "drop_oldest"  # which frame a full queue drops (counted either way)
     rx_batch_frames: int = 256  # frames read from the socket per event-loop wake-up, at most
@@ -50,7 +49,6 @@ def parse_daemon(section: Section) -> DaemonSettings:
     d = DaemonSettings()
     stall = section.raw("stall_timeout_s", None)
     out = DaemonSettings(
-        output_period_s=section.number("output_period_s", d.output_period_s, ge=0.001, le=10.0),
         rx_queue_frames=section.integer("rx_queue_frames", d.rx_queue_frames, ge=16, le=1_000_000),
         queue_overflow=section.string("queue_overflow", d.queue_overflow, choices=QUEUE_OVERFLOW),
         rx_batch_frames=section.integer("rx_batch_frames", d.rx_batch_frames, ge=1, le=65536),

@@ -22,13 +22,12 @@ def test_empty_sections_give_defaults():
 def test_values_are_read():
     d = parse_daemon(
         _section(
-            "daemon:\n  output_period_s: 0.05\n  rx_queue_frames: 100\n"
+            "daemon:\n  rx_queue_frames: 100\n"
             "  queue_overflow: drop_newest\n  stall_timeout_s: 3\n  log_level: debug\n"
             "  error_frames: false\n  rcvbuf_bytes: 0\n",
             "daemon",
         )
     )
-    assert d.output_period_s == 0.05
     assert d.rx_queue_frames == 100
     assert d.queue_overflow == "drop_newest"
     assert d.stall_timeout_s == 3.0
@@ -42,10 +41,13 @@ def test_values_are_read():
 @pytest.mark.parametrize(
     ("text", "where"),
     [
-        ("daemon:\n  output_period_s: -1\n", "car.yaml:2: daemon.output_period_s: "),
+        ("daemon:\n  reconnect_interval_s: -1\n", "car.yaml:2: daemon.reconnect_interval_s: "),
         ("daemon:\n  rx_queue_frames: 2\n", "car.yaml:2: daemon.rx_queue_frames: "),
         ("daemon:\n  log_level: loud\n", "car.yaml:2: daemon.log_level: expected one of"),
-        ("daemon:\n  outptu_period_s: 0.1\n", "car.yaml:2: daemon.outptu_period_s: unknown key"),
+        (
+            "daemon:\n  reconect_interval_s: 0.1\n",
+            "car.yaml:2: daemon.reconect_interval_s: unknown key (did you mean reconnect_",
+        ),
         ("daemon:\n  watchdog: 'yes'\n", "car.yaml:2: daemon.watchdog: expected true or false"),
         ("daemon:\n  stall_timeout_s: 0\n", "car.yaml:2: daemon.stall_timeout_s: "),
     ],
