@@ -1,0 +1,97 @@
+"""Fixtures of the hardware-in-the-loop suite: a real kernel vcan bus and real processes.
+
+Run it through `scripts/vcan-run .venv/bin/pytest tests/hil` (inside user-mode-linux where
+the host kernel has no CAN). Without vcan the tests skip locally, but FAIL when $CI is set
+or GRADIENTD_REQUIRE_VCAN=1: CI must never pass by skipping them.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import hilkit
+import pytest
+
+CHANNEL = "vcan0"
+
+
+def _required() -> bool:
+    ci = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+    return ci or os.environ.get("GRADIENTD_REQUIRE_VCAN", "") == "1"
+
+
+def require(problem: str | None) -> None:
+    """Skip (locally) or fail (in CI) when `problem` says something is missing."""
+    if problem is None:
+        return
+    if _required():
+        pytest.fail(f"HIL prerequisite missing (CI / GRADIENTD_REQUIRE_VCAN): {problem}")
+    pytest.skip(problem)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    here = Path(__file__).parent
+    for item in items:
+        if here in Path(str(item.fspath)).parents:
+            item.add_marker(pytest.mark.hil)
+
+
+@pytest.fixture(scope="session")
+def _vcan_session() -> str | None:
+    return hilkit.vcan_problem(CHANNEL)
+
+
+@pytest.fixture(autouse=True)
+def vcan(_vcan_session: str | None) -> str:
+    """The vcan channel every HIL test runs on (skip/fail as above when there is none)."""
+    require(_vcan_session)
+    return CHANNEL
+
+
+@pytest.fixture
+def can_utils() -> None:
+    """candump, canplayer, cangen, cansend on PATH (Debian package can-utils)."""
+    missing = hilkit.missing_tools()
+    require(f"can-utils missing: {', '.join(missing)}" if missing else None)
+
+
+@pytest.fixture
+def metrics_port() -> int:
+    return hilkit.free_tcp_port()
+
+
+@pytest.fixture
+def daemon_config(tmp_path: Path, vcan: str, metrics_port: int) -> Path:
+    """The bundled example config on vcan0 with metrics on 127.0.0.1:<free port>."""
+    return hilkit.write_config(tmp_path / "gradientd.yaml", channel=vcan, metrics_port=metrics_port)
+
+
+@pytest.fixture
+def start_daemon(tmp_path: Path, metrics_port: int) -> Iterator[object]:
+    """start_daemon(config, *args, **kw) -> hilkit.Daemon running `python -m gradientd run`.
+
+    Stopped with SIGTERM at teardown; its log is in tmp_path/gradientd-N.log and is printed
+    when the test fails.
+    """
+    started: list[hilkit.Daemon] = []
+
+    def start(
+        config: Path, *extra_args: str, port: int | None = None, **kw: object
+    ) -> hilkit.Daemon:
+        d = hilkit.Daemon(
+            config=config,
+            log_path=tmp_path / f"gradientd-{len(started)}.log",
+            metrics_port=metrics_port if port is None else port,
+            extra_args=extra_args,
+            **kw,  # type: ignore[arg-type]
+        )
+        started.append(d)
+        return d.start()
+
+    yield start
+    for d in started:
+        d.stop()
+        print(f"--- {d.log_path.name} (exit {d.proc.returncode if d.proc else None}) ---")
+        print(d.log_text()[-3000:])

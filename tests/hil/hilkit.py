@@ -1,0 +1,414 @@
+"""Building blocks of the hardware-in-the-loop tests: real processes on a real vcan bus.
+
+The daemon as a user starts it (`python -m gradientd run`), a minimal systemd notify
+socket, candump capture, canplayer and cangen, and a /metrics scraper. Importable by the
+HIL tests and by benchmarks (add tests/hil to sys.path); nothing here imports pytest.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+REPO = Path(__file__).resolve().parents[2]
+PYTHON = sys.executable  # the venv's interpreter that runs the tests
+CONFIG = REPO / "configs" / "jaguar-xkr.yaml"
+DBC = REPO / "dbc" / "gradientd.dbc"
+CAN_UTILS = ("candump", "canplayer", "cangen", "cansend")
+
+
+# ------------------------------------------------------------------ the bus itself
+
+
+def vcan_problem(channel: str = "vcan0") -> str | None:
+    """Why a real SocketCAN vcan `channel` cannot be used here, or None if it can."""
+    if not hasattr(socket, "AF_CAN"):
+        return "this Python has no socket.AF_CAN"
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except OSError as exc:
+        return f"the kernel has no CAN (AF_CAN socket: {exc.strerror}); run under scripts/vcan-run"
+    try:
+        s.bind((channel,))
+    except OSError as exc:
+        return f"cannot bind {channel} ({exc.strerror}); run under scripts/vcan-run"
+    finally:
+        s.close()
+    operstate = Path(f"/sys/class/net/{channel}/operstate")
+    if operstate.exists() and operstate.read_text().strip() == "down":
+        return f"{channel} is down"
+    return None
+
+
+def missing_tools(names: Sequence[str] = CAN_UTILS) -> list[str]:
+    return [n for n in names if shutil.which(n) is None]
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A port nobody listens on right now (the private UML network makes races unlikely)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def wait_until(predicate: Any, timeout_s: float, interval_s: float = 0.05, what: str = "") -> Any:
+    """Poll predicate() until it returns something truthy; TimeoutError naming `what`."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout_s:.1f} s waiting for {what or predicate}")
+        time.sleep(interval_s)
+
+
+# ------------------------------------------------------------------ systemd notify
+
+
+class NotifySocket:
+    """What systemd does for Type=notify: a datagram socket named by $NOTIFY_SOCKET.
+
+    Abstract namespace (no path length or file system issues); every datagram is kept,
+    split into KEY=value assignments, with its receive time.
+    """
+
+    def __init__(self) -> None:
+        name = f"gradientd-test-{os.getpid()}-{time.monotonic_ns()}"
+        self.env_value = "@" + name
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(b"\0" + name.encode())
+        self.sock.setblocking(False)
+        self.messages: list[tuple[float, dict[str, str]]] = []
+
+    def poll(self) -> list[tuple[float, dict[str, str]]]:
+        """Read every pending datagram; returns the new ones."""
+        new = []
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except BlockingIOError:
+                break
+            fields: dict[str, str] = {}
+            for line in data.decode("utf-8", "replace").splitlines():
+                key, _, value = line.partition("=")
+                fields[key] = value
+            new.append((time.monotonic(), fields))
+        self.messages.extend(new)
+        return new
+
+    def wait_for(self, key: str, value: str | None = None, timeout_s: float = 20.0) -> float:
+        """Block until a datagram carries key (=value); returns its receive time."""
+
+        def seen() -> float | None:
+            self.poll()
+            for t, fields in self.messages:
+                if key in fields and (value is None or fields[key] == value):
+                    return t
+            return None
+
+        return float(wait_until(seen, timeout_s, what=f"{key}={value or '*'} on NOTIFY_SOCKET"))
+
+    def values(self, key: str) -> list[str]:
+        self.poll()
+        return [f[key] for _, f in self.messages if key in f]
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+# ------------------------------------------------------------------ config and daemon
+
+
+def write_config(
+    path: Path,
+    channel: str = "vcan0",
+    metrics_port: int = 0,
+    base: Path = CONFIG,
+    overrides: dict[str, dict[str, Any]] | None = None,
+) -> Path:
+    """The bundled example config, pointed at `channel`, metrics on 127.0.0.1:metrics_port.
+
+    The DBC path is made absolute, since the copy lives elsewhere. `overrides` maps
+    section -> {key: value} (e.g. {"daemon": {"rx_queue_frames": 64}}).
+    """
+    import yaml
+
+    doc = yaml.safe_load(base.read_text()) or {}
+    can = dict(doc.get("can") or {})
+    dbc = Path(can.get("dbc", DBC))
+    if not dbc.is_absolute():
+        dbc = (base.parent / dbc).resolve()
+    can.update(dbc=str(dbc), interface="socketcan", channel=channel)
+    doc["can"] = can
+    doc["metrics"] = {**(doc.get("metrics") or {}), "address": "127.0.0.1", "port": metrics_port}
+    for section, values in (overrides or {}).items():
+        doc[section] = {**(doc.get(section) or {}), **values}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@dataclass
+class Daemon:
+    """`python -m gradientd run --config FILE` as a user starts it, under a notify socket."""
+
+    config: Path
+    log_path: Path
+    metrics_port: int
+    extra_args: Sequence[str] = ()
+    env: dict[str, str] = field(default_factory=dict)
+    watchdog_usec: int | None = None
+    proc: subprocess.Popen[bytes] | None = None
+    notify: NotifySocket | None = None
+    _log: IO[bytes] | None = None
+
+    @property
+    def argv(self) -> list[str]:
+        return [PYTHON, "-m", "gradientd", "run", "--config", str(self.config), *self.extra_args]
+
+    def start(self) -> Daemon:
+        self.notify = NotifySocket()
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+        env["NOTIFY_SOCKET"] = self.notify.env_value
+        env["PYTHONUNBUFFERED"] = "1"
+        env.pop("WATCHDOG_PID", None)
+        env.pop("WATCHDOG_USEC", None)
+        if self.watchdog_usec is not None:
+            env["WATCHDOG_USEC"] = str(self.watchdog_usec)
+        env.update(self.env)
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(
+            self.argv,
+            cwd=REPO,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+        )
+        return self
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.metrics_port}/metrics"
+
+    def log_text(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+
+    def check_alive(self) -> None:
+        assert self.proc is not None
+        rc = self.proc.poll()
+        if rc is not None:
+            raise RuntimeError(f"gradientd exited with {rc}; its log:\n{self.log_text()[-4000:]}")
+
+    def wait_metrics(self, timeout_s: float = 30.0) -> str:
+        """Wait until /metrics answers (the process is up and its HTTP server bound)."""
+
+        def up() -> str | None:
+            self.check_alive()
+            try:
+                return scrape_text(self.url, timeout_s=2.0)
+            except OSError:
+                return None
+
+        return str(wait_until(up, timeout_s, interval_s=0.1, what=f"{self.url} to answer"))
+
+    def wait_ready(self, timeout_s: float = 30.0) -> float:
+        """Wait for READY=1 (bus open and the first frame decoded)."""
+        assert self.notify is not None
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.check_alive()
+            try:
+                return self.notify.wait_for("READY", "1", timeout_s=0.2)
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(
+                        f"no READY=1 within {timeout_s} s; log:\n{self.log_text()[-4000:]}"
+                    ) from None
+
+    def metrics(self) -> dict[tuple[str, frozenset[tuple[str, str]]], float]:
+        return parse_metrics(scrape_text(self.url))
+
+    def signal(self, sig: int) -> None:
+        assert self.proc is not None
+        self.proc.send_signal(sig)
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        """SIGTERM and wait; SIGKILL after timeout_s. Returns the exit status."""
+        if self.proc is None:
+            return 0
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        if self.notify is not None:
+            self.notify.poll()
+            self.notify.close()
+        return int(self.proc.returncode)
+
+
+# ------------------------------------------------------------------ metrics
+
+_SAMPLE = re.compile(r"^([a-zA-Z_:][a-zA-Z0-9_:]*)(\{[^}]*\})?\s+(\S+)")
+_LABEL = re.compile(r'([a-zA-Z_][a-zA-Z0-9_]*)="((?:[^"\\]|\\.)*)"')
+
+
+def scrape_text(url: str, timeout_s: float = 5.0) -> str:
+    with urllib.request.urlopen(url, timeout=timeout_s) as resp:
+        return resp.read().decode()
+
+
+def parse_metrics(text: str) -> dict[tuple[str, frozenset[tuple[str, str]]], float]:
+    """Prometheus text format -> {(name, labels): value}."""
+    out: dict[tuple[str, frozenset[tuple[str, str]]], float] = {}
+    for line in text.splitlines():
+        if not line or line.startswith("#"):
+            continue
+        m = _SAMPLE.match(line)
+        if not m:
+            continue
+        labels = frozenset(_LABEL.findall(m.group(2) or ""))
+        out[(m.group(1), labels)] = float(m.group(3))
+    return out
+
+
+def metric_sum(
+    samples: dict[tuple[str, frozenset[tuple[str, str]]], float], name: str, **labels: str
+) -> float:
+    """Sum of every sample of `name` whose labels include `labels`."""
+    want = set(labels.items())
+    return sum(v for (n, ls), v in samples.items() if n == name and want <= ls)
+
+
+# ------------------------------------------------------------------ can-utils
+
+
+@contextlib.contextmanager
+def candump(
+    path: Path, channel: str = "vcan0", filters: Sequence[str] = (), rcvbuf: int = 0
+) -> Iterator[Path]:
+    """candump -L of `channel` (with can-utils filters like '3A0:7FF') into path, while open.
+
+    -d counts kernel drops (SO_RXQ_OVFL): candump prints DROPCOUNT lines into the log.
+    """
+    spec = ",".join([channel, *filters])
+    argv = ["candump", "-L", "-d", spec]
+    if rcvbuf:
+        argv[1:1] = ["-r", str(rcvbuf)]
+    with open(path, "wb") as out:
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+        try:
+            time.sleep(0.2)  # let it bind before traffic starts
+            if proc.poll() is not None:
+                raise RuntimeError(f"candump exited: {proc.stderr.read().decode()}")  # type: ignore[union-attr]
+            yield path
+        finally:
+            time.sleep(0.1)  # let the last frames in
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def log_interface(log: Path) -> str:
+    """The interface name recorded in a candump -L log (first frame line)."""
+    with open(log) as f:
+        for line in f:
+            parts = line.split()
+            if len(parts) >= 3 and line.startswith("("):
+                return parts[1]
+    raise ValueError(f"{log}: no frame lines")
+
+
+def canplayer(
+    log: Path, channel: str = "vcan0", timeout_s: float | None = None
+) -> subprocess.CompletedProcess[bytes]:
+    """Play a candump -L log onto channel at the recorded speed (blocks until done)."""
+    argv = ["canplayer", "-I", str(log), f"{channel}={log_interface(log)}"]
+    return subprocess.run(argv, capture_output=True, timeout=timeout_s, check=True)
+
+
+def start_canplayer(log: Path, channel: str = "vcan0") -> subprocess.Popen[bytes]:
+    argv = ["canplayer", "-I", str(log), f"{channel}={log_interface(log)}"]
+    return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+@contextlib.contextmanager
+def cangen(
+    channel: str = "vcan0", can_id: str = "555", gap_ms: float = 1.0, dlc: int = 8
+) -> Iterator[subprocess.Popen[bytes]]:
+    """Unrelated traffic on one fixed ID while the block runs (-i: ignore ENOBUFS)."""
+    argv = ["cangen", channel, "-g", str(gap_ms), "-I", can_id, "-L", str(dlc), "-D", "r", "-i"]
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        yield proc
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+# ------------------------------------------------------------------ candump logs
+
+
+@dataclass(frozen=True, slots=True)
+class LoggedFrame:
+    t_s: float
+    channel: str
+    can_id: int
+    data: bytes
+
+
+def read_candump(path: Path) -> tuple[list[LoggedFrame], int]:
+    """Frames of a candump -L log and the kernel drop count candump -d reported."""
+    frames = []
+    dropped = 0
+    with open(path, errors="replace") as f:
+        for line in f:
+            if line.startswith("("):
+                ts, chan, frame = line.split()[:3]
+                ident, _, payload = frame.partition("#")
+                payload = payload.lstrip("#")  # CAN FD: ID##flags
+                frames.append(
+                    LoggedFrame(float(ts[1:-1]), chan, int(ident, 16), bytes.fromhex(payload))
+                )
+            elif "DROPCOUNT" in line:
+                # "DROPCOUNT: dropped N CAN frames on 'vcan0' socket (total drops T)"
+                m = re.search(r"total drops (\d+)", line) or re.search(r"dropped (\d+)", line)
+                if m:
+                    dropped = max(dropped, int(m.group(1)))
+    return frames, dropped
+
+
+def count_ids(frames: Sequence[LoggedFrame]) -> dict[int, int]:
+    counts: dict[int, int] = {}
+    for fr in frames:
+        counts[fr.can_id] = counts.get(fr.can_id, 0) + 1
+    return counts
