@@ -85,7 +85,7 @@ class SignalSource:
 
     def convert(self, values: Sequence[float]) -> float | None:
         """Estimator-unit value from the DBC physical values of `dbc_signals`; None if unusable."""
-        x = values[0] if len(values) == 1 else math.fsum(values) / len(values)
+        x = values[0] if len(values) == 1 else sum(values) / len(values)
         if not math.isfinite(x):
             return None
         if self.gear_codes is not None:
