@@ -110,5 +110,21 @@ signals:
     signal: InclinationAngle
 
 daemon:
+  # `gradientd run` (gradientd.settings); every key is optional, these are the defaults.
+  rx_queue_frames: 4096           # bound of the queue between socket and estimator
+  queue_overflow: drop_oldest     # or drop_newest; drops are counted either way
+  rx_batch_frames: 256            # frames read per wake-up, at most
+  rcvbuf_bytes: 1048576           # SO_RCVBUF asked for (capped by net.core.rmem_max)
+  reconnect_interval_s: 0.25      # reopen the bus this often while it is down or gone
+  error_frames: true              # count CAN error frames by class, report bus-off
+  bus_fault_hold_s: 1.0           # output says BUS_FAULT this long after a bus-off
+  send_error_log_interval_s: 10   # at most one log line per error kind per interval
+  watchdog: true                  # WATCHDOG=1 when systemd sets WatchdogSec=
+  # stall_timeout_s: 4            # no pings after this long without progress (default WatchdogSec)
+  status_interval_s: 5            # STATUS= line for `systemctl status`
+  log_level: info                 # debug, info, warning, error
 
 metrics:
+  enabled: true
+  address: 127.0.0.1              # Prometheus /metrics; localhost only unless changed
+  port: 9108                      # 0 = any free port (logged)

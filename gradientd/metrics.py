@@ -54,6 +54,7 @@ LATENCY_BUCKETS_S = (
 )
 
 STATUS_NAMES = [s.name for s in Status]
+BUS_STATES = ("error_active", "error_warning", "error_passive", "bus_off")
 
 
 class DaemonMetrics:
@@ -158,7 +159,13 @@ class DaemonMetrics:
             self.send_errors.labels(reason)
         for status in STATUS_NAMES:
             self.estimates.labels(status)
-        for stage in ("receive", "decode", "estimate", "output"):
+        self.bus_state = Enum(
+            "gradientd_bus_state",
+            "CAN controller state from error frames (error_active until told otherwise)",
+            states=list(BUS_STATES),
+            registry=r,
+        )
+        for stage in ("receive", "decode", "estimate", "output", "loop"):
             self.pipeline_errors.labels(stage)
         for result in ("applied", "refused"):
             self.reloads.labels(result)
