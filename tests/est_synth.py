@@ -1,0 +1,188 @@
+"""Synthetic drives for the estimator's unit tests, generated WITH the estimator's own model.
+
+This is not the simulator (gradientd.sim, issue #3, is richer and independent): it
+drives eq. (3) itself, m a = F_drive - bp kb - F_R(v) - m g sin(theta) - m eta(gear),
+so tests can check that the estimator and the calibration recover what went in.
+Every random source is seeded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from gradientd.params import GRAVITY_MPS2, VehicleParams
+from gradientd.samples import Sample, Signal
+from gradientd.vehicle import resistance_coefficients, road_load_n
+
+KMH = 1 / 3.6
+
+
+@dataclass(frozen=True)
+class Truth:
+    t_s: np.ndarray
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    grade_deg: np.ndarray
+    gear: np.ndarray
+    brake_bar: np.ndarray
+    torque_nm: np.ndarray
+
+
+@dataclass(frozen=True)
+class SynthDrive:
+    samples: list[Sample]
+    truth: Truth
+
+
+def _quantise(x: np.ndarray, step: float) -> np.ndarray:
+    return np.round(x / step) * step
+
+
+def _stamps(rng: np.random.Generator, t0: float, t1: float, period: float, jitter: float):
+    t = np.arange(t0 + rng.uniform(0, period), t1, period)
+    return np.sort(t + rng.normal(0.0, jitter, len(t)).clip(-3 * jitter, 3 * jitter))
+
+
+def default_gear(v: float, current: int) -> int:
+    """A simple shift schedule with hysteresis (upshift speeds in m/s)."""
+    up = (5.5, 10.0, 15.0, 21.0)
+    g = current
+    if g < 5 and v > up[g - 1]:
+        return g + 1
+    if g > 1 and v < up[g - 2] - 2.0:
+        return g - 1
+    return g
+
+
+def synth_drive(
+    vehicle: VehicleParams,
+    *,
+    duration_s: float = 120.0,
+    seed: int = 0,
+    v0_mps: float = 12.0,
+    target: Callable[[float], float] | None = None,
+    grade_deg: Callable[[float], float] | None = None,
+    model: str = "coastdown",
+    neutral: bool = False,
+    brake_bar: Callable[[float], float] | None = None,
+    shift_s: float = 0.3,
+    dt_s: float = 0.001,
+    speed_period_s: float = 0.02,
+    torque_period_s: float = 0.01,
+    jitter_s: float = 0.0005,
+    torque_noise_nm: float = 0.0,
+    quantise: bool = True,
+    inclinometer: bool = False,
+    pitch_deg_per_mps2: float = 0.3,
+    vibration_deg: float = 0.5,
+    gear_fn: Callable[[float, int], int] = default_gear,
+) -> SynthDrive:
+    """Drive the model with a P speed controller (or coast in neutral / brake on command)."""
+    rng = np.random.default_rng(seed)
+    target = target or (lambda t: 15.0 + 5.0 * math.sin(2 * math.pi * t / 40.0))
+    grade_deg = grade_deg or (lambda s: 3.0 * math.sin(2 * math.pi * s / 700.0))
+    coeffs = resistance_coefficients(vehicle, model)
+    m = vehicle.mass_kg
+    fd, r = vehicle.final_drive_ratio, vehicle.tyre_radius_m
+    n = int(duration_s / dt_s) + 1
+    t = np.arange(n) * dt_s
+    v_arr, a_arr, th_arr, gear_sig, bp_arr, te_arr = (np.zeros(n) for _ in range(6))
+    v, s, te = v0_mps, 0.0, 0.0
+    gear = 0 if neutral else max(1, default_gear(v0_mps, 1))
+    for _ in range(4):
+        gear = 0 if neutral else gear_fn(v0_mps, gear)
+    shifting_until, from_gear = -1.0, gear
+    for i in range(n):
+        ti = t[i]
+        theta = math.radians(grade_deg(s))
+        # gear: schedule, shift in progress = 7 for shift_s with the old ratio and eta(7)
+        code = gear
+        if not neutral:
+            if ti < shifting_until:
+                code = 7
+            else:
+                new = gear_fn(v, gear)
+                if new != gear:
+                    from_gear, gear = gear, new
+                    shifting_until = ti + shift_s
+                    code = 7
+        ratio_gear = from_gear if code == 7 else gear
+        ratio = vehicle.gear_ratio(ratio_gear) if code != 0 else 0.0
+        eta = vehicle.eta(code) if code != 0 else 0.0
+        f_r = road_load_n(v, coeffs)
+        grav = m * GRAVITY_MPS2 * math.sin(theta)
+        bp = brake_bar(ti) if brake_bar else 0.0
+        if not neutral and brake_bar is None:
+            a_cmd = 0.6 * (target(ti) - v)
+            need = m * (a_cmd + eta) + f_r + grav
+            if need >= 0 and ratio > 0:
+                te_cmd = need * r / (ratio * fd)
+            else:
+                te_cmd = -20.0
+                bp = max(0.0, -need) / vehicle.brake_coefficient_n_per_bar
+            if code == 7:
+                te_cmd *= 0.6  # torque dip during the shift
+            te += (te_cmd - te) * dt_s / 0.1  # engine response
+        elif not neutral:
+            te = 0.0
+        else:
+            te = 0.0
+        drive = te * ratio * fd / r
+        acc = (drive - bp * vehicle.brake_coefficient_n_per_bar - f_r - grav) / m - eta
+        v_arr[i], a_arr[i], th_arr[i], gear_sig[i], bp_arr[i], te_arr[i] = (
+            v,
+            acc,
+            math.degrees(theta),
+            code,
+            bp,
+            te,
+        )
+        v = max(0.0, v + acc * dt_s)
+        s += v * dt_s
+    truth = Truth(t, v_arr, a_arr, th_arr, gear_sig.astype(int), bp_arr, te_arr)
+
+    def at(ts: np.ndarray, x: np.ndarray) -> np.ndarray:
+        idx = np.clip(np.floor(ts / dt_s).astype(int), 0, n - 1)
+        return x[idx]
+
+    out: list[tuple[float, Signal, float]] = []
+    end = t[-1]
+    ts = _stamps(rng, 0.0, end, speed_period_s, jitter_s)
+    sp = at(ts, v_arr)
+    sp = _quantise(sp / KMH, 0.01) * KMH if quantise else sp
+    out += [(a, Signal.VEHICLE_SPEED, b) for a, b in zip(ts, sp, strict=True)]
+    ts = _stamps(rng, 0.0, end, torque_period_s, jitter_s)
+    tq = at(ts, te_arr) + rng.normal(0.0, torque_noise_nm, len(ts)) * (torque_noise_nm > 0)
+    tq = _quantise(tq, 0.1) if quantise else tq
+    out += [(a, Signal.ENGINE_TORQUE, b) for a, b in zip(ts, tq, strict=True)]
+    eng = np.maximum(800.0, at(ts, v_arr) / r * fd * 2.0 * 60 / (2 * math.pi))
+    out += [(a, Signal.ENGINE_SPEED, b) for a, b in zip(ts, eng, strict=True)]
+    ts = _stamps(rng, 0.0, end, 0.02, jitter_s)
+    out += [(a, Signal.GEAR, float(b)) for a, b in zip(ts, at(ts, gear_sig), strict=True)]
+    br = at(ts + 0.003, bp_arr)
+    br = _quantise(br, 0.1) if quantise else br
+    out += [(a + 0.003, Signal.BRAKE_PRESSURE, b) for a, b in zip(ts, br, strict=True)]
+    if inclinometer:
+        ts = _stamps(rng, 0.0, end, 0.01, jitter_s)
+        th = np.radians(at(ts, th_arr))
+        acc = at(ts, a_arr)
+        pitch = np.radians(pitch_deg_per_mps2 * acc)
+        raw = np.degrees(np.arcsin(np.clip(np.sin(th) + acc / GRAVITY_MPS2, -1, 1)) + pitch)
+        raw = raw + rng.normal(0.0, vibration_deg, len(ts))
+        raw = _quantise(raw, 0.01) if quantise else raw
+        out += [(a, Signal.INCLINOMETER, b) for a, b in zip(ts, raw, strict=True)]
+    out.sort(key=lambda x: x[0])
+    samples = [Sample(float(a), sig, float(b)) for a, sig, b in out if a >= 0.0]
+    return SynthDrive(samples, truth)
+
+
+def truth_at(truth: Truth, t_s: np.ndarray, name: str) -> np.ndarray:
+    """A truth column at given times (sample-and-hold at the integration step)."""
+    x = getattr(truth, name)
+    dt = truth.t_s[1] - truth.t_s[0]
+    idx = np.clip(np.floor(np.asarray(t_s) / dt).astype(int), 0, len(x) - 1)
+    return x[idx]
