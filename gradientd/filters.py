@@ -10,8 +10,9 @@ T = 0.5 s at 50 Hz, and timestamp jitter is handled because the real times are u
 Lag: for evenly spaced samples the fitted slope is exactly the derivative at the
 window's mean time for any quadratic signal, so the group delay is (t_k - mean t),
 about window_s / 2 (0.25 s for the default 0.5 s). In the frequency domain it is a
-parabolic-weighted moving average of the true derivative: gain 0.9 at f = 0.27 / T,
--3 dB (0.707) at about f = 0.48 / T (0.96 Hz for T = 0.5 s), first zero near 1.43 / T.
+parabolic-weighted moving average of the true derivative: measured gain 0.9 at
+f = 0.32 / T, -3 dB (0.707) at f = 0.58 / T (1.2 Hz for T = 0.5 s at 50 Hz), and it
+falls to about 2 % near 1.43 / T (tests/test_filters.py checks these figures).
 
 The estimator must give the model's flat-road acceleration the SAME lag, or every
 acceleration transient reads as gradient. It does so by integrating the predicted
