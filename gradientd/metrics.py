@@ -178,10 +178,13 @@ class DaemonMetrics:
         self,
         input_ages: Callable[[], Mapping[str, float]],
         rejects: Callable[[], Iterable[tuple[str, str, int]]],
+        ignored: Callable[[], Mapping[str, int]] | None = None,
     ) -> None:
-        """Callbacks run at scrape time: signal -> age in s; (message, reason, count) rows."""
+        """Callbacks run at scrape time: signal -> age in s; (message, reason, count) rows;
+        samples the estimator ignored, by reason."""
         self._scrape.input_ages = input_ages
         self._scrape.rejects = rejects
+        self._scrape.ignored = ignored
 
 
 class _ScrapeCollector(Collector):
@@ -190,11 +193,13 @@ class _ScrapeCollector(Collector):
     def __init__(self) -> None:
         self.input_ages: Callable[[], Mapping[str, float]] | None = None
         self.rejects: Callable[[], Iterable[tuple[str, str, int]]] | None = None
+        self.ignored: Callable[[], Mapping[str, int]] | None = None
 
     def describe(self):
         return [
             GaugeMetricFamily("gradientd_input_age_seconds", "", labels=["signal"]),
             CounterMetricFamily("gradientd_frames_rejected", "", labels=["message", "reason"]),
+            CounterMetricFamily("gradientd_samples_ignored", "", labels=["reason"]),
         ]
 
     def collect(self):
@@ -208,7 +213,15 @@ class _ScrapeCollector(Collector):
             "Frames of mapped messages rejected by the decoder, by message and reason",
             labels=["message", "reason"],
         )
+        ignored = CounterMetricFamily(
+            "gradientd_samples_ignored",
+            "Decoded samples the estimator ignored (out of order, non-finite, implausible)",
+            labels=["reason"],
+        )
         try:
+            if self.ignored is not None:
+                for reason, count in sorted(self.ignored().items()):
+                    ignored.add_metric([reason], count)
             if self.input_ages is not None:
                 for signal, age in sorted(self.input_ages().items()):
                     ages.add_metric([signal], age)
@@ -219,6 +232,7 @@ class _ScrapeCollector(Collector):
             log.exception("metrics scrape callback failed")
         yield ages
         yield rejected
+        yield ignored
 
 
 class _QuietHandler(WSGIRequestHandler):

@@ -1,0 +1,376 @@
+"""Play a simulated drive onto a CAN bus through the daemon and show the gradient live.
+
+No car and no CAN hardware needed: the simulator drives a car over a hilly road, its CAN
+frames (encoded through the project's DBC, as `gradientd simulate` writes them) are
+played onto a bus - vcan0 where the kernel has it, python-can's virtual bus otherwise -
+and the daemon pipeline of `gradientd run` decodes them, estimates the gradient and sends
+its output frame back on the bus. A consumer on the bus decodes those frames with
+cantools and prints them against the simulator's true gradient, about once a second;
+the daemon's Prometheus metrics are served meanwhile (the address is printed). It ends
+with a summary: mean absolute error, RMSE, coverage, frame counts and latency.
+
+On the virtual bus the drive can run faster than real time (--speed); frame timestamps
+then follow the simulated time, so the estimator sees the drive as it really happened.
+On vcan the kernel stamps frames with the wall clock, so it plays at real speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import os
+import socket
+import sys
+import tempfile
+import time
+import urllib.request
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from gradientd.config import Config, default_config_path, load_config
+from gradientd.validate import ConfigError
+
+VIRTUAL_SPEED = 6.0  # default playback speed on the virtual bus
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--scenario",
+        default=None,
+        help="simulated drive to play (see `gradientd evaluate --help`); default: a hilly A-road",
+    )
+    parser.add_argument(
+        "--duration-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="length of the simulated drive (default 150 s on the virtual bus, 45 s on vcan)",
+    )
+    parser.add_argument("--seed", type=int, default=7, help="simulator seed (default 7)")
+    parser.add_argument(
+        "--log",
+        type=Path,
+        metavar="FILE",
+        help="play this candump/ASC/BLF log instead of a simulated drive (no truth to compare)",
+    )
+    parser.add_argument(
+        "--bus",
+        choices=("auto", "vcan", "virtual"),
+        default="auto",
+        help="auto (default): vcan0 if the kernel has it, else python-can's virtual bus",
+    )
+    parser.add_argument("--channel", default="vcan0", help="vcan channel (default vcan0)")
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="X",
+        help=f"playback speed, x real time (virtual bus only; default {VIRTUAL_SPEED:g})",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="gradientd config (default: the bundled Jaguar XKR example)",
+    )
+    parser.add_argument(
+        "--metrics-port",
+        type=int,
+        default=0,
+        metavar="N",
+        help="port for the daemon's /metrics on 127.0.0.1 (default 0: any free port)",
+    )
+
+
+def vcan_available(channel: str) -> bool:
+    """True if this kernel has AF_CAN and `channel` exists and is up."""
+    from gradientd.daemon import link_state
+
+    try:
+        s = socket.socket(socket.PF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except (OSError, AttributeError):
+        return False
+    s.close()
+    return bool(link_state(channel))
+
+
+@dataclass
+class _Outputs:
+    """What the consumer on the bus saw: the daemon's output frames, decoded."""
+
+    t_sim: list[float] = field(default_factory=list)
+    grade_deg: list[float] = field(default_factory=list)
+    status: list[int] = field(default_factory=list)
+
+
+def _make_drive(name: str | None, seed: int, duration_s: float) -> Any:
+    try:
+        from gradientd.sim import scenarios
+    except ImportError:
+        raise ConfigError(
+            "the simulator's scenarios (gradientd.sim.scenarios) are not installed; "
+            "play a recorded drive with --log FILE"
+        ) from None
+    return scenarios.demo_drive(name, seed=seed, duration_s=duration_s)
+
+
+def _frames(config: Config, drive: Any, log: Path | None) -> list[tuple[float, int, bool, bytes]]:
+    """The frames a canplayer would play: the drive written as a candump log, read back."""
+    from gradientd.can.logs import read_frames, write_drive_log
+
+    if log is not None:
+        return list(read_frames(log))
+    with tempfile.TemporaryDirectory(prefix="gradientd-demo-") as tmp:
+        path = Path(tmp) / "drive.log"
+        write_drive_log(drive, config.can.db, path)
+        return list(read_frames(path))
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_config(args.config or default_config_path())
+    use_vcan = args.bus == "vcan" or (args.bus == "auto" and vcan_available(args.channel))
+    if args.bus == "vcan" and not vcan_available(args.channel):
+        print(f"gradientd demo: {args.channel} is not available on this kernel", file=sys.stderr)
+        return 69  # EX_UNAVAILABLE
+    if use_vcan and args.speed not in (None, 1.0):
+        print(
+            "gradientd demo: on vcan the kernel stamps frames with the wall clock, so the "
+            "drive plays at real speed (--speed 1); use --bus virtual to play it faster",
+            file=sys.stderr,
+        )
+        return 64  # EX_USAGE
+    speed = 1.0 if use_vcan else float(args.speed or VIRTUAL_SPEED)
+    if not 0.1 <= speed <= 50.0:
+        print("gradientd demo: --speed must be between 0.1 and 50", file=sys.stderr)
+        return 64
+    duration = args.duration_s or (45.0 if use_vcan else 150.0)
+    drive = None
+    if args.log is None:
+        print(f"simulating {duration:.0f} s of driving (seed {args.seed}) ...", flush=True)
+        drive = _make_drive(args.scenario, args.seed, duration)
+    frames = _frames(config, drive, args.log)
+    if not frames:
+        print("gradientd demo: nothing to play", file=sys.stderr)
+        return 65  # EX_DATAERR
+    return asyncio.run(_demo(config, drive, frames, use_vcan, args.channel, speed, args))
+
+
+async def _demo(
+    config: Config,
+    drive: Any,
+    frames: list[tuple[float, int, bool, bytes]],
+    use_vcan: bool,
+    channel: str,
+    speed: float,
+    args: argparse.Namespace,
+) -> int:
+    from gradientd.daemon import Clock, Daemon, Overrides, ScaledClock
+
+    if use_vcan:
+        interface = "socketcan"
+    else:
+        interface, channel = "virtual", f"gradientd-demo-{os.getpid()}"
+    lead_s = 0.5  # let the daemon open the bus before the first frame
+    t_first = frames[0][0]
+    # Playback: frame k is due at wall m0 + (t_k - t_first) / speed, stamped T0 + (t_k - t_first).
+    t0_wall = time.time() + lead_s
+    clock = Clock() if use_vcan else ScaledClock(t0_wall - lead_s * speed, speed)
+    daemon = Daemon(
+        config,
+        overrides=Overrides(
+            interface=interface,
+            channel=channel,
+            metrics_address="127.0.0.1",
+            metrics_port=args.metrics_port,
+            metrics_enabled=True,
+        ),
+        clock=clock,
+        install_signal_handlers=False,
+    )
+    player = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
+    out_id = config.can.db.get_message_by_name(config.can.output_message).frame_id
+    consumer = can.Bus(
+        interface=interface,
+        channel=channel,
+        can_filters=[{"can_id": out_id, "can_mask": 0x7FF, "extended": False}],
+        preserve_timestamps=True,
+    )
+    task = asyncio.create_task(daemon.run())
+    try:
+        await asyncio.sleep(0.05)
+        if task.done():
+            return await task
+        where = "vcan " + channel if use_vcan else "python-can's virtual bus"
+        print(f"playing {len(frames)} frames onto {where} at {speed:g}x real time")
+        print(f"daemon metrics: {daemon.metrics_url}")
+        print(f"{'t_s':>7} {'speed':>6} {'gear':>4} {'truth':>8} {'gradientd':>9}  status")
+        outputs = _Outputs()
+        played, send_errors = await _play(
+            frames, player, consumer, config, outputs, drive, t0_wall, t_first, speed, use_vcan
+        )
+        await asyncio.sleep(0.2)
+        _consume(consumer, config, outputs, t0_wall - t_first)
+        metrics_text = _scrape(daemon.metrics_url)
+    finally:
+        daemon.stop()
+        await task
+        player.shutdown()
+        consumer.shutdown()
+    _summary(drive, outputs, played, send_errors, metrics_text)
+    return 0
+
+
+async def _play(
+    frames: list[tuple[float, int, bool, bytes]],
+    player: can.BusABC,
+    consumer: can.BusABC,
+    config: Config,
+    outputs: _Outputs,
+    drive: Any,
+    t0_wall: float,
+    t_first: float,
+    speed: float,
+    use_vcan: bool,
+) -> tuple[int, int]:
+    m0 = time.monotonic() + (t0_wall - time.time())
+    next_print = m0 + 1.0
+    played = errors = 0
+    offset = t0_wall - t_first  # sim time -> stamped time
+    for t_s, frame_id, is_ext, data in frames:
+        due = m0 + (t_s - t_first) / speed
+        delay = due - time.monotonic()
+        if delay > 0.0005:
+            await asyncio.sleep(delay)
+        msg = can.Message(
+            timestamp=t_s + offset, arbitration_id=frame_id, is_extended_id=is_ext, data=data
+        )
+        try:
+            player.send(msg, timeout=0.0 if not use_vcan else 0.01)
+            played += 1
+        except can.CanError:
+            errors += 1
+        if time.monotonic() >= next_print:
+            next_print += 1.0
+            _consume(consumer, config, outputs, offset)
+            _print_line(outputs, drive)
+    return played, errors
+
+
+def _consume(consumer: can.BusABC, config: Config, outputs: _Outputs, offset: float) -> None:
+    db = config.can.db
+    name = config.can.output_message
+    message = db.get_message_by_name(name)
+    while True:
+        msg = consumer.recv(0.0)
+        if msg is None:
+            return
+        if msg.arbitration_id != message.frame_id:
+            continue
+        values = message.decode(bytes(msg.data), decode_choices=False)
+        outputs.t_sim.append(msg.timestamp - offset)
+        outputs.grade_deg.append(float(values["RoadGradient"]))
+        outputs.status.append(int(values["GradientStatus"]))
+
+
+def _truth_at(drive: Any, t: float) -> tuple[float, float, int]:
+    tr = drive.truth
+    grade = float(np.interp(t, tr.t_s, tr.grade_deg))
+    speed = float(np.interp(t, tr.t_s, tr.speed_mps))
+    i = int(np.clip(np.searchsorted(tr.t_s, t), 0, len(tr.t_s) - 1))
+    return grade, speed, int(tr.gear[i])
+
+
+def _print_line(outputs: _Outputs, drive: Any) -> None:
+    from gradientd.samples import Status
+
+    if not outputs.t_sim:
+        print(f"{'':>7} (no output frame yet)", flush=True)
+        return
+    t = outputs.t_sim[-1]
+    status = Status(outputs.status[-1]) if outputs.status[-1] in Status._value2member_map_ else None
+    shown = f"{outputs.grade_deg[-1]:+8.2f}" if status is Status.VALID else f"{'-':>9}"
+    if drive is not None:
+        truth, v, gear = _truth_at(drive, t)
+        print(
+            f"{t:7.1f} {v:6.1f} {gear:4d} {truth:+8.2f} {shown:>9}  "
+            f"{status.name if status else outputs.status[-1]}",
+            flush=True,
+        )
+    else:
+        print(
+            f"{t:7.1f} {'':6} {'':4} {'':8} {shown:>9}  "
+            f"{status.name if status else outputs.status[-1]}",
+            flush=True,
+        )
+
+
+def _scrape(url: str | None) -> str:
+    if url is None:
+        return ""
+    try:
+        with urllib.request.urlopen(url, timeout=5) as r:
+            return r.read().decode()
+    except OSError:
+        return ""
+
+
+def _metric(text: str, name: str) -> float:
+    total = 0.0
+    for line in text.splitlines():
+        if line.startswith(name) and (line[len(name)] in " {"):
+            total += float(line.rsplit(" ", 1)[1])
+    return total
+
+
+def _latency_share(text: str, le: str) -> float:
+    """Share of rx-to-tx latencies at or below the bucket `le` (seconds, as exported)."""
+    below = _metric(text, f'gradientd_rx_to_tx_latency_seconds_bucket{{le="{le}"}}')
+    count = _metric(text, "gradientd_rx_to_tx_latency_seconds_count")
+    return below / count if count else math.nan
+
+
+def _summary(
+    drive: Any, outputs: _Outputs, played: int, send_errors: int, metrics_text: str
+) -> None:
+    from gradientd.samples import Status
+
+    print()
+    print(
+        f"frames played {played} ({send_errors} send errors); output frames seen "
+        f"{len(outputs.t_sim)}"
+    )
+    if metrics_text:
+        print(
+            f"daemon: {_metric(metrics_text, 'gradientd_frames_received_total'):.0f} frames "
+            f"received, {_metric(metrics_text, 'gradientd_frames_sent_total'):.0f} sent, "
+            f"{_metric(metrics_text, 'gradientd_frames_rejected_total'):.0f} rejected; "
+            f"rx-to-tx latency <= 1 ms for {100 * _latency_share(metrics_text, '0.001'):.1f} %, "
+            f"<= 2 ms for {100 * _latency_share(metrics_text, '0.002'):.1f} % of estimates"
+        )
+    if drive is None or not outputs.t_sim:
+        return
+    t = np.asarray(outputs.t_sim)
+    est = np.asarray(outputs.grade_deg)
+    valid = np.asarray(outputs.status) == int(Status.VALID)
+    inside = (t >= drive.truth.t_s[0]) & (t <= drive.truth.t_s[-1])
+    truth = np.interp(t, drive.truth.t_s, drive.truth.grade_deg)
+    speed = np.interp(t, drive.truth.t_s, drive.truth.speed_mps)
+    ok = valid & inside
+    moving = inside & (speed >= 8.0)
+    coverage = 100.0 * np.sum(ok & moving) / max(1, np.sum(moving))
+    if not ok.any():
+        print("no valid estimate during the drive")
+        return
+    err = est[ok] - truth[ok]
+    print(
+        f"gradient vs truth over {ok.sum()} valid output frames: "
+        f"MAE {np.mean(np.abs(err)):.2f} deg, RMSE {np.sqrt(np.mean(err**2)):.2f} deg, "
+        f"max {np.max(np.abs(err)):.2f} deg, within +/-1 deg "
+        f"{100 * np.mean(np.abs(err) <= 1.0):.1f} %; coverage at >= 8 m/s "
+        f"{coverage:.1f} %"
+    )

@@ -1,0 +1,163 @@
+"""Run the daemon: read the CAN bus, estimate the road gradient, publish it as a CAN frame.
+
+The service as systemd starts it (systemd/gradientd.service): python-can on SocketCAN by
+default, kernel filters for the mapped messages, the gradient frame after every estimate
+and at least every output period (valid or with the reason it is not), Prometheus
+metrics on 127.0.0.1:9108, sd_notify READY/STATUS/WATCHDOG when $NOTIFY_SOCKET is set.
+
+Signals: SIGTERM or SIGINT end it within a second (exit 0); SIGHUP reloads the config
+file, and a config that does not validate is refused with a log line while the running
+one goes on. Exit status: 0 stopped by a signal, 78 config error (one line naming the
+file, line and key), 71 the metrics port cannot be bound, 70 an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import ipaddress
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import ClassVar
+
+from gradientd.cli import EX_OSERR, EX_SOFTWARE
+from gradientd.config import default_config_path, load_config
+from gradientd.settings import LOG_LEVELS
+
+log = logging.getLogger("gradientd")
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port 0-65535, got {value}")
+    return value
+
+
+def _address(text: str) -> str:
+    try:
+        ipaddress.ip_address(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an IP address, got {text!r}") from None
+    return text
+
+
+def _period(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not 0.001 <= value <= 10.0:
+        raise argparse.ArgumentTypeError(f"expected 0.001-10 s, got {value:g}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="YAML config (vehicle, estimator, can, signals, daemon, metrics); "
+        "default: the bundled Jaguar XKR example on can0",
+    )
+    parser.add_argument("--channel", help="CAN channel, e.g. can0 or vcan0 (overrides can.channel)")
+    parser.add_argument(
+        "--interface",
+        help="python-can interface, e.g. socketcan or virtual (overrides can.interface)",
+    )
+    parser.add_argument(
+        "--output-period-s",
+        type=_period,
+        metavar="S",
+        help="longest gap between output frames (overrides can.output_period_s)",
+    )
+    parser.add_argument(
+        "--metrics-address",
+        type=_address,
+        metavar="IP",
+        help="address of the /metrics endpoint (overrides metrics.address; default 127.0.0.1)",
+    )
+    parser.add_argument(
+        "--metrics-port",
+        type=_port,
+        metavar="N",
+        help="port of the /metrics endpoint, 0 = any free port (overrides metrics.port)",
+    )
+    parser.add_argument("--no-metrics", action="store_true", help="do not serve /metrics at all")
+    parser.add_argument(
+        "--log-level", choices=LOG_LEVELS, help="log verbosity (overrides daemon.log_level)"
+    )
+
+
+class _JournalFormatter(logging.Formatter):
+    """`<N>message` lines: journald reads the priority from the prefix (sd-daemon(3))."""
+
+    PRIORITY: ClassVar[dict[str, int]] = {
+        "DEBUG": 7,
+        "INFO": 6,
+        "WARNING": 4,
+        "ERROR": 3,
+        "CRITICAL": 2,
+    }
+
+    def format(self, record: logging.LogRecord) -> str:
+        return f"<{self.PRIORITY.get(record.levelname, 6)}>{super().format(record)}"
+
+
+def _under_journal() -> bool:
+    """True when stderr is connected to the journal ($JOURNAL_STREAM = device:inode)."""
+    stream = os.environ.get("JOURNAL_STREAM", "")
+    try:
+        dev, ino = (int(x) for x in stream.split(":"))
+        st = os.fstat(sys.stderr.fileno())
+    except (ValueError, OSError):
+        return False
+    return (st.st_dev, st.st_ino) == (dev, ino)
+
+
+def setup_logging(level: str) -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    if _under_journal():
+        handler.setFormatter(_JournalFormatter("%(message)s"))
+    else:
+        handler.setFormatter(
+            logging.Formatter("%(asctime)s %(levelname)s %(message)s", "%Y-%m-%dT%H:%M:%S")
+        )
+    root = logging.getLogger("gradientd")
+    root.handlers[:] = [handler]
+    root.propagate = False
+    root.setLevel(level.upper())
+
+
+def run(args: argparse.Namespace) -> int:
+    from gradientd.daemon import Daemon, MetricsBindError, Overrides
+
+    path = args.config if args.config is not None else default_config_path()
+    config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.cli)
+    setup_logging(args.log_level or config.daemon.log_level)
+    overrides = Overrides(
+        interface=args.interface,
+        channel=args.channel,
+        metrics_address=args.metrics_address,
+        metrics_port=args.metrics_port,
+        metrics_enabled=False if args.no_metrics else None,
+        output_period_s=args.output_period_s,
+    )
+    daemon = Daemon(config, overrides=overrides)
+    log.info("gradientd starting with %s", path)
+    try:
+        return asyncio.run(daemon.run())
+    except MetricsBindError as exc:
+        log.error("cannot serve metrics on %s", exc.strerror)
+        return EX_OSERR
+    except Exception as exc:
+        if getattr(args, "debug", False):
+            raise
+        log.error("internal error: %s: %s", type(exc).__name__, exc)
+        return EX_SOFTWARE

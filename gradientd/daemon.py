@@ -1,0 +1,947 @@
+"""The gradientd service: CAN frames in, streaming estimate, gradient frame out, metrics.
+
+One thread, one asyncio loop. The bus's socket is watched with ``loop.add_reader`` (not
+can.Notifier, which hangs when the interface goes down, python-can issue 1865); each
+wake-up reads a batch of frames into a bounded queue, decodes them (FrameDecoder),
+pushes the samples through the streaming estimator and sends the output frame at once,
+so the rx-to-tx latency is one pass through Python. A cycle timer keeps the output frame
+coming with the current status when no estimate came (no input -> INPUT_MISSING / STALE).
+
+The daemon covers python-can's gaps itself: a socket error (ENETDOWN when the link goes
+down, ENODEV when it is deleted) closes the bus and it is reopened every
+``reconnect_interval_s`` once the link is back; a send that fails (ENOBUFS: tx queue full)
+is counted and the frame dropped, never retried or queued; CAN error frames are
+subscribed to (CAN_RAW_ERR_FILTER) and counted by class, and bus-off is reported as
+BUS_FAULT. An exception anywhere in the pipeline is counted, logged on one line (rate
+limited) and the pipeline goes on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import errno
+import logging
+import math
+import signal
+import socket
+import struct
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import can
+
+from gradientd.can.codec import FrameDecoder, OutputEncoder
+from gradientd.config import Config, load_config
+from gradientd.metrics import DaemonMetrics, MetricsServer
+from gradientd.notify import Notifier
+from gradientd.samples import Estimate, Signal, Status
+
+log = logging.getLogger("gradientd")
+
+# <linux/can.h>, <linux/can/error.h>, <asm-generic/socket.h>
+CAN_EFF_FLAG = 0x80000000
+CAN_RTR_FLAG = 0x40000000
+CAN_ERR_FLAG = 0x20000000
+CAN_EFF_MASK = 0x1FFFFFFF
+CAN_SFF_MASK = 0x7FF
+SO_RCVBUFFORCE = 33
+SO_TIMESTAMPNS = 35
+SO_RXQ_OVFL = 40
+CANFD_MTU = 72
+ERROR_CLASSES = (
+    (0x001, "tx_timeout"),
+    (0x002, "lost_arbitration"),
+    (0x004, "controller"),
+    (0x008, "protocol"),
+    (0x010, "transceiver"),
+    (0x020, "no_ack"),
+    (0x040, "bus_off"),
+    (0x080, "bus_error"),
+    (0x100, "restarted"),
+)
+CAN_ERR_CRTL_WARNING = 0x04 | 0x08  # RX/TX error counter reached the warning level
+CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX/TX error passive
+CAN_ERR_CRTL_ACTIVE = 0x40  # back to error active
+# Socket errors that mean the interface went down or away: close and reopen.
+LINK_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF, errno.ENETUNREACH})
+
+_HEADER = struct.Struct("=IB")  # struct can_frame: can_id, len (then pad, res, len8_dlc)
+_TIMESPEC = struct.Struct("@ll")
+_U32 = struct.Struct("=I")
+_ANCILLARY_SIZE = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_U32.size)
+
+
+class MetricsBindError(OSError):
+    """The /metrics endpoint could not be bound (address in use, not permitted...)."""
+
+
+def default_estimator(vehicle: Any, settings: Any) -> Any:
+    """The configured streaming estimator (gradientd.estimator.make_estimator)."""
+    from gradientd.estimator import make_estimator
+
+    return make_estimator(vehicle, settings)
+
+
+class Clock:
+    """The estimator's time base: CLOCK_REALTIME, like the kernel's frame timestamps."""
+
+    scale = 1.0  # clock seconds per wall second
+
+    def now(self) -> float:
+        return time.time()
+
+
+class ScaledClock(Clock):
+    """A clock that runs `scale` times faster than the wall, from `start_s` (demo, tests)."""
+
+    def __init__(self, start_s: float, scale: float) -> None:
+        self.scale = float(scale)
+        self._start_s = start_s
+        self._m0 = time.monotonic()
+
+    def now(self) -> float:
+        return self._start_s + (time.monotonic() - self._m0) * self.scale
+
+
+@dataclass(frozen=True)
+class Overrides:
+    """Command-line values that win over the config, on start and on every reload."""
+
+    interface: str | None = None
+    channel: str | None = None
+    metrics_address: str | None = None
+    metrics_port: int | None = None
+    metrics_enabled: bool | None = None
+    output_period_s: float | None = None
+
+    def apply(self, config: Config) -> Config:
+        can_s = config.can
+        if self.interface is not None:
+            can_s = replace(can_s, interface=self.interface)
+        if self.channel is not None:
+            can_s = replace(can_s, channel=self.channel)
+        if self.output_period_s is not None:
+            can_s = replace(can_s, output_period_s=self.output_period_s)
+        m = config.metrics
+        if self.metrics_address is not None:
+            m = replace(m, address=self.metrics_address)
+        if self.metrics_port is not None:
+            m = replace(m, port=self.metrics_port)
+        if self.metrics_enabled is not None:
+            m = replace(m, enabled=self.metrics_enabled)
+        return replace(config, can=can_s, metrics=m)
+
+
+class _Pipeline:
+    """Decoder, estimator and encoder built from one config; replaced whole on reload."""
+
+    def __init__(self, config: Config, estimator_factory: Callable[..., Any]) -> None:
+        self.config = config
+        self.decoder = FrameDecoder(config.can.db, config.signals, can_settings=config.can)
+        self.encoder = OutputEncoder(config.can.db, config.can)
+        self.estimator = estimator_factory(config.vehicle, config.estimator)
+        self.names = {(m.frame_id, m.is_extended): m.name for m in config.signals.messages.values()}
+        self.output_id = self.encoder.frame_id
+        self.output_extended = self.encoder.is_extended
+
+    def bus_key(self) -> tuple:
+        c = self.config
+        filters = tuple(sorted((f["can_id"], f["can_mask"]) for f in c.signals.receive_filters()))
+        return (
+            c.can.interface,
+            c.can.channel,
+            filters,
+            c.daemon.error_frames,
+            c.daemon.rcvbuf_bytes,
+        )
+
+
+class _Limiter:
+    """At most one log line per key and interval; says how many were suppressed."""
+
+    def __init__(self, interval_s: float) -> None:
+        self.interval_s = interval_s
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def __call__(self, key: str, level: int, msg: str, *args: Any) -> None:
+        now = time.monotonic()
+        last = self._last.get(key)
+        if last is not None and now - last < self.interval_s:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._last[key] = now
+        n = self._suppressed.pop(key, 0)
+        suffix = f" ({n} more since the last report)" if n else ""
+        log.log(level, msg + suffix, *args)
+
+
+def link_state(channel: str) -> bool | None:
+    """True if the interface exists, is up and has carrier; None if sysfs cannot tell."""
+    base = Path("/sys/class/net")
+    if not base.is_dir():
+        return None
+    dev = base / channel
+    try:
+        flags = int((dev / "flags").read_text().strip(), 16)
+    except FileNotFoundError:
+        return False
+    except (OSError, ValueError):
+        return None
+    if not flags & 0x1:  # IFF_UP
+        return False
+    try:
+        return (dev / "carrier").read_text().strip() == "1"
+    except OSError:  # EINVAL while down
+        return False
+
+
+def open_bus(interface: str, channel: str, filters: list[dict], error_frames: bool) -> can.BusABC:
+    """Open the bus through python-can with kernel filters for exactly the mapped IDs."""
+    return can.Bus(
+        interface=interface,
+        channel=channel,
+        can_filters=filters,
+        receive_own_messages=False,
+        ignore_rx_error_frames=not error_frames,
+    )
+
+
+class _Reader:
+    """Reads frames off a bus as (t_s, can_id | flags, data) tuples."""
+
+    kernel_drops = 0
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+
+    def read(self, max_frames: int) -> list[tuple[float, int, bytes]]:
+        out = []
+        for _ in range(max_frames):
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                break
+            out.append(_from_message(msg))
+        return out
+
+
+def _from_message(msg: can.Message) -> tuple[float, int, bytes]:
+    cid = msg.arbitration_id
+    if msg.is_extended_id:
+        cid |= CAN_EFF_FLAG
+    if msg.is_error_frame:
+        cid |= CAN_ERR_FLAG
+    if msg.is_remote_frame:
+        cid |= CAN_RTR_FLAG
+    return (msg.timestamp, cid, bytes(msg.data))
+
+
+class _SocketcanReader(_Reader):
+    """recvmsg straight off python-can's raw socket: no select, no Message objects."""
+
+    def __init__(self, bus: can.BusABC, rcvbuf_bytes: int) -> None:
+        super().__init__(bus)
+        self.sock: socket.socket = bus.socket  # type: ignore[attr-defined]
+        self.sock.setblocking(False)
+        self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+        if rcvbuf_bytes:
+            try:  # FORCE needs CAP_NET_ADMIN; unprivileged, the kernel caps at rmem_max
+                self.sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, rcvbuf_bytes)
+            except OSError:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
+        self.rcvbuf = self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        self._ovfl = 0
+
+    def read(self, max_frames: int) -> list[tuple[float, int, bytes]]:
+        out = []
+        recvmsg = self.sock.recvmsg
+        unpack = _HEADER.unpack_from
+        for _ in range(max_frames):
+            try:
+                cf, ancdata, _flags, _addr = recvmsg(CANFD_MTU, _ANCILLARY_SIZE)
+            except BlockingIOError:
+                break
+            except InterruptedError:
+                continue
+            can_id, length = unpack(cf)
+            t_s = 0.0
+            for _level, kind, payload in ancdata:
+                if kind == SO_TIMESTAMPNS:
+                    sec, nsec = _TIMESPEC.unpack_from(payload)
+                    t_s = sec + nsec * 1e-9
+                elif kind == SO_RXQ_OVFL:
+                    total = _U32.unpack_from(payload)[0]
+                    self.kernel_drops += (total - self._ovfl) & 0xFFFFFFFF
+                    self._ovfl = total
+            out.append((t_s or time.time(), can_id, cf[8 : 8 + length]))
+        return out
+
+
+class _ThreadReader(_Reader):
+    """For buses without a file descriptor (python-can's virtual bus): one reader thread
+    that hands frames to the loop through the bounded queue, never a thread per frame."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        deliver: Callable[[tuple[float, int, bytes]], None],
+        lost: Callable[[BaseException], None],
+    ) -> None:
+        super().__init__(bus)
+        self._deliver = deliver
+        self._lost = lost
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._main, name="gradientd-rx", daemon=True)
+        self._thread.start()
+
+    def _main(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.bus.recv(0.05)
+            except Exception as exc:  # the bus failed or was shut down under us
+                if not self._stop.is_set():
+                    self._lost(exc)
+                return
+            if msg is not None:
+                self._deliver(_from_message(msg))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+
+
+class Daemon:
+    """`gradientd run`: see the module docstring. Create, then `await run()`."""
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        overrides: Overrides | None = None,
+        notifier: Notifier | None = None,
+        clock: Clock | None = None,
+        bus_factory: Callable[[Config], can.BusABC] | None = None,
+        estimator_factory: Callable[..., Any] = default_estimator,
+        install_signal_handlers: bool = True,
+    ) -> None:
+        self.overrides = overrides or Overrides()
+        self.config = self.overrides.apply(config)
+        self.notifier = notifier or Notifier()
+        self.clock = clock or Clock()
+        self.metrics = DaemonMetrics()
+        self._bus_factory = bus_factory
+        self._estimator_factory = estimator_factory
+        self._install_signals = install_signal_handlers
+        self.pipe = _Pipeline(self.config, estimator_factory)
+        # Called after each output frame was sent: (estimate, rx time of the speed frame it
+        # answers or None for a cycle frame, payload). For the demo and tests.
+        self.on_output: Callable[[Estimate, float | None, bytes], None] | None = None
+        self._init_state()
+
+    def _init_state(self) -> None:
+        d = self.config.daemon
+        self.bus: can.BusABC | None = None
+        self._reader: _Reader | None = None
+        self._fd: int | None = None
+        self._rxq: deque = deque()
+        self._rxq_max = d.rx_queue_frames
+        self._wake_pending = False
+        self._thread_drops = 0
+        self._server: MetricsServer | None = None
+        self.metrics_port: int | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._ever_opened = False
+        self._lost_at: float | None = None
+        self._reconnect_handle: asyncio.TimerHandle | None = None
+        self._tick_handle: asyncio.TimerHandle | None = None
+        self._timers: list[asyncio.TimerHandle] = []
+        self._ready = False
+        self._last_sent_mono = -math.inf
+        self._progress_mono = time.monotonic()
+        self._last_status: Status | None = None
+        self._last_sample_t: dict[Signal, float] = {}
+        self._bus_state = "error_active"
+        self._bus_fault_until = -math.inf
+        self._kernel_drops_seen = 0
+        self._clock_offset = time.time() - time.monotonic()
+        self._limit = _Limiter(d.send_error_log_interval_s)
+        self._reloading = False
+        self.frames_in = 0
+        self.frames_out = 0
+        self.last_output: Estimate | None = None
+        self._rx_counters: dict[tuple[int, bool], Any] = {}
+        self._bind_metric_children()
+
+    def _bind_metric_children(self) -> None:
+        m = self.metrics
+        self._rx_counters = {
+            key: m.frames_received.labels(name) for key, name in self.pipe.names.items()
+        }
+        self._rx_other = m.frames_received.labels("unmapped")
+        self._estimates = {s: m.estimates.labels(s.name) for s in Status}
+        m.set_scrape_sources(self._input_ages, self._rejects, self._ignored)
+
+    # -- lifecycle --------------------------------------------------------------------
+    async def run(self) -> int:
+        """Serve until SIGTERM/SIGINT (or `stop()`); returns the exit status (0)."""
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        self._loop.set_exception_handler(self._on_loop_exception)
+        if self._install_signals:
+            for sig, handler in (
+                (signal.SIGTERM, self.stop),
+                (signal.SIGINT, self.stop),
+                (signal.SIGHUP, self.reload),
+            ):
+                self._loop.add_signal_handler(sig, handler)
+        try:
+            self._start_metrics()
+            self._try_open(first=True)
+            self._schedule_tick(0.0)
+            self._start_watchdog()
+            self._every(self.config.daemon.status_interval_s, self._report_status)
+            await self._stop.wait()
+        finally:
+            self._shutdown()
+        return 0
+
+    def stop(self) -> None:
+        """Ask the daemon to end (thread-safe)."""
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+
+    def reload(self) -> None:
+        """Re-read the config file (SIGHUP); a bad one is refused and the old one kept."""
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._reload)
+
+    def _shutdown(self) -> None:
+        self.notifier.stopping("stopping")
+        log.info("stopping: %d frames in, %d frames out", self.frames_in, self.frames_out)
+        for handle in [*self._timers, self._tick_handle, self._reconnect_handle]:
+            if handle is not None:
+                handle.cancel()
+        self._timers.clear()
+        if self._install_signals and self._loop is not None:
+            for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+                self._loop.remove_signal_handler(sig)
+        self._close_bus()
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+
+    def _on_loop_exception(self, loop: asyncio.AbstractEventLoop, context: dict) -> None:
+        exc = context.get("exception")
+        self.metrics.pipeline_errors.labels("loop").inc()
+        self._limit(
+            "loop",
+            logging.ERROR,
+            "unexpected error: %s: %s",
+            type(exc).__name__ if exc else "error",
+            exc or context.get("message"),
+        )
+
+    def _every(self, period_s: float, fn: Callable[[], None]) -> None:
+        assert self._loop is not None
+
+        def run() -> None:
+            try:
+                fn()
+            finally:
+                self._timers.remove(handle_box[0])
+                handle_box[0] = self._loop.call_later(period_s, run)
+                self._timers.append(handle_box[0])
+
+        handle_box = [self._loop.call_later(period_s, run)]
+        self._timers.append(handle_box[0])
+
+    # -- metrics server -------------------------------------------------------------------
+    def _start_metrics(self) -> None:
+        m = self.config.metrics
+        if not m.enabled:
+            self.metrics_port = None
+            return
+        server = MetricsServer(self.metrics.registry, m.address, m.port)
+        try:
+            server.start()
+        except OSError as exc:  # e.g. the port is in use: ends the start (exit 71)
+            raise MetricsBindError(exc.errno, f"{m.address}:{m.port}: {exc.strerror}") from exc
+        self._server = server
+        self.metrics_port = server.port
+        log.info("metrics on %s", server.url)
+
+    @property
+    def metrics_url(self) -> str | None:
+        return self._server.url if self._server is not None else None
+
+    # -- bus ------------------------------------------------------------------------------
+    def _open(self) -> can.BusABC:
+        c = self.config
+        if self._bus_factory is not None:
+            return self._bus_factory(c)
+        return open_bus(
+            c.can.interface, c.can.channel, c.signals.receive_filters(), c.daemon.error_frames
+        )
+
+    def _try_open(self, first: bool = False) -> None:
+        """Open the bus now or schedule another try; counts a reconnect after a loss."""
+        self._reconnect_handle = None
+        c = self.config
+        if c.can.interface == "socketcan" and link_state(c.can.channel) is False:
+            if first:
+                log.warning("bus %s is not up yet; waiting for it", c.can.channel)
+            self._schedule_reconnect()
+            return
+        try:
+            bus = self._open()
+        except Exception as exc:  # OSError, CanError, CanInterfaceNotImplementedError...
+            self._limit(
+                "open",
+                logging.WARNING,
+                "cannot open %s %s: %s; retrying every %g s",
+                c.can.interface,
+                c.can.channel,
+                _reason(exc),
+                c.daemon.reconnect_interval_s,
+            )
+            self._schedule_reconnect()
+            return
+        self._attach(bus)
+        if self._ever_opened:
+            self.metrics.reconnects.inc()
+            down_s = time.monotonic() - self._lost_at if self._lost_at is not None else 0.0
+            log.info("bus %s reopened after %.2f s", c.can.channel, down_s)
+        else:
+            log.info("bus %s open (%s)", c.can.channel, c.can.interface)
+        self._ever_opened = True
+        self._lost_at = None
+
+    def _attach(self, bus: can.BusABC) -> None:
+        assert self._loop is not None
+        self.bus = bus
+        fd = -1
+        with contextlib.suppress(NotImplementedError, AttributeError, OSError):
+            fd = bus.fileno()
+        if isinstance(getattr(bus, "socket", None), socket.socket) and fd >= 0:
+            reader = _SocketcanReader(bus, self.config.daemon.rcvbuf_bytes)
+            log.debug("socket receive buffer %d bytes", reader.rcvbuf)
+            self._reader = reader
+        elif fd >= 0:
+            self._reader = _Reader(bus)
+        else:
+            self._reader = _ThreadReader(bus, self._deliver_from_thread, self._lost_from_thread)
+        if fd >= 0:
+            self._fd = fd
+            self._loop.add_reader(fd, self._on_readable)
+        self.metrics.bus_up.set(1)
+
+    def _close_bus(self) -> None:
+        if self._fd is not None and self._loop is not None:
+            with contextlib.suppress(Exception):
+                self._loop.remove_reader(self._fd)
+        self._fd = None
+        if isinstance(self._reader, _ThreadReader):
+            self._reader.stop()
+        self._reader = None
+        if self.bus is not None:
+            with contextlib.suppress(Exception):
+                self.bus.shutdown()
+        self.bus = None
+        self.metrics.bus_up.set(0)
+
+    def _bus_lost(self, exc: BaseException) -> None:
+        if self.bus is None:
+            return
+        log.warning(
+            "bus %s lost: %s; reopening every %g s",
+            self.config.can.channel,
+            _reason(exc),
+            self.config.daemon.reconnect_interval_s,
+        )
+        self._close_bus()
+        self._lost_at = time.monotonic()
+        self._schedule_reconnect()
+
+    def _schedule_reconnect(self) -> None:
+        assert self._loop is not None
+        if self._reconnect_handle is None:
+            self._reconnect_handle = self._loop.call_later(
+                self.config.daemon.reconnect_interval_s, self._try_open
+            )
+
+    # -- receive path ---------------------------------------------------------------------
+    def _deliver_from_thread(self, frame: tuple[float, int, bytes]) -> None:
+        """Called on the reader thread: bounded queue, one wake-up per batch."""
+        q = self._rxq
+        if len(q) >= self._rxq_max:
+            if self.config.daemon.queue_overflow == "drop_newest":
+                self._thread_drops += 1
+                return
+            with contextlib.suppress(IndexError):
+                q.popleft()
+            self._thread_drops += 1
+        q.append(frame)
+        if not self._wake_pending and self._loop is not None:
+            self._wake_pending = True
+            with contextlib.suppress(RuntimeError):  # loop closed while stopping
+                self._loop.call_soon_threadsafe(self._drain)
+
+    def _lost_from_thread(self, exc: BaseException) -> None:
+        if self._loop is not None:
+            bus = self.bus
+            with contextlib.suppress(RuntimeError):
+                self._loop.call_soon_threadsafe(self._bus_lost_if, bus, exc)
+
+    def _bus_lost_if(self, bus: can.BusABC | None, exc: BaseException) -> None:
+        if bus is not None and bus is self.bus:
+            self._bus_lost(exc)
+
+    def _on_readable(self) -> None:
+        reader = self._reader
+        if reader is None:
+            return
+        try:
+            frames = reader.read(self.config.daemon.rx_batch_frames)
+        except OSError as exc:
+            if exc.errno in LINK_ERRNOS:
+                self._bus_lost(exc)
+            else:
+                self.metrics.pipeline_errors.labels("receive").inc()
+                self._limit("recv", logging.WARNING, "receive error: %s", _reason(exc))
+                if exc.errno not in (errno.EAGAIN, errno.EINTR):
+                    self._bus_lost(exc)
+            return
+        except can.CanError as exc:
+            self._bus_lost(exc)
+            return
+        except Exception as exc:
+            self.metrics.pipeline_errors.labels("receive").inc()
+            self._limit("recv", logging.ERROR, "receive error: %s: %s", type(exc).__name__, exc)
+            return
+        if reader.kernel_drops != self._kernel_drops_seen:
+            self.metrics.kernel_dropped.inc(reader.kernel_drops - self._kernel_drops_seen)
+            self._kernel_drops_seen = reader.kernel_drops
+        q = self._rxq
+        for frame in frames:
+            if len(q) >= self._rxq_max:
+                self.metrics.queue_dropped.inc()
+                if self.config.daemon.queue_overflow == "drop_newest":
+                    continue
+                q.popleft()
+            q.append(frame)
+        self._drain()
+
+    def _drain(self) -> None:
+        """Decode, estimate and publish what is queued (a bounded batch per call)."""
+        self._wake_pending = False
+        if self._thread_drops:
+            self.metrics.queue_dropped.inc(self._thread_drops)
+            self._thread_drops = 0
+        q = self._rxq
+        if not q:
+            return
+        pipe = self.pipe
+        decode = pipe.decoder.decode
+        push = pipe.estimator.push
+        names = self._rx_counters
+        last_seen = self._last_sample_t
+        estimates = self._estimates
+        newest: Estimate | None = None
+        newest_rx_t = 0.0
+        decoded_any = False
+        budget = self.config.daemon.rx_batch_frames
+        while q and budget:
+            budget -= 1
+            t_s, can_id, data = q.popleft()
+            if can_id & CAN_ERR_FLAG:
+                self._on_error_frame(can_id, data)
+                continue
+            if can_id & CAN_RTR_FLAG:
+                continue
+            ext = bool(can_id & CAN_EFF_FLAG)
+            fid = can_id & (CAN_EFF_MASK if ext else CAN_SFF_MASK)
+            self.frames_in += 1
+            (names.get((fid, ext)) or self._rx_other).inc()
+            try:
+                samples = decode(fid, data, t_s, ext)
+            except Exception as exc:
+                self._pipeline_error("decode", exc)
+                continue
+            for sample in samples:
+                decoded_any = True
+                last_seen[sample.signal] = sample.t_s
+                try:
+                    est = push(sample)
+                except Exception as exc:
+                    self._pipeline_error("estimate", exc)
+                    continue
+                if est is not None:
+                    estimates[est.status].inc()
+                    newest = est
+                    newest_rx_t = t_s
+        self._progress_mono = time.monotonic()
+        if decoded_any and not self._ready:
+            self._become_ready()
+        if newest is not None:
+            self._send(newest, newest_rx_t)
+        if q and self._loop is not None and not self._wake_pending:
+            self._wake_pending = True
+            self._loop.call_soon(self._drain)
+
+    def _on_error_frame(self, can_id: int, data: bytes) -> None:
+        """Count CAN error frames by class and follow the controller's bus state."""
+        m = self.metrics
+        for bit, name in ERROR_CLASSES:
+            if can_id & bit:
+                m.bus_errors.labels(name).inc()
+        crtl = data[1] if len(data) > 1 else 0
+        state = self._bus_state
+        if can_id & 0x040:
+            state = "bus_off"
+        elif can_id & 0x100:
+            state = "error_active"
+        elif can_id & 0x004:
+            if crtl & CAN_ERR_CRTL_PASSIVE:
+                state = "error_passive"
+            elif crtl & CAN_ERR_CRTL_WARNING:
+                state = "error_warning"
+            elif crtl & CAN_ERR_CRTL_ACTIVE:
+                state = "error_active"
+        if can_id & (0x040 | 0x100):  # bus-off, and a while after its restart
+            hold_s = self.config.daemon.bus_fault_hold_s
+            self._bus_fault_until = time.monotonic() + hold_s
+        if state != self._bus_state:
+            level = logging.WARNING if state in ("bus_off", "error_passive") else logging.INFO
+            self._limit("bus_state_" + state, level, "bus %s: %s", self.config.can.channel, state)
+            self._bus_state = state
+            m.bus_state.state(state)
+
+    def _pipeline_error(self, stage: str, exc: Exception) -> None:
+        self.metrics.pipeline_errors.labels(stage).inc()
+        self._limit(
+            stage, logging.ERROR, "%s error (skipped): %s: %s", stage, type(exc).__name__, exc
+        )
+
+    def _become_ready(self) -> None:
+        self._ready = True
+        self.metrics.ready.set(1)
+        c = self.config
+        log.info("ready: first frame decoded on %s", c.can.channel)
+        self.notifier.ready(f"running on {c.can.channel}")
+
+    # -- output path ----------------------------------------------------------------------
+    def _faulted(self, est: Estimate) -> Estimate:
+        if self._bus_state == "bus_off" or time.monotonic() < self._bus_fault_until:
+            return Estimate(est.t_s, 0.0, False, Status.BUS_FAULT, speed_mps=est.speed_mps)
+        return est
+
+    def _send(self, est: Estimate, rx_t_s: float | None) -> None:
+        bus = self.bus
+        if bus is None:
+            return
+        pipe = self.pipe
+        est = self._faulted(est)
+        try:
+            payload = pipe.encoder.encode(est)
+            msg = _to_message(payload, pipe)
+        except Exception as exc:
+            self._pipeline_error("output", exc)
+            return
+        msg.timestamp = self.clock.now()
+        try:
+            bus.send(msg, timeout=0.0)
+        except (can.CanError, OSError) as exc:
+            self._on_send_error(exc)
+            return
+        self._last_sent_mono = time.monotonic()
+        self.frames_out += 1
+        m = self.metrics
+        m.frames_sent.inc()
+        if rx_t_s is not None:
+            m.latency.observe(max(0.0, (self.clock.now() - rx_t_s) / self.clock.scale))
+        self.last_output = est
+        m.gradient.set(est.grade_deg if est.valid else 0.0)
+        if est.status is not self._last_status:
+            self._last_status = est.status
+            m.status.state(est.status.name)
+            m.status_code.set(int(est.status))
+            m.valid.set(1 if est.valid else 0)
+        if self.on_output is not None:
+            try:
+                self.on_output(est, rx_t_s, payload)
+            except Exception as exc:
+                self._pipeline_error("output", exc)
+
+    def _on_send_error(self, exc: BaseException) -> None:
+        code = _errno(exc)
+        if code == errno.ENOBUFS or code == errno.EAGAIN or "buffer full" in str(exc).lower():
+            reason = "tx_queue_full"
+        elif code in LINK_ERRNOS:
+            reason = "bus_down"
+        else:
+            reason = "other"
+        self.metrics.send_errors.labels(reason).inc()
+        self._limit(
+            "send_" + reason, logging.WARNING, "output frame dropped (%s): %s", reason, _reason(exc)
+        )
+        if reason == "bus_down":
+            self._bus_lost(exc)
+
+    def _schedule_tick(self, delay_s: float) -> None:
+        assert self._loop is not None
+        self._tick_handle = self._loop.call_later(delay_s, self._tick)
+
+    def _tick(self) -> None:
+        """The output cycle: a frame with the current status if none went out for a while."""
+        period_wall = self.config.can.output_period_s / self.clock.scale
+        try:
+            self._check_clock_step()
+            since = time.monotonic() - self._last_sent_mono
+            # A frame follows each estimate at once; this keeps frames coming (valid or
+            # not) when none did for 1.5 periods, without doubling up on a jittery input.
+            if since >= 1.5 * period_wall and self.bus is not None:
+                self._send(self.pipe.estimator.current(self.clock.now()), None)
+            self._progress_mono = time.monotonic()
+        except Exception as exc:
+            self._pipeline_error("output", exc)
+        since = time.monotonic() - self._last_sent_mono
+        delay = 1.5 * period_wall - since if since < 1.5 * period_wall else period_wall
+        self._schedule_tick(max(delay, 0.001))
+
+    def _check_clock_step(self) -> None:
+        """A stepped wall clock (NTP, RTC) would make new frames look out of order or stale
+        for as long as the step: restart the estimator instead."""
+        if type(self.clock) is not Clock:
+            return
+        offset = time.time() - time.monotonic()
+        step = offset - self._clock_offset
+        self._clock_offset = offset
+        if abs(step) > 1.0:
+            log.warning("wall clock stepped by %+.1f s; estimator restarted", step)
+            self.pipe.estimator = self._estimator_factory(
+                self.config.vehicle, self.config.estimator
+            )
+            self._last_sample_t.clear()
+
+    # -- watchdog and status --------------------------------------------------------------
+    def _start_watchdog(self) -> None:
+        period = self.notifier.watchdog_period_s
+        if period is None or not self.config.daemon.watchdog:
+            return
+        stall = self.config.daemon.stall_timeout_s or 2.0 * period
+        log.info("watchdog: ping every %.2f s while the pipeline makes progress", period)
+
+        def ping() -> None:
+            idle = time.monotonic() - self._progress_mono
+            if idle <= stall:
+                self.notifier.watchdog()
+            else:
+                self._limit(
+                    "stall",
+                    logging.ERROR,
+                    "pipeline stalled for %.1f s: watchdog pings withheld",
+                    idle,
+                )
+
+        self.notifier.watchdog()
+        self._every(period, ping)
+
+    def _report_status(self) -> None:
+        est = self.last_output
+        link = "up" if self.bus is not None else "down"
+        grade = f"{est.grade_deg:+.2f} deg" if est is not None and est.valid else "invalid"
+        status = est.status.name if est is not None else "no output yet"
+        self.notifier.status(
+            f"{self.config.can.channel} {link}, gradient {grade} ({status}), "
+            f"{self.frames_in} frames in, {self.frames_out} out"
+        )
+
+    # -- scrape-time metrics --------------------------------------------------------------
+    def _input_ages(self) -> dict[str, float]:
+        now = self.clock.now()
+        ages = {}
+        for sig in self.config.signals.mapped:
+            t = self._last_sample_t.get(sig)
+            ages[sig.value] = math.inf if t is None else max(0.0, (now - t) / self.clock.scale)
+        return ages
+
+    def _rejects(self) -> list[tuple[str, str, int]]:
+        return list(decoder_rejects(self.pipe.decoder))
+
+    def _ignored(self) -> dict[str, int]:
+        counts = getattr(self.pipe.estimator, "counts", None)
+        return dict(counts()) if callable(counts) else {}
+
+    # -- reload ---------------------------------------------------------------------------
+    def _reload(self) -> None:
+        path = self.config.path
+        self.notifier.reloading("reloading config")
+        try:
+            new = self.overrides.apply(load_config(path))
+            pipe = _Pipeline(new, self._estimator_factory)
+        except Exception as exc:  # ConfigError above all; anything else is refused too
+            self.metrics.reloads.labels("refused").inc()
+            log.error("reload refused, keeping the running config: %s", exc)
+            self.notifier.ready("reload refused; running the previous config")
+            return
+        old = self.pipe
+        if new.vehicle == old.config.vehicle and new.estimator == old.config.estimator:
+            pipe.estimator = old.estimator  # same model: keep its filter state
+        reopen = pipe.bus_key() != old.bus_key()
+        restart_metrics = new.metrics != self.config.metrics
+        self.config = new
+        self.pipe = pipe
+        self._rxq_max = new.daemon.rx_queue_frames
+        self._limit.interval_s = new.daemon.send_error_log_interval_s
+        self._bind_metric_children()
+        if reopen:
+            self._close_bus()
+            self._try_open()
+        if restart_metrics:
+            if self._server is not None:
+                self._server.stop()
+                self._server = None
+            try:
+                self._start_metrics()
+            except OSError as exc:
+                log.error("metrics server cannot start on the new address: %s", exc)
+        logging.getLogger("gradientd").setLevel(new.daemon.log_level.upper())
+        self.metrics.reloads.labels("applied").inc()
+        log.info("config reloaded from %s%s", path, " (bus reopened)" if reopen else "")
+        self.notifier.ready("config reloaded")
+
+
+def decoder_rejects(decoder: FrameDecoder) -> list[tuple[str, str, int]]:
+    """(message, reason, count) rows from the decoder's reject counters."""
+    return [(str(k[0]), str(k[1]), int(v)) for k, v in list(decoder.rejects.items())]
+
+
+def _to_message(encoded: bytes, pipe: _Pipeline) -> can.Message:
+    return can.Message(
+        arbitration_id=pipe.output_id,
+        is_extended_id=pipe.output_extended,
+        data=bytes(encoded),
+    )
+
+
+def _errno(exc: BaseException) -> int | None:
+    code = getattr(exc, "error_code", None) or getattr(exc, "errno", None)
+    if code is None and exc.__cause__ is not None:
+        code = getattr(exc.__cause__, "errno", None)
+    return code
+
+
+def _reason(exc: BaseException) -> str:
+    code = _errno(exc)
+    text = str(exc) or type(exc).__name__
+    if code and f"[Errno {code}]" not in text:
+        name = errno.errorcode.get(code, str(code))
+        return f"{text} ({name})"
+    return text
