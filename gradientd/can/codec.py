@@ -421,7 +421,7 @@ class FrameDecoder:
             le = int.from_bytes(data, "little")
             counter = integ.counter.extract(le, int.from_bytes(data, "big"))
             last = plan.last_counter
-            fresh = t_s - plan.last_t_s <= plan.reset_s
+            fresh = 0.0 <= t_s - plan.last_t_s <= plan.reset_s
             if last is not None and fresh and counter != (last + 1) & integ.counter.mask:
                 counter_ok = False
             if reason is None:  # a frame with a bad checksum does not advance the sequence

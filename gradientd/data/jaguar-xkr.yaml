@@ -1,0 +1,130 @@
+# gradientd config for the paper's test car, a Jaguar XKR (Mangan & Wang 2007),
+# on the example powertrain database dbc/gradientd.dbc.
+#
+# Sections: vehicle, estimator (gradientd.params), can, signals (gradientd.can.mapping),
+# daemon, metrics (gradientd.settings). Units are in the key names.
+
+vehicle:
+  # Paper values (Mangan & Wang 2007, Jaguar XKR): mass, coastdown A/B/C, kb, air density,
+  # frontal area. f and cw are derived from them: f = A/(m g), cw = 2 C/(rho A_front).
+  mass_kg: 1950.0
+  coastdown_a_n: 207.2
+  coastdown_b_n_per_mps: 2.1085
+  coastdown_c_n_per_mps2: 0.5809
+  rolling_resistance_f: 0.01083      # 207.2 / (1950 * 9.80665)
+  drag_coefficient_cw: 0.4393        # 2 * 0.5809 / (1.202 * 2.2)
+  frontal_area_m2: 2.2
+  air_density_kg_per_m3: 1.202       # 200 m altitude
+  brake_coefficient_n_per_bar: 253.5 # 0.13 m/s^2 per bar * 1950 kg
+  # Not printed in the paper, representative: the XKR's 5-speed automatic
+  # (Mercedes W5A580 type), final drive and 255/35 R20-class tyre radius.
+  gear_ratios: {1: 3.59, 2: 2.19, 3: 1.41, 4: 1.00, 5: 0.83, reverse: 3.16}
+  final_drive_ratio: 3.06
+  tyre_radius_m: 0.335
+  # Representative converter chart: stall torque ratio 2.0, coupling point 0.87.
+  torque_converter:
+    speed_ratio:  [0.0, 0.2, 0.4, 0.6, 0.8, 0.87]
+    torque_ratio: [2.0, 1.8, 1.58, 1.36, 1.12, 1.0]
+    coupling_speed_ratio: 0.87
+  # Per-gear offset of eq. (3), m/s^2, positions 1..7 (6 reverse, 7 shifting).
+  # Representative values; re-fit with `gradientd calibrate --drive`.
+  eta_mps2: {1: 0.10, 2: 0.07, 3: 0.05, 4: 0.04, 5: 0.04, 6: 0.10, 7: 0.05}
+
+estimator:
+  method: mangan2007        # the paper's method
+  model: coastdown          # coastdown (eq. 2) or standard (eq. 1)
+  speed_gate_mps: 8.0       # no estimate below this (paper: ignored below 8 m/s)
+  filter:
+    window_s: 0.5           # least-squares differentiator window; lag about window_s / 2
+    max_samples: 64
+  envelope:
+    max_brake_bar: 25.0
+    max_abs_accel_mps2: 3.0
+    max_abs_grade_deg: 25.0
+    holdoff_s: 0.5
+  shift_holdoff_s: 0.5
+  warmup_s: 0.5
+
+can:
+  # The CAN database, relative to this file (the bundled copy of this config finds the
+  # bundled copy of the DBC). Loaded with cantools in strict mode.
+  dbc: ../dbc/gradientd.dbc
+  interface: socketcan            # any python-can interface name
+  channel: can0
+  output_message: GRADIENTD_OUTPUT
+  output_period_s: 0.02           # the output frame is sent on this grid
+  # Rolling counter and checksum on inputs that have them (signals named *Counter and
+  # *Checksum; algorithm in docs/ARCHITECTURE.md and the DBC comments):
+  #   auto   - check a message only once its sender has been seen to implement them
+  #            (4 consecutive good frames); a sender that leaves them at 0, e.g. frames
+  #            encoded through this DBC with plain cantools, is treated as unprotected
+  #            (counted once as `unprotected`). The default.
+  #   strict - reject bad counters/checksums from the first frame.
+  #   off    - never check.
+  # Either one mode, or a mapping {default: auto, ENGINE_DATA: strict, ...}.
+  integrity: auto
+  # Staleness timeout of an input = max(staleness_min_s, staleness_cycles x the DBC
+  # cycle time GenMsgCycleTime); staleness_default_s for messages without a cycle time.
+  # signals.<input>.timeout_s overrides it.
+  staleness_cycles: 5
+  staleness_min_s: 0.1
+  staleness_default_s: 1.0
+
+signals:
+  # Each estimator input: DBC message and signal, unit conversion to the estimator's
+  # unit (m/s, N*m, rpm, bar, deg) from the DBC unit, or `unit:` to name it, or
+  # `scale:`/`offset:` (estimator value = DBC value * scale + offset).
+  vehicle_speed:
+    message: WHEEL_SPEEDS
+    signal: [WheelSpeedFL, WheelSpeedFR, WheelSpeedRL, WheelSpeedRR]  # averaged
+    unit: km/h
+  engine_torque:
+    message: ENGINE_DATA
+    signal: EngineTorque
+  engine_speed:
+    message: ENGINE_DATA
+    signal: EngineSpeed
+  turbine_speed:
+    message: TRANSMISSION_DATA
+    signal: TurbineSpeed
+  gear:
+    message: TRANSMISSION_DATA
+    signal: GearPosition
+    # DBC code (or value-table name) -> gear position (0 neutral/park, 1-5, 6 reverse,
+    # 7 shifting); unlisted codes (and `ignore`) give no sample, so the gear goes stale.
+    gears:
+      NEUTRAL_PARK: 0
+      GEAR_1: 1
+      GEAR_2: 2
+      GEAR_3: 3
+      GEAR_4: 4
+      GEAR_5: 5
+      REVERSE: 6
+      SHIFT_IN_PROGRESS: 7
+      INVALID: ignore
+  brake_pressure:
+    message: BRAKE_DATA
+    signal: BrakePressure
+  inclinometer:                   # optional; the benchmark reference only
+    message: INCLINOMETER
+    signal: InclinationAngle
+
+daemon:
+  # `gradientd run` (gradientd.settings); every key is optional, these are the defaults.
+  rx_queue_frames: 4096           # bound of the queue between socket and estimator
+  queue_overflow: drop_oldest     # or drop_newest; drops are counted either way
+  rx_batch_frames: 256            # frames read per wake-up, at most
+  rcvbuf_bytes: 1048576           # SO_RCVBUF asked for (capped by net.core.rmem_max)
+  reconnect_interval_s: 0.25      # reopen the bus this often while it is down or gone
+  error_frames: true              # count CAN error frames by class, report bus-off
+  bus_fault_hold_s: 1.0           # output says BUS_FAULT this long after a bus-off
+  send_error_log_interval_s: 10   # at most one log line per error kind per interval
+  watchdog: true                  # WATCHDOG=1 when systemd sets WatchdogSec=
+  # stall_timeout_s: 4            # no pings after this long without progress (default WatchdogSec)
+  status_interval_s: 5            # STATUS= line for `systemctl status`
+  log_level: info                 # debug, info, warning, error
+
+metrics:
+  enabled: true
+  address: 127.0.0.1              # Prometheus /metrics; localhost only unless changed
+  port: 9108                      # 0 = any free port (logged)

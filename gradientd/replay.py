@@ -1,0 +1,239 @@
+"""Replay recorded CAN logs through the exact streaming estimator the daemon runs.
+
+log -> read_frames (prefiltered to the mapped IDs) -> FrameDecoder -> StreamingEstimator
+-> one row per estimate, and optionally the output frame on the output-period grid in log
+time (`current(t)` at each tick, as the daemon sends it). Streams: memory stays flat on
+logs of any length unless the caller keeps the rows (plots do).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from gradientd.can.codec import FrameDecoder, OutputEncoder, id_label
+from gradientd.can.logs import LogStats, read_frames
+from gradientd.samples import Estimate, Sample, Signal
+
+ROW_FIELDS = (
+    "t_s",
+    "grade_deg",
+    "valid",
+    "status",
+    "speed_mps",
+    "accel_measured_mps2",
+    "accel_flat_mps2",
+    "inclinometer_deg",
+)
+
+
+@dataclass
+class ReplaySummary:
+    """What a replay read, used, skipped and produced."""
+
+    logs: list[str] = field(default_factory=list)
+    log_stats: LogStats = field(default_factory=LogStats)
+    frames_used: int = 0
+    rejects: Counter[tuple[str, str]] = field(default_factory=Counter)
+    unprotected: set[str] = field(default_factory=set)
+    samples: int = 0
+    samples_ignored: dict[str, int] = field(default_factory=dict)
+    estimates: int = 0
+    valid_estimates: int = 0
+    status_counts: Counter[str] = field(default_factory=Counter)
+    output_frames: int = 0
+    estimator_resets: int = 0
+    has_inclinometer: bool = False
+    elapsed_s: float = 0.0
+    log_span_s: float = 0.0
+
+    @property
+    def frames_rejected(self) -> int:
+        return sum(n for (_, reason), n in self.rejects.items() if reason != "unknown_id")
+
+    def format(self) -> str:
+        st = self.log_stats
+        lines = [
+            f"logs: {len(self.logs)} ({', '.join(self.logs)})",
+            f"lines read: {st.lines}",
+            f"frames read: {st.frames} (on mapped IDs: {st.passed}, "
+            f"on other IDs: {st.frames - st.passed})",
+            f"frames used: {self.frames_used}",
+            f"frames rejected: {self.frames_rejected}",
+        ]
+        for (message, reason), n in sorted(self.rejects.items()):
+            if reason != "unknown_id":
+                lines.append(f"  {message} {reason}: {n}")
+        skipped = sum(st.skipped.values())
+        lines.append(f"lines skipped: {skipped}")
+        for reason, n in sorted(st.skipped.items()):
+            lines.append(f"  {reason}: {n}")
+        if self.unprotected:
+            lines.append(
+                "unprotected (sender fills no counter/checksum): "
+                + ", ".join(sorted(self.unprotected))
+            )
+        ignored = sum(self.samples_ignored.values())
+        lines.append(f"samples: {self.samples} (ignored by the estimator: {ignored})")
+        share = 100.0 * self.valid_estimates / self.estimates if self.estimates else 0.0
+        lines.append(f"estimates: {self.estimates} (valid: {self.valid_estimates}, {share:.1f} %)")
+        for status, n in self.status_counts.most_common():
+            lines.append(f"  {status}: {n}")
+        if self.output_frames:
+            lines.append(f"output frames: {self.output_frames}")
+        if self.estimator_resets:
+            lines.append(
+                f"estimator restarts (time went back between logs): {self.estimator_resets}"
+            )
+        rate = st.lines / self.elapsed_s if self.elapsed_s > 0 else 0.0
+        lines.append(
+            f"log time: {self.log_span_s:.1f} s, replayed in {self.elapsed_s:.2f} s "
+            f"({rate:,.0f} lines/s)"
+        )
+        return "\n".join(lines)
+
+
+class Progress:
+    """A one-line progress report on a stream, at most every `interval_s` of wall time."""
+
+    def __init__(self, stream: IO[str], interval_s: float = 1.0) -> None:
+        self.stream = stream
+        self.interval_s = interval_s
+        self._next = time.monotonic() + interval_s
+        self._start = time.monotonic()
+
+    def update(self, path: str, log_t_s: float, lines: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now < self._next:
+            return
+        self._next = now + self.interval_s
+        rate = lines / max(now - self._start, 1e-9)
+        self.stream.write(
+            f"\rreplay: {Path(path).name} t={log_t_s:.1f} s, {lines:,} lines ({rate:,.0f}/s)"
+        )
+        self.stream.flush()
+
+    def done(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def _make_estimator(config: Any) -> Any:
+    from gradientd.estimator import make_estimator
+
+    return make_estimator(config.vehicle, config.estimator)
+
+
+def replay(
+    paths: Sequence[str | Path],
+    config: Any,
+    *,
+    on_estimate: Callable[[Estimate, float, float], None] | None = None,
+    on_output_frame: Callable[[float, bytes], None] | None = None,
+    progress: Progress | None = None,
+) -> ReplaySummary:
+    """Run the streaming estimator over the logs, in order, as one recording.
+
+    `on_estimate(estimate, inclinometer_deg, gear)` gets each estimate with the latest
+    inclinometer reading and gear code (NaN while there is none); `on_output_frame(t_s,
+    payload)` each output frame on the output-period grid. If time goes back between
+    logs the estimator starts afresh.
+    """
+    summary = ReplaySummary(logs=[str(p) for p in paths])
+    decoder = FrameDecoder(config.can.db, config.signals, can_settings=config.can)
+    estimator = _make_estimator(config)
+    encoder = OutputEncoder(config.can.db, config.can) if on_output_frame else None
+    period = config.can.output_period_s
+    tick = math.nan
+    wanted = decoder.keys
+    push = estimator.push
+    decode = decoder.decode
+    incl = math.nan
+    INCL, GEAR = Signal.INCLINOMETER, Signal.GEAR
+    gear = math.nan
+    t_first = math.nan
+    t_last = -math.inf
+    n_samples = 0
+    ignored: Counter[str] = Counter()
+    started = time.perf_counter()
+    status_counts: Counter[Any] = Counter()
+    n_estimates = n_valid = 0
+    for path in paths:
+        stats = LogStats()
+        for k, (t_s, frame_id, ext, data) in enumerate(read_frames(path, wanted, stats)):
+            if t_s < t_last - 1.0:  # time went back: a new recording, start afresh
+                ignored.update(estimator.counts())
+                estimator = _make_estimator(config)
+                push = estimator.push
+                summary.estimator_resets += 1
+                tick = math.nan
+                incl = gear = math.nan
+                t_last = t_s
+            elif t_s > t_last:
+                t_last = t_s  # (slightly out-of-order frames are ignored by the estimator)
+            if t_first != t_first:
+                t_first = t_s
+            if encoder is not None:
+                if tick != tick:
+                    tick = math.ceil(t_s / period)  # output grid: whole multiples of the period
+                while tick * period <= t_s:
+                    t_tick = tick * period
+                    on_output_frame(t_tick, encoder.encode(estimator.current(t_tick)))
+                    summary.output_frames += 1
+                    tick += 1
+            for sample in decode(frame_id, data, t_s, ext):
+                n_samples += 1
+                if sample.signal is GEAR:
+                    gear = sample.value
+                elif sample.signal is INCL:
+                    incl = sample.value
+                    summary.has_inclinometer = True
+                    push(sample)
+                    continue
+                est = push(sample)
+                if est is not None:
+                    n_estimates += 1
+                    status_counts[est.status] += 1
+                    if est.valid:
+                        n_valid += 1
+                    if on_estimate is not None:
+                        on_estimate(est, incl, gear)
+            if progress is not None and not k & 0x3FFF:
+                progress.update(str(path), t_s, summary.log_stats.lines + stats.lines)
+        summary.log_stats.merge(stats)
+    if progress is not None:
+        progress.update(str(paths[-1]) if paths else "", t_last, summary.log_stats.lines, True)
+        progress.done()
+    ignored.update(estimator.counts())
+    summary.elapsed_s = time.perf_counter() - started
+    summary.frames_used = sum(decoder.used.values())
+    summary.rejects = decoder.rejects
+    summary.unprotected = set(decoder.unprotected)
+    summary.samples = n_samples
+    summary.samples_ignored = dict(ignored)
+    summary.estimates = n_estimates
+    summary.valid_estimates = n_valid
+    summary.status_counts = Counter({s.name: n for s, n in status_counts.items()})
+    summary.log_span_s = (t_last - t_first) if t_first == t_first else 0.0  # last segment
+    return summary
+
+
+def load_samples(paths: Iterable[str | Path], config: Any) -> list[Sample]:
+    """Every decoded sample of the logs, in log order (for calibration)."""
+    decoder = FrameDecoder(config.can.db, config.signals, can_settings=config.can)
+    out: list[Sample] = []
+    for path in paths:
+        for t_s, frame_id, ext, data in read_frames(path, decoder.keys):
+            out.extend(decoder.decode(frame_id, data, t_s, ext))
+    return out
+
+
+def candump_line(t_s: float, channel: str, frame_id: int, data: bytes, extended: bool) -> str:
+    """One `candump -L` line."""
+    ident = id_label(frame_id, extended)[2:]
+    return f"({t_s:.6f}) {channel} {ident}#{data.hex().upper()}\n"
