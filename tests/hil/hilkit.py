@@ -302,6 +302,97 @@ def metric_sum(
     return sum(v for (n, ls), v in samples.items() if n == name and want <= ls)
 
 
+# ------------------------------------------------------------------ prometheus server
+
+
+@dataclass
+class PrometheusServer:
+    """A real Prometheus (Debian package `prometheus`) scraping `targets` every second."""
+
+    workdir: Path
+    targets: Sequence[str]
+    port: int = 0
+    scrape_interval_s: float = 1.0
+    proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> PrometheusServer:
+        exe = shutil.which("prometheus")
+        if exe is None:
+            raise FileNotFoundError("prometheus not installed (apt-get install prometheus)")
+        self.port = self.port or free_tcp_port()
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        interval = f"{int(self.scrape_interval_s * 1000)}ms"
+        targets = ", ".join(f"'{t}'" for t in self.targets)
+        config = self.workdir / "prometheus.yml"
+        config.write_text(
+            "global:\n"
+            f"  scrape_interval: {interval}\n"
+            f"  evaluation_interval: {interval}\n"
+            "scrape_configs:\n"
+            "  - job_name: gradientd\n"
+            f"    scrape_interval: {interval}\n"
+            f"    scrape_timeout: {interval}\n"
+            "    static_configs:\n"
+            f"      - targets: [{targets}]\n"
+        )
+        self._log = open(self.workdir / "prometheus.log", "wb")  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [
+                exe,
+                f"--config.file={config}",
+                f"--storage.tsdb.path={self.workdir / 'tsdb'}",
+                f"--web.listen-address=127.0.0.1:{self.port}",
+                "--log.level=warn",
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+        )
+        return self
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def query(self, promql: str) -> list[dict[str, Any]]:
+        """Instant query through /api/v1/query; the `result` vector."""
+        import json
+        import urllib.parse
+
+        q = urllib.parse.urlencode({"query": promql})
+        with urllib.request.urlopen(f"{self.url}/api/v1/query?{q}", timeout=5) as resp:
+            body = json.load(resp)
+        if body.get("status") != "success":
+            raise RuntimeError(f"prometheus query {promql!r} failed: {body}")
+        return list(body["data"]["result"])
+
+    def wait_for_series(self, promql: str, timeout_s: float = 30.0) -> list[dict[str, Any]]:
+        def got() -> list[dict[str, Any]] | None:
+            assert self.proc is not None
+            if self.proc.poll() is not None:
+                raise RuntimeError(
+                    f"prometheus exited {self.proc.returncode}: "
+                    f"{(self.workdir / 'prometheus.log').read_text(errors='replace')[-2000:]}"
+                )
+            try:
+                return self.query(promql) or None
+            except OSError:
+                return None
+
+        return list(wait_until(got, timeout_s, interval_s=0.2, what=f"prometheus: {promql}"))
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if getattr(self, "_log", None) is not None:
+            self._log.close()
+
+
 # ------------------------------------------------------------------ can-utils
 
 
@@ -357,12 +448,22 @@ def start_canplayer(log: Path, channel: str = "vcan0") -> subprocess.Popen[bytes
     return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
+def tx_packets(channel: str = "vcan0") -> int:
+    """Frames sent on the interface so far (kernel counter), to measure offered load."""
+    return int(Path(f"/sys/class/net/{channel}/statistics/tx_packets").read_text())
+
+
 @contextlib.contextmanager
 def cangen(
-    channel: str = "vcan0", can_id: str = "555", gap_ms: float = 1.0, dlc: int = 8
+    channel: str = "vcan0", can_id: str = "555", gap_ms: float = 1.0, burst: int = 1, dlc: int = 8
 ) -> Iterator[subprocess.Popen[bytes]]:
-    """Unrelated traffic on one fixed ID while the block runs (-i: ignore ENOBUFS)."""
-    argv = ["cangen", channel, "-g", str(gap_ms), "-I", can_id, "-L", str(dlc), "-D", "r", "-i"]
+    """Unrelated traffic on one fixed ID while the block runs (-i: ignore ENOBUFS).
+
+    cangen sleeps gap_ms after each burst of `burst` frames; inside UML a sleep overshoots
+    by ~0.3-0.5 ms, so high rates need bursts (measure the real rate with tx_packets()).
+    """
+    argv = ["cangen", channel, "-g", str(gap_ms), "-c", str(burst), "-I", can_id]
+    argv += ["-L", str(dlc), "-D", "r", "-i"]
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         yield proc
