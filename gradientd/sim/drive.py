@@ -1,0 +1,77 @@
+"""The simulator's output: CAN message traces in DBC units plus the ground truth.
+
+A `Drive` is what `gradientd simulate` writes (through the CAN engineer's encoder) and
+what `gradientd evaluate` scores against; see docs/ARCHITECTURE.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MessageTrace:
+    """One DBC message as sent on the bus: send times and physical signal values."""
+
+    name: str  # DBC message name, e.g. "ENGINE_DATA"
+    t_s: np.ndarray  # send times, strictly increasing, with jitter
+    signals: dict[str, np.ndarray]  # DBC signal name -> physical value, quantised to DBC scale
+
+    def __len__(self) -> int:
+        return int(self.t_s.size)
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What really happened, on a fixed time grid (100 Hz by default)."""
+
+    t_s: np.ndarray
+    speed_mps: np.ndarray  # signed: negative when reversing
+    accel_mps2: np.ndarray
+    grade_deg: np.ndarray  # positive uphill, in the direction of travel along the road
+    elevation_m: np.ndarray
+    distance_m: np.ndarray  # arc length along the road
+    mass_kg: np.ndarray
+    gear: np.ndarray  # gear position code as the TCM means it: 0 N, 1-5, 6 R, 7 shifting
+    brake_force_n: np.ndarray
+    engine_torque_nm: np.ndarray  # true net torque into the converter (after accessories)
+    wheel_torque_nm: np.ndarray  # true driveline torque at the wheels
+    wind_mps: np.ndarray  # wind speed along the direction of travel (positive = headwind)
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """All arrays by name (for CSV output), extras last."""
+        cols = {
+            "t_s": self.t_s,
+            "speed_mps": self.speed_mps,
+            "accel_mps2": self.accel_mps2,
+            "grade_deg": self.grade_deg,
+            "elevation_m": self.elevation_m,
+            "distance_m": self.distance_m,
+            "mass_kg": self.mass_kg,
+            "gear": self.gear,
+            "brake_force_n": self.brake_force_n,
+            "engine_torque_nm": self.engine_torque_nm,
+            "wheel_torque_nm": self.wheel_torque_nm,
+            "wind_mps": self.wind_mps,
+        }
+        cols.update(self.extra)
+        return cols
+
+
+@dataclass(frozen=True)
+class Drive:
+    """A simulated drive: every CAN message trace and the truth behind them."""
+
+    name: str
+    seed: int
+    messages: dict[str, MessageTrace]
+    truth: Truth
+    description: str = ""
+    params: dict[str, float] = field(default_factory=dict)  # scenario knobs used (for reports)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.truth.t_s[-1]) if self.truth.t_s.size else 0.0

@@ -1,0 +1,349 @@
+"""Drivers: a human following speed limits and stops, an ACC, and scripted test manoeuvres.
+
+A drive is a list of legs (`Route`, `AccFollow`, `Coastdown`, `BrakeTest`, `Wait`,
+`Reverse`); each leg is a generator that receives the car's state every step and yields a
+command: a desired acceleration (turned into pedal and brake by the driver's rough
+inverse model of the car plus an integral correction) or direct pedal/brake values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Generator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+G = 9.80665
+
+
+@dataclass
+class Obs:
+    t: float = 0.0
+    s: float = 0.0
+    v: float = 0.0
+    a: float = 0.0
+    theta: float = 0.0
+    dt: float = 0.005
+
+
+# a command: ("a", a_des, selector) or ("raw", pedal, brake_bar, selector)
+Cmd = tuple
+LegGen = Generator[Cmd, Obs, None]
+
+
+@dataclass(frozen=True)
+class Style:
+    """How the driver drives."""
+
+    accel_mps2: float = 1.6  # comfortable acceleration at low speed
+    decel_mps2: float = 1.8  # comfortable braking
+    gain_per_s: float = 0.55  # speed error -> acceleration
+    speed_factor: float = 1.0  # drives at this share of the limit
+    noise_mps2: float = 0.06  # human unsteadiness (OU)
+    noise_tau_s: float = 3.0
+    smooth_s: float = 0.45  # desired-acceleration smoothing (jerk)
+
+
+@dataclass(frozen=True)
+class Route:
+    """Drive along the road from the current position to `end_m` obeying limits and stops."""
+
+    end_m: float
+    limits: Sequence[tuple[float, float]]  # (from arc length m, limit m/s), increasing
+    stops: Sequence[tuple[float, float, float]] = ()  # (arc length m, dwell s, decel m/s^2)
+    bump_speed_mps: float = 4.5
+    bumps_m: Sequence[float] = ()
+
+
+@dataclass(frozen=True)
+class AccFollow:
+    """Adaptive cruise control behind a lead car for `duration_s` (no braking unless forced)."""
+
+    duration_s: float
+    set_speed_mps: float
+    lead_mean_mps: float
+    lead_sigma_mps: float = 1.0
+    lead_tau_s: float = 20.0
+    time_gap_s: float = 1.6
+
+
+@dataclass(frozen=True)
+class Coastdown:
+    """Accelerate to v_high, select neutral, coast to v_low, stop; optionally turn round."""
+
+    v_high_mps: float = 33.0
+    v_low_mps: float = 5.0
+    turn_round: bool = True
+
+
+@dataclass(frozen=True)
+class BrakeTest:
+    """From v_high in neutral, hold a brake pressure until v_low."""
+
+    pressure_bar: float
+    v_high_mps: float = 25.0
+    v_low_mps: float = 6.0
+    neutral: bool = True
+
+
+@dataclass(frozen=True)
+class Wait:
+    """Stand still on the brake; passengers may get in (mass change)."""
+
+    duration_s: float
+    mass_change_kg: float = 0.0
+
+
+@dataclass(frozen=True)
+class Reverse:
+    """Reverse `distance_m` at walking pace, then select drive again."""
+
+    distance_m: float = 8.0
+
+
+@dataclass(frozen=True)
+class DriverModel:
+    """What the driver believes about the car (nominal values, not the truth)."""
+
+    mass_kg: float = 1950.0
+    resist_a_n: float = 200.0
+    resist_c: float = 0.55
+    brake_n_per_bar: float = 250.0
+    engine_peak_nm: float = 520.0
+    idle_creep_n: float = 1500.0
+
+
+@dataclass
+class Driver:
+    legs: Sequence[object]
+    rng: np.random.Generator
+    style: Style = field(default_factory=Style)
+    model: DriverModel = field(default_factory=DriverModel)
+
+    def __post_init__(self) -> None:
+        self.heading = 1.0
+        self.finished = False
+        self._mass_change = 0.0
+        self._obs = Obs()
+        self._gen = self._run()
+        self._noise = 0.0
+        self._a_f = 0.0
+        self._int = 0.0
+        self._pedal = 0.0
+        self._brake = 20.0
+        self._sel = "D"
+        self._started = False
+
+    # -- interface used by car.simulate
+    def take_mass_change(self) -> float:
+        dm, self._mass_change = self._mass_change, 0.0
+        return dm
+
+    def step(self, t, s, v, a, theta, g_now, we) -> tuple[float, float, str]:
+        o = self._obs
+        o.t, o.s, o.v, o.a, o.theta = t, s, v, a, theta
+        try:
+            cmd = next(self._gen) if not self._started else self._gen.send(o)
+            self._started = True
+        except StopIteration:
+            self.finished = True
+            cmd = ("raw", 0.0, 25.0, self._sel)
+        if cmd[0] == "raw":
+            _, self._pedal, self._brake, self._sel = cmd
+            self._int = 0.0
+            self._a_f = a
+            return self._pedal, self._brake, self._sel
+        _, a_des, self._sel = cmd
+        if abs(g_now) < 1e-6 and self._sel != "N" and abs(v) > 0.5:
+            # mid-shift: a driver keeps the pedal where it was
+            return self._pedal, self._brake, self._sel
+        dt = o.dt
+        st = self.style
+        self._noise += (-self._noise / st.noise_tau_s) * dt + st.noise_mps2 * math.sqrt(
+            2 * dt / st.noise_tau_s
+        ) * float(self.rng.standard_normal())
+        self._a_f += (a_des + self._noise - self._a_f) * dt / st.smooth_s
+        a_cmd = self._a_f
+        # integral on acceleration error, bounded
+        self._int = max(-1.5, min(1.5, self._int + 0.8 * (a_cmd - a) * dt))
+        m = self.model
+        sgn = 1.0 if v >= 0 else -1.0
+        f_need = m.mass_kg * (a_cmd + self._int + G * math.sin(theta)) + sgn * (
+            m.resist_a_n + m.resist_c * v * v
+        )
+        if abs(g_now) > 1e-6:
+            # decide in engine-torque space (works for reverse, where g_now < 0)
+            torque = f_need / g_now / 0.93
+            coast_torque = -(20.0 + 0.0065 * we * 9.55)
+            brake_n = (coast_torque - torque) * abs(g_now)
+        else:
+            # in neutral or mid-shift: a plausible pedal, brake only for real decelerations
+            torque = f_need / 12.0
+            coast_torque = -25.0
+            brake_n = -200.0 - f_need * sgn
+        if brake_n <= 50.0:
+            self._pedal = max(0.0, min(1.0, (torque - coast_torque) / (m.engine_peak_nm + 30.0)))
+            self._brake = 0.0
+        else:
+            self._pedal = 0.0
+            self._brake = max(0.0, min(120.0, brake_n / m.brake_n_per_bar))
+        return self._pedal, self._brake, self._sel
+
+    # -- leg scripts
+    def _run(self) -> LegGen:
+        o = yield ("raw", 0.0, 25.0, "D")
+        for leg in self.legs:
+            if isinstance(leg, Route):
+                yield from self._route(leg)
+            elif isinstance(leg, AccFollow):
+                yield from self._acc(leg)
+            elif isinstance(leg, Coastdown):
+                yield from self._coastdown(leg)
+            elif isinstance(leg, BrakeTest):
+                yield from self._brake_test(leg)
+            elif isinstance(leg, Wait):
+                yield from self._wait(leg)
+            elif isinstance(leg, Reverse):
+                yield from self._reverse(leg)
+            else:
+                raise TypeError(f"unknown leg {leg!r}")
+        del o
+
+    def _accel_limit(self, v: float) -> float:
+        return self.style.accel_mps2 * max(0.45, 1.0 - v / 45.0)
+
+    def _target(self, v_ref: float, v: float) -> float:
+        a = self.style.gain_per_s * (v_ref - v)
+        return max(-self.style.decel_mps2, min(self._accel_limit(v), a))
+
+    def _hold(self, seconds: float, sel: str = "D", brake: float = 22.0) -> LegGen:
+        t_end = self._obs.t + seconds
+        while self._obs.t < t_end:
+            yield ("raw", 0.0, brake, sel)
+
+    def _stop(self, decel: float, sel: str = "D") -> LegGen:
+        o = self._obs
+        while abs(o.v) > 0.02:
+            yield ("a", -decel if abs(o.v) > 1.0 else -0.8, sel)
+
+    def _route(self, leg: Route) -> LegGen:
+        o = self._obs
+        limits = list(leg.limits)
+        stops = [list(x) for x in leg.stops]
+        bumps = sorted(leg.bumps_m)
+        factor = self.style.speed_factor
+        while o.s < leg.end_m:
+            s, v = o.s, o.v
+            lim = limits[0][1]
+            for s0, vl in limits:
+                if s0 <= s:
+                    lim = vl
+            v_ref = lim * factor
+            a_des = self._target(v_ref, v)
+            b = self.style.decel_mps2
+            # anticipate lower limits, bumps and stops ahead
+            for s0, vl in limits:
+                d = s0 - s
+                if 0 < d < 400 and vl * factor < v:
+                    need = (v * v - (vl * factor) ** 2) / (2 * max(d - 10.0, 1.0))
+                    if need > 0.7 * b:
+                        a_des = min(a_des, -need)
+            for sb in bumps:
+                d = sb - s
+                if -4.0 < d < 150:
+                    vb = leg.bump_speed_mps
+                    if d <= 5.0:
+                        a_des = min(a_des, self._target(vb, v))
+                    elif v > vb:
+                        need = (v * v - vb * vb) / (2 * max(d - 5.0, 1.0))
+                        if need > 0.6 * b:
+                            a_des = min(a_des, -need)
+            if stops:
+                s_stop, dwell, dec = stops[0]
+                d = s_stop - s
+                if d < 1.5 and v < 1.5:
+                    yield from self._stop(1.2)
+                    yield from self._hold(dwell)
+                    stops.pop(0)
+                    continue
+                if d < 300:
+                    need = v * v / (2 * max(d - 1.0, 0.5))
+                    if need > 0.75 * dec:
+                        a_des = min(a_des, -need)
+                    elif d < 15 and v < 2.0:
+                        a_des = min(a_des, self._target(1.5, v))
+            yield ("a", a_des, "D")
+
+    def _acc(self, leg: AccFollow) -> LegGen:
+        o = self._obs
+        t_end = o.t + leg.duration_s
+        v_lead = max(o.v, 1.0)
+        gap = leg.time_gap_s * max(o.v, 5.0) + 5.0
+        lead_noise = 0.0
+        saved = self.style
+        # ACC: smooth, no human noise, gentle limits
+        self.style = Style(noise_mps2=0.0, smooth_s=0.8, accel_mps2=1.0, decel_mps2=1.2)
+        while o.t < t_end:
+            dt = o.dt
+            lead_noise += -lead_noise / leg.lead_tau_s * dt + leg.lead_sigma_mps * math.sqrt(
+                2 * dt / leg.lead_tau_s
+            ) * float(self.rng.standard_normal())
+            target = leg.lead_mean_mps + lead_noise
+            v_lead += max(-0.6, min(0.6, 0.2 * (target - v_lead))) * dt
+            gap += (v_lead - o.v) * dt
+            gap_ref = 5.0 + leg.time_gap_s * o.v
+            a_des = 0.08 * (gap - gap_ref) + 0.35 * (v_lead - o.v)
+            a_des = min(a_des, 0.5 * (leg.set_speed_mps - o.v))
+            a_des = max(-1.0, min(0.7, a_des))
+            yield ("a", a_des, "D")
+        self.style = saved
+
+    def _accelerate_to(self, v_target: float, hold_s: float) -> LegGen:
+        o = self._obs
+        while o.v < v_target - 0.3:
+            yield ("a", self._target(v_target + 1.0, o.v), "D")
+        t_end = o.t + hold_s
+        while o.t < t_end:
+            yield ("a", self._target(v_target, o.v), "D")
+
+    def _coastdown(self, leg: Coastdown) -> LegGen:
+        o = self._obs
+        yield from self._accelerate_to(leg.v_high_mps, 4.0)
+        while o.v > leg.v_low_mps:
+            yield ("raw", 0.0, 0.0, "N")
+        yield from self._stop(1.5, "N")
+        yield from self._hold(2.0, "N")
+        yield from self._hold(2.0, "D")
+        if leg.turn_round:
+            self.heading = -self.heading
+
+    def _brake_test(self, leg: BrakeTest) -> LegGen:
+        o = self._obs
+        yield from self._accelerate_to(leg.v_high_mps, 3.0)
+        sel = "N" if leg.neutral else "D"
+        t_end = o.t + 1.5
+        while o.t < t_end:
+            yield ("raw", 0.0, 0.0, sel)
+        while o.v > leg.v_low_mps:
+            yield ("raw", 0.0, leg.pressure_bar, sel)
+        yield from self._stop(1.5, sel)
+        yield from self._hold(2.0, sel)
+        yield from self._hold(2.0, "D")
+
+    def _wait(self, leg: Wait) -> LegGen:
+        yield from self._stop(1.5)
+        self._mass_change += leg.mass_change_kg
+        yield from self._hold(leg.duration_s)
+
+    def _reverse(self, leg: Reverse) -> LegGen:
+        o = self._obs
+        yield from self._stop(1.5)
+        yield from self._hold(1.5, "R")
+        s0 = o.s
+        while s0 - o.s < leg.distance_m:
+            yield ("a", max(-0.6, 0.5 * (-1.5 - o.v)) if o.v > -1.5 else 0.3 * (-1.5 - o.v), "R")
+        while o.v < -0.02:
+            yield ("a", 1.0, "R")
+        yield from self._hold(1.5, "R")
+        yield from self._hold(1.0, "D")

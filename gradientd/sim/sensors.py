@@ -1,0 +1,233 @@
+"""CAN-side view of a simulated drive: ECU estimates and sensors at their DBC cycle times.
+
+Each message has its own period, phase, clock drift and timestamp jitter; its values are
+the sending ECU's last computed state (zero-order hold, with a processing latency),
+carry that ECU's errors (biased torque estimate, wheel-speed radius errors and tyre
+slip, pressure-sensor noise, an inclinometer that feels acceleration and pitch), and
+are quantised to the DBC scale so that encoding into frames loses nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gradientd.sim.car import CarParams, G, Record
+from gradientd.sim.drive import MessageTrace
+from gradientd.sim.powertrain import RPM
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    scale: float
+    minimum: float
+    maximum: float
+
+
+@dataclass(frozen=True)
+class MessageSpec:
+    period_s: float
+    latency_s: float
+    signals: dict[str, SignalSpec]
+
+
+# Mirrors dbc/gradientd.dbc (a test checks they agree); the simulator does not read the DBC.
+MESSAGES: dict[str, MessageSpec] = {
+    "ENGINE_DATA": MessageSpec(
+        0.010,
+        0.004,
+        {
+            "EngineTorque": SignalSpec(0.1, -3276.8, 3276.7),
+            "EngineSpeed": SignalSpec(0.25, 0.0, 16383.75),
+            "AccelPedalPosition": SignalSpec(0.4, 0.0, 100.0),
+        },
+    ),
+    "WHEEL_SPEEDS": MessageSpec(
+        0.020,
+        0.008,
+        {f"WheelSpeed{w}": SignalSpec(0.01, 0.0, 655.35) for w in ("FL", "FR", "RL", "RR")},
+    ),
+    "TRANSMISSION_DATA": MessageSpec(
+        0.020,
+        0.006,
+        {
+            "GearPosition": SignalSpec(1.0, 0.0, 15.0),
+            "TurbineSpeed": SignalSpec(0.25, 0.0, 16383.75),
+            "TcSlip": SignalSpec(0.25, -8192.0, 8191.75),
+        },
+    ),
+    "BRAKE_DATA": MessageSpec(
+        0.020,
+        0.005,
+        {"BrakePressure": SignalSpec(0.1, 0.0, 409.5), "BrakeSwitch": SignalSpec(1.0, 0.0, 1.0)},
+    ),
+    "INCLINOMETER": MessageSpec(
+        0.010,
+        0.003,
+        {
+            "InclinationAngle": SignalSpec(0.01, -90.0, 90.0),
+            "InclinometerValid": SignalSpec(1.0, 0.0, 1.0),
+        },
+    ),
+}
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Errors of the CAN signals for one drive (defaults: a healthy production car)."""
+
+    inclinometer: bool = True
+    torque_gain_bias: float = 0.03  # this ECU's torque model reads 3 % high ...
+    torque_offset_nm: float = -4.0  # ... with an offset
+    torque_rpm_error: float = 0.015  # operating-point dependent error, share of torque
+    torque_noise_nm: float = 1.2
+    torque_noise_share: float = 0.006
+    wheel_noise_kph: float = 0.025
+    wheel_runout: float = 0.0008  # tone-wheel runout, once per revolution
+    wheel_zero_below_kph: float = 1.2
+    rpm_noise: float = 1.5
+    brake_noise_bar: float = 0.05
+    brake_offset_bar: float = 0.0
+    incl_offset_deg: float = 0.25  # mounting error
+    incl_vibration_mps2: float = 0.04
+    incl_vibration_per_mps: float = 0.010
+    incl_noise_deg: float = 0.03
+    jitter_s: float = 0.00012
+    late_prob: float = 0.03  # frames delayed by bus arbitration
+    late_mean_s: float = 0.0006
+    dropout_rate: float = 0.0  # independent frame loss
+    dropout_bursts: int = 0  # gaps of 0.2-1 s in one message
+
+
+def quantise(x: np.ndarray, spec: SignalSpec) -> np.ndarray:
+    """Round to the DBC scale exactly as a decoder computes raw * scale."""
+    raw = np.round(np.clip(x, spec.minimum, spec.maximum) / spec.scale)
+    return raw * spec.scale if spec.scale != 1.0 else raw
+
+
+def _schedule(
+    rng: np.random.Generator, spec: MessageSpec, duration_s: float, s: SensorSpec
+) -> tuple[np.ndarray, np.ndarray]:
+    """(send times, value times): nominal task times with drift and phase, then jitter."""
+    drift = 1.0 + float(rng.normal(0.0, 30e-6))
+    phase = float(rng.uniform(0.0, spec.period_s))
+    nominal = (
+        phase + np.arange(0.0, duration_s / (spec.period_s * drift) + 1) * spec.period_s * drift
+    )
+    nominal = nominal[nominal <= duration_s]
+    jitter = np.clip(rng.normal(0.0, s.jitter_s, nominal.size), -3 * s.jitter_s, 3 * s.jitter_s)
+    late = (rng.random(nominal.size) < s.late_prob) * rng.exponential(s.late_mean_s, nominal.size)
+    t_send = nominal + spec.latency_s + jitter + late
+    # a CAN controller sends one frame of a message after the other: keep them increasing
+    t_send = np.maximum.accumulate(t_send)
+    t_send = t_send + np.arange(t_send.size) * 1e-9
+    return t_send, nominal
+
+
+def _keep_mask(
+    rng: np.random.Generator, t: np.ndarray, s: SensorSpec, duration_s: float
+) -> np.ndarray:
+    keep = np.ones(t.size, dtype=bool)
+    if s.dropout_rate > 0:
+        keep &= rng.random(t.size) >= s.dropout_rate
+    return keep
+
+
+def _ar1(rng: np.random.Generator, n: int, sigma: float, rho: float) -> np.ndarray:
+    """Correlated noise with standard deviation sigma (vectorised AR(1) via a short filter)."""
+    w = rng.standard_normal(n) * sigma * math.sqrt(1 - rho * rho)
+    if rho <= 0:
+        return w / math.sqrt(1 - rho * rho) if rho else w
+    # truncated impulse response is exact enough for rho <= 0.95
+    k = math.ceil(math.log(1e-4) / math.log(rho))
+    h = rho ** np.arange(k)
+    return np.convolve(w, h)[:n]
+
+
+def make_messages(
+    rec: Record, car: CarParams, spec: SensorSpec, rng: np.random.Generator, dt_s: float
+) -> dict[str, MessageTrace]:
+    """All CAN message traces for one simulated drive."""
+    a = rec.arrays
+    n = a["t_s"].size
+    duration = float(a["t_s"][-1])
+    out: dict[str, MessageTrace] = {}
+
+    # burst dropouts: pick messages and windows up front
+    bursts: list[tuple[str, float, float]] = []
+    names = [m for m in MESSAGES if m != "INCLINOMETER" or spec.inclinometer]
+    for _ in range(spec.dropout_bursts):
+        bursts.append(
+            (str(rng.choice(names)), float(rng.uniform(0, duration)), float(rng.uniform(0.2, 1.0)))
+        )
+
+    for name in names:
+        mspec = MESSAGES[name]
+        t_send, t_val = _schedule(rng, mspec, duration, spec)
+        idx = np.clip((t_val / dt_s).astype(np.int64), 0, n - 1)
+        m = idx.size
+        sig: dict[str, np.ndarray] = {}
+        if name == "ENGINE_DATA":
+            te = a["te_gross_nm"][idx]
+            rpm = a["we_rads"][idx] * RPM
+            model_err = spec.torque_rpm_error * np.sin(rpm / 900.0) * np.abs(te)
+            noise = _ar1(rng, m, 1.0, 0.6) * (
+                spec.torque_noise_nm + spec.torque_noise_share * np.abs(te)
+            )
+            sig["EngineTorque"] = (
+                te * (1 + spec.torque_gain_bias) + spec.torque_offset_nm + model_err + noise
+            )
+            sig["EngineSpeed"] = rpm + rng.normal(0.0, spec.rpm_noise, m)
+            sig["AccelPedalPosition"] = a["pedal"][idx] * 100.0
+        elif name == "WHEEL_SPEEDS":
+            v = np.abs(a["v_mps"][idx])
+            s_m = np.abs(a["s_m"][idx])
+            f_dl = a["drive_force_n"][idx]
+            f_b = a["brake_force_n"][idx]
+            c2 = 2.0 * car.tyre_slip_stiffness_n
+            slip_front = -f_b * car.brake_front_share / c2
+            slip_rear = (f_dl - f_b * (1 - car.brake_front_share)) / c2
+            for j, w in enumerate(("FL", "FR", "RL", "RR")):
+                r_i = car.rolling_radius_m * (1.0 + car.wheel_radius_dev[j])
+                slip = slip_front if j < 2 else slip_rear
+                phase = float(rng.uniform(0, 2 * math.pi))
+                runout = 1.0 + spec.wheel_runout * np.sin(s_m / r_i + phase)
+                kph = v * 3.6 * car.abs_radius_m / r_i * (1.0 + slip) * runout
+                kph = kph + rng.normal(0.0, spec.wheel_noise_kph, m)
+                kph = np.where(v * 3.6 < spec.wheel_zero_below_kph, 0.0, kph)
+                sig[f"WheelSpeed{w}"] = kph
+        elif name == "TRANSMISSION_DATA":
+            rpm_e = a["we_rads"][idx] * RPM + rng.normal(0.0, spec.rpm_noise, m)
+            rpm_t = np.abs(a["wt_rads"][idx]) * RPM + rng.normal(0.0, spec.rpm_noise, m)
+            rpm_t = np.maximum(rpm_t, 0.0)
+            sig["GearPosition"] = a["gear_sig"][idx]
+            sig["TurbineSpeed"] = rpm_t
+            sig["TcSlip"] = rpm_e - rpm_t
+        elif name == "BRAKE_DATA":
+            p = a["brake_bar"][idx]
+            sig["BrakePressure"] = (
+                p + spec.brake_offset_bar + rng.normal(0.0, spec.brake_noise_bar, m)
+            )
+            sig["BrakeSwitch"] = (p > 0.5).astype(float)
+        elif name == "INCLINOMETER":
+            v = np.abs(a["v_mps"][idx])
+            theta = a["grade_rad"][idx]
+            pitch = np.radians(a["pitch_deg"][idx])
+            vib = rng.standard_normal(m) * (
+                spec.incl_vibration_mps2 + spec.incl_vibration_per_mps * v
+            )
+            f_x = a["a_mps2"][idx] + G * np.sin(theta + pitch) + vib
+            ang = np.degrees(np.arcsin(np.clip(f_x / G, -1.0, 1.0)))
+            sig["InclinationAngle"] = (
+                ang + spec.incl_offset_deg + rng.normal(0.0, spec.incl_noise_deg, m)
+            )
+            sig["InclinometerValid"] = np.ones(m)
+        keep = _keep_mask(rng, t_send, spec, duration)
+        for b_name, t0, dur in bursts:
+            if b_name == name:
+                keep &= ~((t_send >= t0) & (t_send < t0 + dur))
+        qs = {k: quantise(vals, mspec.signals[k])[keep] for k, vals in sig.items()}
+        out[name] = MessageTrace(name, t_send[keep], qs)
+    return out
