@@ -488,7 +488,12 @@ class MessagePacker:
         raws = dict(self._defaults)
         for name, value in values.items():
             codec = self.codecs.get(name)
-            if codec is not None:
+            if codec is None:
+                continue
+            if isinstance(value, int) and codec.scale == 1.0 and codec.offset == 0.0:
+                # exact for raw integers wider than a float's 53-bit mantissa
+                raws[name] = min(max(value, codec.range_min), codec.range_max)
+            else:
                 raws[name] = codec.raw_clamped(float(value))
         if counter is not None and self._counter_name is not None:
             raws[self._counter_name] = counter & self.integrity.counter.mask
@@ -509,7 +514,10 @@ class OutputEncoder:
     """Estimate -> gradientd's output frame (RoadGradient, GradientStatus, ...); never raises."""
 
     def __init__(self, db: Any, can_settings: CanSettings) -> None:
-        message = db.get_message_by_name(can_settings.output_message)
+        try:
+            message = db.get_message_by_name(can_settings.output_message)
+        except KeyError:  # the car's DBC; the output frame is in can.output_dbc
+            message = can_settings.output_database.get_message_by_name(can_settings.output_message)
         self.packer = MessagePacker(message)
         self.frame_id = message.frame_id
         self.is_extended = bool(message.is_extended_frame)

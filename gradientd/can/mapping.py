@@ -56,12 +56,19 @@ class CanSettings:
 
     dbc_path: Path
     db: Database = field(compare=False, repr=False)
+    output_dbc_path: Path | None = None  # where the output message is (default: dbc_path)
+    output_db: Database | None = field(default=None, compare=False, repr=False)
     interface: str = "socketcan"
     channel: str = "can0"
     output_message: str = "GRADIENTD_OUTPUT"
     output_period_s: float = 0.02
     integrity: str = "auto"  # default for every protected input message
     integrity_overrides: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def output_database(self) -> Database:
+        """The DBC that defines the output message."""
+        return self.output_db if self.output_db is not None else self.db
 
     def integrity_for(self, message_name: str) -> str:
         """auto | strict | off for one message (per-message override, else the default)."""
@@ -208,8 +215,53 @@ def _close(name: str, candidates: Iterable[str]) -> str:
     return f" (did you mean {', '.join(close)}?)" if close else ""
 
 
-def _resolve_dbc(sec: Section, config_dir: Path) -> Path:
-    value = sec.string("dbc")
+def _opendbc_dir() -> Path | None:
+    """The DBC folder of the installed `opendbc` package (found without importing it)."""
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec("opendbc")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return Path(next(iter(spec.submodule_search_locations))) / "dbc"
+
+
+def _load(sec: Section, key: str, path: Path) -> Database:
+    try:
+        return load_dbc(path)
+    except ConfigError as exc:
+        # Keep cantools' message and line, and say which config key pointed there.
+        raise ConfigError(
+            f"{exc.message} (from {sec.key_path(key)} in {sec.file}:{sec.line_of(key)})",
+            file=exc.file,
+            line=exc.line,
+        ) from None
+
+
+def _resolve_dbc(sec: Section, config_dir: Path, key: str) -> Path:
+    """The DBC file a config names: a path relative to the config file,
+    `gradientd:NAME.dbc` for one bundled with gradientd, or `opendbc:NAME.dbc` for one
+    of the installed opendbc package."""
+    value = sec.string(key)
+    if value.startswith("gradientd:"):
+        name = value[len("gradientd:") :]
+        path = BUNDLED_DIR / name
+        if not path.is_file():
+            known = sorted(p.name for p in BUNDLED_DIR.glob("*.dbc"))
+            raise sec.error(key, f"gradientd bundles no {name}{_close(name, known)}")
+        return path
+    if value.startswith("opendbc:"):
+        folder = _opendbc_dir()
+        if folder is None:
+            raise sec.error(key, "the opendbc package is not installed (pip install opendbc)")
+        name = value[len("opendbc:") :]
+        path = folder / name
+        if not path.is_file():
+            known = sorted(p.name for p in folder.glob("*.dbc"))
+            raise sec.error(key, f"opendbc has no {name}{_close(name, known)}")
+        return path
     path = Path(value).expanduser()
     if not path.is_absolute():
         path = (Path(config_dir) / path).resolve()
@@ -219,7 +271,7 @@ def _resolve_dbc(sec: Section, config_dir: Path) -> Path:
         bundled = BUNDLED_DIR / Path(value).name
         if Path(config_dir).resolve() == BUNDLED_DIR and bundled.exists():
             return bundled
-        raise sec.error("dbc", f"DBC file not found: {value} (looked for {path})")
+        raise sec.error(key, f"DBC file not found: {value} (looked for {path})")
     return path
 
 
@@ -362,33 +414,43 @@ def parse_can(
     """Validate the `can:` and `signals:` sections against the DBC they name."""
     sec = can_section
     config_dir = Path(config_dir)
-    dbc_path = _resolve_dbc(sec, config_dir)
-    try:
-        db = load_dbc(dbc_path)
-    except ConfigError as exc:
-        # Keep cantools' message and line, and say which config key pointed there.
-        raise ConfigError(
-            f"{exc.message} (from {sec.key_path('dbc')} in {sec.file}:{sec.line_of('dbc')})",
-            file=exc.file,
-            line=exc.line,
-        ) from None
+    dbc_path = _resolve_dbc(sec, config_dir, "dbc")
+    db = _load(sec, "dbc", dbc_path)
     interface = sec.string("interface", "socketcan")
     channel = sec.raw("channel", "can0")
     if isinstance(channel, int) and not isinstance(channel, bool):
         channel = str(channel)  # e.g. `channel: 0` for vector/pcan-style interfaces
     if not isinstance(channel, str) or not channel:
         raise sec.error("channel", f"expected a channel name such as can0, got {channel!r}")
-    names = [m.name for m in db.messages]
     output_message = sec.string("output_message", "GRADIENTD_OUTPUT")
-    if output_message not in names:
+    # The output frame may live in another DBC than the car's (gradientd's own).
+    if "output_dbc" in sec:
+        output_dbc_path = _resolve_dbc(sec, config_dir, "output_dbc")
+        output_db = _load(sec, "output_dbc", output_dbc_path)
+        where = "output_dbc"
+    else:
+        sec.mark_used("output_dbc")
+        output_dbc_path, output_db, where = dbc_path, db, "dbc"
+    out_names = [m.name for m in output_db.messages]
+    if output_message not in out_names:
+        hint = _close(output_message, out_names)
+        if where == "dbc" and not hint:
+            hint = " (set can.output_dbc: gradientd:gradientd.dbc for gradientd's own frame)"
         raise sec.error(
-            "output_message",
-            f"message {output_message!r} is not in the DBC{_close(output_message, names)}",
+            "output_message", f"message {output_message!r} is not in the {where} DBC{hint}"
         )
-    out_signals = {s.name for s in db.get_message_by_name(output_message).signals}
+    out_msg = output_db.get_message_by_name(output_message)
+    out_signals = {s.name for s in out_msg.signals}
     for needed in ("RoadGradient", "GradientStatus"):
         if needed not in out_signals:
             raise sec.error("output_message", f"message {output_message} has no {needed} signal")
+    if output_db is not db:
+        for m in db.messages:
+            if m.frame_id == out_msg.frame_id and m.is_extended_frame == out_msg.is_extended_frame:
+                raise sec.error(
+                    "output_dbc",
+                    f"the output frame's ID {out_msg.frame_id:#x} is {m.name}'s in the car's DBC",
+                )
     output_period_s = sec.number("output_period_s", 0.02, gt=0.0, le=10.0)
     integrity, overrides = _integrity(sec, db)
     cycles = sec.number("staleness_cycles", 5.0, gt=0.0)
@@ -443,6 +505,8 @@ def parse_can(
     settings = CanSettings(
         dbc_path=dbc_path,
         db=db,
+        output_dbc_path=output_dbc_path,
+        output_db=output_db,
         interface=interface,
         channel=channel,
         output_message=output_message,
