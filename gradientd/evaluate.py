@@ -1,0 +1,263 @@
+"""Score the estimator against the simulator's truth on the scenario suite.
+
+Pipeline per scenario: simulate (gradientd.sim) -> samples through the config's signal
+map (the same arrays `gradientd simulate` encodes into frames) -> the configured
+estimator's batch path -> scores against the truth.  The truth (100 Hz) is linearly
+interpolated onto the estimator's output times; only valid estimates are scored for
+accuracy, and coverage says how much of the time at or above the speed gate had one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+G = 9.80665
+LEVEL_CALIBRATION_DRIVES = ("cal_level_mixed",)
+# The paper's own figures (Mangan & Wang 2007, sec. V) on the drives it was designed for.
+PAPER_TARGETS = {"mae_deg": 0.45, "within_1deg_pct": 95.0, "recovery_s": 2.0}
+PAPER_DRIVES = ("motorway", "a_road", "dual_carriageway_acc")
+
+
+@dataclass(frozen=True)
+class Score:
+    """Accuracy of one scenario; NaN where there was nothing to score."""
+
+    scenario: str
+    duration_s: float
+    n_valid: int
+    mae_deg: float
+    rmse_deg: float
+    max_err_deg: float
+    std_err_deg: float
+    bias_deg: float
+    within_1deg_pct: float
+    within_05deg_pct: float
+    coverage_pct: float  # share of time at >= gate speed with a valid estimate
+    recovery_s: float  # longest stretch of valid estimates with |error| > 1 deg
+    flat_accel_mae_mps2: float  # |a_flat - (a_true + g sin theta_true)| on valid rows
+    runtime_s: float
+
+    def meets_paper(self) -> bool:
+        return (
+            self.mae_deg <= PAPER_TARGETS["mae_deg"]
+            and self.within_1deg_pct >= PAPER_TARGETS["within_1deg_pct"]
+            and self.recovery_s <= PAPER_TARGETS["recovery_s"]
+        )
+
+
+@dataclass(frozen=True)
+class Run:
+    """A scored scenario with the arrays behind the score (for plots)."""
+
+    score: Score
+    drive: Any
+    result: Any
+    true_grade_deg: np.ndarray
+    benchmark_deg: np.ndarray | None
+
+
+def longest_run_s(t_s: np.ndarray, bad: np.ndarray, max_gap_s: float = 0.1) -> float:
+    """Longest time span of consecutive `bad` rows (a gap > max_gap_s ends a run)."""
+    if not bad.any():
+        return 0.0
+    dt = float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0
+    best = 0.0
+    start = None
+    prev = None
+    for t, b in zip(t_s.tolist(), bad.tolist(), strict=True):
+        if b and start is not None and prev is not None and t - prev <= max_gap_s:
+            prev = t
+        elif b:
+            start = prev = t
+        else:
+            start = None
+            prev = None
+            continue
+        best = max(best, prev - start + dt)
+    return best
+
+
+def score_result(
+    name: str, drive: Any, result: Any, gate_mps: float, runtime_s: float = 0.0
+) -> tuple[Score, np.ndarray]:
+    """Scores of one batch result against the drive's truth."""
+    tr = drive.truth
+    t = np.asarray(result.t_s, dtype=float)
+    grade_true = np.interp(t, tr.t_s, tr.grade_deg)
+    speed_true = np.abs(np.interp(t, tr.t_s, tr.speed_mps))
+    accel_true = np.interp(t, tr.t_s, tr.accel_mps2)
+    valid = np.asarray(result.valid, dtype=bool)
+    err = np.asarray(result.grade_deg, dtype=float)[valid] - grade_true[valid]
+    fast = speed_true >= gate_mps
+    coverage = 100.0 * float(valid[fast].mean()) if fast.any() else math.nan
+    a_flat = np.asarray(result.accel_flat_mps2, dtype=float)[valid]
+    model_err = a_flat - (accel_true[valid] + G * np.sin(np.radians(grade_true[valid])))
+    nan = math.nan
+    if err.size:
+        s = Score(
+            name,
+            drive.duration_s,
+            int(err.size),
+            float(np.mean(np.abs(err))),
+            float(np.sqrt(np.mean(err**2))),
+            float(np.max(np.abs(err))),
+            float(np.std(err)),
+            float(np.mean(err)),
+            100.0 * float(np.mean(np.abs(err) <= 1.0)),
+            100.0 * float(np.mean(np.abs(err) <= 0.5)),
+            coverage,
+            longest_run_s(t[valid], np.abs(err) > 1.0),
+            float(np.mean(np.abs(model_err))),
+            runtime_s,
+        )
+    else:
+        s = Score(name, drive.duration_s, 0, *([nan] * 7), coverage, nan, nan, runtime_s)
+    return s, grade_true
+
+
+def _benchmark(drive: Any, config: Any, samples: Sequence[Any]) -> np.ndarray | None:
+    """The paper's inclinometer benchmark on this drive, if the estimator side provides it."""
+    try:
+        from gradientd import benchmark  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    fn = getattr(benchmark, "benchmark_batch", None)
+    if fn is None:
+        return None
+    try:
+        out = fn(samples, config.vehicle, config.estimator)
+    except Exception:  # the benchmark is an optional extra line on the plot
+        return None
+    return getattr(out, "grade_deg", None)
+
+
+def run_scenario(name: str, config: Any, seed: int = 0, duration_s: float | None = None) -> Run:
+    """Simulate one scenario and run the configured estimator over it."""
+    from gradientd.estimator import estimate_batch
+    from gradientd.sim import build_drive
+
+    t0 = time.perf_counter()
+    drive = build_drive(name, seed, duration_s)
+    samples = config.signals.samples_from_drive(drive)
+    result = estimate_batch(samples, config.vehicle, config.estimator)
+    runtime = time.perf_counter() - t0
+    gate = float(getattr(config.estimator, "speed_gate_mps", 8.0))
+    score, grade_true = score_result(name, drive, result, gate, runtime)
+    return Run(score, drive, result, grade_true, _benchmark(drive, config, samples))
+
+
+def default_scenarios() -> list[str]:
+    from gradientd.sim import EVALUATION
+
+    return [*EVALUATION, *LEVEL_CALIBRATION_DRIVES]
+
+
+def format_table(scores: Sequence[Score]) -> str:
+    """A plain-text table, one row per scenario (Markdown-compatible)."""
+    head = (
+        "| scenario | MAE deg | RMSE deg | max deg | std deg | bias deg | within 1 deg % | "
+        "within 0.5 deg % | coverage % | recovery s | flat accel MAE m/s^2 |"
+    )
+    rule = "|" + "|".join(["---"] * 11) + "|"
+    rows = [head, rule]
+
+    def f(x: float, nd: int = 2) -> str:
+        return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+    for s in scores:
+        rows.append(
+            f"| {s.scenario} | {f(s.mae_deg)} | {f(s.rmse_deg)} | {f(s.max_err_deg)} | "
+            f"{f(s.std_err_deg)} | {f(s.bias_deg)} | {f(s.within_1deg_pct, 1)} | "
+            f"{f(s.within_05deg_pct, 1)} | {f(s.coverage_pct, 1)} | {f(s.recovery_s, 1)} | "
+            f"{f(s.flat_accel_mae_mps2, 3)} |"
+        )
+    return "\n".join(rows)
+
+
+def paper_check(scores: Sequence[Score]) -> list[str]:
+    """One line per paper drive: does it reach the paper's figures, and if not, which."""
+    lines = []
+    for s in scores:
+        if s.scenario not in PAPER_DRIVES:
+            continue
+        misses = []
+        if not s.mae_deg <= PAPER_TARGETS["mae_deg"]:
+            misses.append(f"MAE {s.mae_deg:.2f} > 0.45 deg")
+        if not s.within_1deg_pct >= PAPER_TARGETS["within_1deg_pct"]:
+            misses.append(f"{s.within_1deg_pct:.1f} % < 95 % within 1 deg")
+        if not s.recovery_s <= PAPER_TARGETS["recovery_s"]:
+            misses.append(f"recovery {s.recovery_s:.1f} s > 2 s")
+        lines.append(
+            f"{s.scenario}: "
+            + ("meets the paper's figures" if not misses else "misses: " + "; ".join(misses))
+        )
+    return lines
+
+
+def to_json(scores: Sequence[Score], meta: dict[str, Any]) -> str:
+    def clean(d: dict[str, Any]) -> dict[str, Any]:
+        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+    rows = [
+        {**clean(asdict(s)), "meets_paper": s.meets_paper() if s.scenario in PAPER_DRIVES else None}
+        for s in scores
+    ]
+    return json.dumps({**meta, "scenarios": rows}, indent=2)
+
+
+def plot_run(run: Run, path: Path) -> None:
+    """Estimate vs truth vs benchmark, with speed and gear underneath (paper figs 18-26)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r, tr = run.result, run.drive.truth
+    t = np.asarray(r.t_s)
+    valid = np.asarray(r.valid, dtype=bool)
+    est = np.where(valid, np.asarray(r.grade_deg, dtype=float), np.nan)
+    fig, (ax1, ax2) = plt.subplots(
+        2, 1, figsize=(11, 6.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]}
+    )
+    ax1.plot(tr.t_s, tr.grade_deg, color="black", lw=1.2, label="true gradient")
+    if run.benchmark_deg is not None and len(run.benchmark_deg) == len(t):
+        ax1.plot(
+            t,
+            run.benchmark_deg,
+            color="tab:orange",
+            lw=0.8,
+            alpha=0.8,
+            label="benchmark (inclinometer, corrected)",
+        )
+    ax1.plot(t, est, color="tab:blue", lw=0.9, label="estimate (valid only)")
+    ax1.fill_between(
+        tr.t_s, tr.grade_deg - 1, tr.grade_deg + 1, color="grey", alpha=0.15, label="+/-1 deg"
+    )
+    ax1.set_ylabel("gradient [deg]")
+    s = run.score
+    ax1.set_title(
+        f"{s.scenario}: MAE {s.mae_deg:.2f} deg, {s.within_1deg_pct:.1f} % within "
+        f"+/-1 deg, coverage {s.coverage_pct:.0f} %"
+    )
+    ax1.legend(loc="upper right", fontsize=8)
+    ax1.grid(alpha=0.3)
+    ax2.plot(tr.t_s, tr.speed_mps, color="tab:green", lw=1.0, label="speed")
+    ax2.axhline(8.0, color="tab:green", ls=":", lw=0.8)
+    ax2.set_ylabel("speed [m/s]")
+    ax2.set_xlabel("time [s]")
+    ax3 = ax2.twinx()
+    ax3.step(tr.t_s, tr.gear, color="tab:purple", lw=0.8, where="post")
+    ax3.set_ylabel("gear (7 = shifting)")
+    ax3.set_ylim(-0.5, 7.5)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
