@@ -50,6 +50,8 @@ class MethodSpec:
 # calls register_method() before the config is parsed.
 METHODS: dict[str, MethodSpec] = {
     "mangan2007": MethodSpec("gradientd.estimator:StreamingEstimator"),
+    # issue #6: gradient jointly with mass and a force bias (gradientd.robust)
+    "robust": MethodSpec("gradientd.robust:RobustEstimator", "gradientd.robust:parse_robust"),
 }
 
 
@@ -98,6 +100,8 @@ class VehicleParams:
     tyre_radius_m: float
     converter: TorqueConverter
     eta_mps2: tuple[float, float, float, float, float, float, float]  # gear positions 1..7
+    # Optional richer driveline (gradientd.driveline.DrivelineParams; None = the paper's).
+    driveline: Any = None
 
     def gear_ratio(self, gear: int) -> float:
         """Ratio of gear position 1-5 or 6 (reverse); 0.0 for anything else."""
@@ -218,6 +222,10 @@ def parse_vehicle(section: Section) -> VehicleParams:
     )
     section.mark_used("torque_converter")
     eta = _eta(section.section("eta_mps2", None))
+    driveline = None
+    if "driveline" in section:  # issue #6's richer driveline, parsed by its module
+        driveline = resolve("gradientd.driveline:parse_driveline")(section.section("driveline"))
+    section.mark_used("driveline")
     section.finish()
     return VehicleParams(
         mass_kg=mass,
@@ -235,6 +243,7 @@ def parse_vehicle(section: Section) -> VehicleParams:
         tyre_radius_m=radius,
         converter=conv,
         eta_mps2=eta,  # type: ignore[arg-type]
+        driveline=driveline,
     )
 
 

@@ -1,0 +1,170 @@
+"""A richer driveline than the paper's: rotating inertia per gear and load-dependent losses.
+
+The paper's eq. (3) lumps every driveline effect into one acceleration offset eta per
+gear. Two effects it cannot represent dominate real errors:
+
+- Rotating inertia. Accelerating the car also spins up the wheels and, through the
+  gear train, the engine, converter and gearbox input. Referred to the wheels this is
+  an equivalent mass per gear (kinetic energy of a rotor J w^2 / 2 with w = v i / r):
+
+      m_eq(gear) = m + J_wheels / r^2 + eff_g (J_turbine + J_engine*) (i_g i_d / r)^2
+
+  J_engine* counts only when the converter is coupled (speed ratio >= its coupling
+  point); while it slips the engine's speed is not tied to the wheels'. In first gear
+  (i_g i_d / r ~ 33 /m) 0.2 kg m^2 of engine is ~ 220 kg, more than 10 % of the car.
+- Losses that depend on load and speed: gear mesh efficiency (a share of the torque,
+  transmitted in drive, taken from the wheels on overrun), spin losses growing with
+  speed, and accessories (alternator, A/C) drawing roughly constant power, which at the
+  wheels is a force P / v:
+
+      F_wheel = eff_g F_ideal (drive) or F_ideal / eff_g (overrun)
+                - loss_g - loss_speed v - P_acc / v
+
+All parameters default to the paper's model (no inertia, eff = 1, no loss), so a config
+without a ``vehicle.driveline:`` section behaves as before. `gradientd.calibrate_driveline`
+fits them from the calibration drives. Formulas take floats or numpy arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gradientd.validate import Section
+
+__all__ = [
+    "MIN_SPEED_FOR_POWER_LOSS_MPS",
+    "DrivelineModel",
+    "DrivelineParams",
+    "equivalent_mass_kg",
+    "parse_driveline",
+    "wheel_force_n",
+]
+
+FORWARD_GEARS = (1, 2, 3, 4, 5)
+# The constant-power accessory loss P / v is capped below this speed (and is 0 standing still).
+MIN_SPEED_FOR_POWER_LOSS_MPS = 3.0
+
+
+@dataclass(frozen=True)
+class DrivelineParams:
+    """Inertias, efficiencies and losses of the driveline, referred as noted (SI units)."""
+
+    engine_inertia_kgm2: float = 0.0  # crankshaft, flywheel, converter pump (engine side)
+    turbine_inertia_kgm2: float = 0.0  # turbine, gearbox input and planetary sets
+    wheel_inertia_kgm2: float = 0.0  # all four wheels, discs, half shafts, about the axle
+    efficiency: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0)  # gears 1..5
+    loss_n: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)  # at the wheels
+    loss_n_per_mps: float = 0.0  # spin losses growing with speed
+    accessory_power_w: float = 0.0  # alternator/A/C drawn from the engine, not in the ECU torque
+    # Replaces eta of eq. (3) when calibrated; False: the paper's eta is used for losses.
+    calibrated: bool = False
+
+
+def parse_driveline(section: Section) -> DrivelineParams:
+    """Parse ``vehicle.driveline:`` (every key optional, defaults = the paper's model)."""
+    d = DrivelineParams()
+
+    def per_gear(key: str, default: tuple[float, ...], **bounds: float) -> tuple[float, ...]:
+        if key not in section:
+            section.mark_used(key)
+            return default
+        sub = section.section(key)
+        out = tuple(sub.number(g, default[g - 1], **bounds) for g in FORWARD_GEARS)
+        sub.finish()
+        return out
+
+    p = DrivelineParams(
+        engine_inertia_kgm2=section.number("engine_inertia_kgm2", 0.0, ge=0.0, le=10.0),
+        turbine_inertia_kgm2=section.number("turbine_inertia_kgm2", 0.0, ge=0.0, le=10.0),
+        wheel_inertia_kgm2=section.number("wheel_inertia_kgm2", 0.0, ge=0.0, le=100.0),
+        efficiency=per_gear("efficiency", d.efficiency, gt=0.5, le=1.0),  # type: ignore[arg-type]
+        loss_n=per_gear("loss_n", d.loss_n, ge=-2000.0, le=2000.0),  # type: ignore[arg-type]
+        loss_n_per_mps=section.number("loss_n_per_mps", 0.0, ge=-100.0, le=100.0),
+        accessory_power_w=section.number("accessory_power_w", 0.0, ge=0.0, le=20000.0),
+        calibrated=section.boolean("calibrated", False),
+    )
+    section.finish()
+    return p
+
+
+def equivalent_mass_kg(
+    mass_kg: Any,
+    total_ratio: Any,
+    tyre_radius_m: float,
+    efficiency: Any,
+    p: DrivelineParams,
+    coupled: Any = True,
+) -> Any:
+    """m_eq = m + J_w/r^2 + eff (J_t + J_e [coupled]) (i_g i_d / r)^2, kg.
+
+    total_ratio = i_g * i_d (0 in neutral: wheels only). `coupled` is a bool or bool array.
+    """
+    k2 = (total_ratio / tyre_radius_m) ** 2
+    j_in = p.turbine_inertia_kgm2 + p.engine_inertia_kgm2 * coupled
+    return mass_kg + p.wheel_inertia_kgm2 / tyre_radius_m**2 + efficiency * j_in * k2
+
+
+def wheel_force_n(ideal_n: Any, speed_mps: Any, efficiency: Any, loss_n: Any, p: DrivelineParams):
+    """Driving force at the wheels from the ideal Te mu i_g i_d / r, after the losses above."""
+    if isinstance(ideal_n, np.ndarray):
+        meshed = np.where(ideal_n >= 0.0, efficiency * ideal_n, ideal_n / efficiency)
+        v = np.maximum(np.abs(speed_mps), MIN_SPEED_FOR_POWER_LOSS_MPS)
+    else:
+        meshed = efficiency * ideal_n if ideal_n >= 0.0 else ideal_n / efficiency
+        v = max(abs(speed_mps), MIN_SPEED_FOR_POWER_LOSS_MPS)
+    return meshed - loss_n - p.loss_n_per_mps * abs(speed_mps) - p.accessory_power_w / v
+
+
+@dataclass(frozen=True, slots=True)
+class DrivelineModel:
+    """Per-gear tables resolved once for hot loops: index by gear position code 0..7."""
+
+    params: DrivelineParams
+    ratio: tuple[float, ...]  # i_g * i_d by gear code (0 for neutral/shifting)
+    efficiency: tuple[float, ...]
+    loss_n: tuple[float, ...]
+    inertia_coupled_kg: tuple[float, ...]  # m_eq - m with the converter coupled
+    inertia_slipping_kg: tuple[float, ...]  # m_eq - m with the converter slipping
+
+    @classmethod
+    def build(cls, vehicle: Any, params: DrivelineParams | None = None) -> DrivelineModel:
+        """From VehicleParams (uses vehicle.driveline when params is None)."""
+        p = params if params is not None else getattr(vehicle, "driveline", None)
+        p = p if p is not None else DrivelineParams()
+        r = vehicle.tyre_radius_m
+        ratio = tuple(vehicle.gear_ratio(g) * vehicle.final_drive_ratio for g in range(8))
+        eff = tuple(p.efficiency[g - 1] if 1 <= g <= 5 else 1.0 for g in range(8))
+        loss = tuple(p.loss_n[g - 1] if 1 <= g <= 5 else 0.0 for g in range(8))
+        coupled = tuple(equivalent_mass_kg(0.0, ratio[g], r, eff[g], p, True) for g in range(8))
+        slipping = tuple(equivalent_mass_kg(0.0, ratio[g], r, eff[g], p, False) for g in range(8))
+        return cls(p, ratio, eff, loss, coupled, slipping)
+
+    def extra_mass_kg(self, gear: int, coupled: bool) -> float:
+        """m_eq - m in gear position `gear` (the rotating parts' equivalent mass)."""
+        return (self.inertia_coupled_kg if coupled else self.inertia_slipping_kg)[gear]
+
+    def wheel_force(self, ideal_n: float, speed_mps: float, gear: int) -> float:
+        """Scalar `wheel_force_n` in gear position `gear`."""
+        eff = self.efficiency[gear]
+        meshed = eff * ideal_n if ideal_n >= 0.0 else ideal_n / eff
+        v = abs(speed_mps)
+        p = self.params
+        power = (
+            p.accessory_power_w / max(v, MIN_SPEED_FOR_POWER_LOSS_MPS) if self.ratio[gear] else 0.0
+        )
+        return meshed - self.loss_n[gear] - p.loss_n_per_mps * v - power
+
+
+def inertia_share(vehicle: Any, params: DrivelineParams, mass_kg: float) -> dict[int, float]:
+    """(m_eq / m - 1) per forward gear with the converter coupled: how much inertia matters."""
+    m = DrivelineModel.build(vehicle, params)
+    return {g: m.inertia_coupled_kg[g] / mass_kg for g in FORWARD_GEARS}
+
+
+def finite_or(value: float, fallback: float) -> float:
+    """value if finite, else fallback (keeps NaN/inf out of the hot path)."""
+    return value if math.isfinite(value) else fallback

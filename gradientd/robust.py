@@ -1,0 +1,380 @@
+"""A robust gradient estimator (``method: robust``): gradient jointly with mass and a force bias.
+
+The paper's method fixes the mass and the resistances at their calibrated values; a
+loaded car, a headwind or a biased ECU torque then reads as gradient. Here the force
+balance of the paper's eq. (2), with the driveline of `gradientd.driveline`,
+
+    (m + dM_gear) a = F - A m / m0 - b - m g sin(theta),   F = F_wheel - kb bp - B v - C v^2
+
+is solved with m and b learned online, on two time scales as in Vahidi, Stefanopoulou
+& Peng (2005)'s recursive least squares with multiple forgetting:
+
+- mass, fast dynamics: over a few seconds the gradient hardly changes while a gear
+  change or a throttle step moves a and F a lot. High-passing both sides (x - its
+  running mean over `excitation_time_constant_s`) removes the gradient, A and b:
+  HP(F) - dM HP(a) = m HP(a). A scalar recursive least squares learns m from that,
+  only while |HP(a)| shows excitation, no brake is applied (kb is uncertain) and the
+  converter is coupled (its chart is uncertain); otherwise m and its variance are held
+  (no forgetting without information). A stop of `stop_s` or longer re-opens the
+  variance: passengers get in only when the car stands still.
+- force bias b (headwind, rolling resistance, torque bias), slow: the only thing that
+  separates a lasting force from a lasting gradient is that roads do not climb forever.
+  With `bias_time_constant_s` > 0, b is the running mean of the force residual over
+  that time, i.e. the gradient is high-passed at that time scale; 0 (the default)
+  leaves b = 0, because a long climb would otherwise be learned as a headwind.
+
+The gradient is the paper's direct inversion with the learned m and b,
+
+    sin(theta) = (F - b - A m / m0 - (m + dM) a) / (m g)
+
+so it keeps the paper's lag (that of the filters, documented in gradientd.filters), and
+with m = m0, b = 0 and no driveline calibration it equals the paper's gradient exactly.
+The gating, the inputs and the lag-matched filters are the paper's StreamingEstimator's
+own (this class extends it), so validity is decided identically.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineModel
+from gradientd.estimator import (
+    _LIMITS,
+    _SLOT,
+    BRAKE,
+    GEAR,
+    SPEED,
+    StreamingEstimator,
+    estimate_batch,
+)
+from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
+from gradientd.samples import Estimate, Sample, Status
+from gradientd.validate import Section
+
+__all__ = [
+    "MassLearner",
+    "RobustBatchResult",
+    "RobustEstimator",
+    "RobustOptions",
+    "estimate_batch_robust",
+    "parse_robust",
+]
+
+_G = GRAVITY_MPS2
+
+
+@dataclass(frozen=True)
+class RobustOptions:
+    """Tuning of the robust method (``estimator.robust:``); every value has a default."""
+
+    mass_std_kg: float = 300.0  # prior one-sigma of the mass, at start and after a stop
+    mass_drift_kg_per_sqrt_s: float = 0.2  # fuel burn and the like, while excited
+    stop_s: float = 3.0  # standstill this long re-opens the mass (people get in or out)
+    stop_speed_mps: float = 0.3
+    force_noise_n: float = 60.0  # one-sigma error of the high-passed force balance
+    excitation_mps2: float = 0.15  # |a - running mean of a| needed to learn mass
+    excitation_time_constant_s: float = 2.0  # the running means (the high-pass)
+    gap_reset_s: float = 2.0  # a longer gap in valid estimates restarts the running means
+    max_brake_for_learning_bar: float = 1.0
+    bias_time_constant_s: float = 0.0  # 0: off (b = 0); else the slow running mean of b
+    grade_noise_deg: float = 0.3  # one-sigma floor of the gradient (model and sensors)
+
+
+def parse_robust(section: Section, vehicle: VehicleParams) -> RobustOptions:
+    """Parse ``estimator.robust:`` (the caller finishes the section)."""
+    d = RobustOptions()
+    n = section.number
+    return RobustOptions(
+        mass_std_kg=n("mass_std_kg", d.mass_std_kg, gt=0.0, le=vehicle.mass_kg),
+        mass_drift_kg_per_sqrt_s=n(
+            "mass_drift_kg_per_sqrt_s", d.mass_drift_kg_per_sqrt_s, ge=0.0, le=100.0
+        ),
+        stop_s=n("stop_s", d.stop_s, gt=0.0, le=3600.0),
+        stop_speed_mps=n("stop_speed_mps", d.stop_speed_mps, gt=0.0, le=5.0),
+        force_noise_n=n("force_noise_n", d.force_noise_n, gt=0.0, le=1e5),
+        excitation_mps2=n("excitation_mps2", d.excitation_mps2, ge=0.0, le=10.0),
+        excitation_time_constant_s=n(
+            "excitation_time_constant_s", d.excitation_time_constant_s, gt=0.0, le=600.0
+        ),
+        gap_reset_s=n("gap_reset_s", d.gap_reset_s, gt=0.0, le=600.0),
+        max_brake_for_learning_bar=n(
+            "max_brake_for_learning_bar", d.max_brake_for_learning_bar, ge=0.0
+        ),
+        bias_time_constant_s=n("bias_time_constant_s", d.bias_time_constant_s, ge=0.0, le=1e6),
+        grade_noise_deg=n("grade_noise_deg", d.grade_noise_deg, ge=0.0, le=10.0),
+    )
+
+
+class MassLearner:
+    """Scalar RLS for the mass on high-passed force and acceleration, plus the slow bias."""
+
+    __slots__ = (
+        "_a_lp",
+        "_f_lp",
+        "_r",
+        "_t_last",
+        "b",
+        "m",
+        "m0",
+        "opt",
+        "p_b",
+        "p_m",
+        "updates",
+    )
+
+    def __init__(self, m0: float, opt: RobustOptions, window_s: float, dt_s: float) -> None:
+        self.opt = opt
+        self.m0 = m0
+        # The filtered signals' errors are correlated over the differentiator's window:
+        # count one window, not every sample, as an independent observation.
+        self._r = opt.force_noise_n**2 * max(1.0, window_s / max(dt_s, 1e-3))
+        self.updates = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.m = self.m0
+        self.p_m = self.opt.mass_std_kg**2
+        self.b = 0.0
+        self.p_b = 0.0
+        self._t_last = -math.inf
+        self._a_lp = self._f_lp = 0.0
+
+    def reopen(self) -> None:
+        """After a stop: the mass may have changed by up to mass_std_kg."""
+        self.p_m = max(self.p_m, self.opt.mass_std_kg**2)
+
+    def step(
+        self, t_s: float, accel: float, force_n: float, extra_kg: float, may_learn: bool
+    ) -> None:
+        """One valid sample: a filtered acceleration and the known force F (N)."""
+        opt = self.opt
+        dt = t_s - self._t_last
+        self._t_last = t_s
+        if not dt <= opt.gap_reset_s:  # first sample or a long gap: restart the means
+            self._a_lp, self._f_lp = accel, force_n
+            return
+        w = dt / opt.excitation_time_constant_s
+        w = 1.0 if w > 1.0 else w
+        self._a_lp += w * (accel - self._a_lp)
+        self._f_lp += w * (force_n - self._f_lp)
+        ha = accel - self._a_lp
+        if may_learn and abs(ha) >= opt.excitation_mps2:
+            # HP(F) - dM HP(a) = m HP(a) + e
+            y = force_n - self._f_lp - extra_kg * ha
+            p = self.p_m
+            sv = ha * ha * p + self._r
+            nu = y - self.m * ha
+            if nu * nu <= 25.0 * sv:  # a 5-sigma outlier teaches nothing
+                k = p * ha / sv
+                self.m += k * nu
+                self.p_m = p - k * ha * p + opt.mass_drift_kg_per_sqrt_s**2 * dt
+                self.updates += 1
+        m = self.m
+        lo, hi = 0.6 * self.m0, 1.8 * self.m0
+        self.m = lo if m < lo else (hi if m > hi else (m if m == m else self.m0))
+        if self.p_m < 1.0 or self.p_m != self.p_m:
+            self.p_m = 1.0
+
+    def learn_bias(self, dt_s: float, residual_n: float) -> None:
+        """b <- running mean of the force residual over bias_time_constant_s."""
+        tau = self.opt.bias_time_constant_s
+        if tau <= 0.0 or not 0.0 < dt_s <= self.opt.gap_reset_s:
+            return
+        w = dt_s / tau
+        w = 1.0 if w > 1.0 else w
+        self.b += w * (residual_n - self.b)
+        if self.b != self.b:
+            self.b = 0.0
+
+
+class RobustEstimator(StreamingEstimator):
+    """``method: robust``: the paper's estimator with mass and force bias learned online."""
+
+    __slots__ = (
+        "_dl",
+        "_grade_floor2",
+        "_learn",
+        "_m0",
+        "_opt",
+        "_stop_since",
+        "_stopped",
+        "_t_valid",
+    )
+
+    def __init__(self, vehicle: VehicleParams, settings: EstimatorSettings) -> None:
+        opt = settings.options if isinstance(settings.options, RobustOptions) else RobustOptions()
+        self._opt = opt
+        self._m0 = vehicle.mass_kg
+        self._dl = DrivelineModel.build(vehicle)
+        # speed samples arrive at about 50 Hz on the bundled DBC (20 ms cycle)
+        self._learn = MassLearner(vehicle.mass_kg, opt, settings.filter.window_s, 0.02)
+        self._grade_floor2 = math.radians(opt.grade_noise_deg) ** 2
+        super().__init__(vehicle, settings)
+
+    def reset(self) -> None:
+        super().reset()
+        self._learn.reset()
+        self._t_valid = -math.inf
+        self._stop_since = math.inf
+        self._stopped = False
+
+    @property
+    def mass_kg(self) -> float:
+        """The current mass estimate, kg."""
+        return self._learn.m
+
+    @property
+    def bias_n(self) -> float:
+        """The current lumped force bias, N (0 unless bias learning is on)."""
+        return self._learn.b
+
+    def _on_speed(self, t: float, v: float) -> Estimate:
+        est = super()._on_speed(t, v)
+        return self._robust(est, t, v, self._val[BRAKE], self._gear)
+
+    def _robust(self, est: Estimate, t: float, v: float, brake: float, gear: int) -> Estimate:
+        """The learning step on the paper's (gated, lag-matched) outputs; shared with batch."""
+        lrn = self._learn
+        opt = self._opt
+        # a stop long enough for people to get in re-opens the mass
+        if abs(v) < opt.stop_speed_mps:
+            if self._stop_since == math.inf:
+                self._stop_since = t
+            elif not self._stopped and t - self._stop_since >= opt.stop_s:
+                lrn.reopen()
+                self._stopped = True
+        else:
+            self._stop_since = math.inf
+            self._stopped = False
+        if est.status != Status.VALID:
+            return Estimate(
+                t, 0.0, False, est.status, v, est.accel_measured_mps2, est.accel_flat_mps2,
+                0.0, lrn.m, est.stale_signal,
+            )  # fmt: skip
+        # 1. the known force from the paper's lag-matched flat-road acceleration:
+        #    m0 (a_flat + eta) = F_ideal - kb bp - (A + B v + C v^2), see gradientd.vehicle
+        m0 = self._m0
+        dl = self._dl
+        ca = self._coeffs[0]
+        am = est.accel_measured_mps2
+        bp = brake if brake > 0.0 else 0.0
+        if dl.params.calibrated:
+            cb, cc = self._coeffs[1], self._coeffs[2]
+            kb_bp = bp * self.vehicle.brake_coefficient_n_per_bar
+            road = cb * v + cc * v * v
+            ideal = m0 * (est.accel_flat_mps2 + self._etas[gear]) + kb_bp + ca + road
+            eff = dl.efficiency[gear]
+            wheel = eff * ideal if ideal >= 0.0 else ideal / eff
+            speed = v if v > MIN_SPEED_FOR_POWER_LOSS_MPS else MIN_SPEED_FOR_POWER_LOSS_MPS
+            wheel -= dl.loss_n[gear] + dl.params.loss_n_per_mps * v
+            wheel -= dl.params.accessory_power_w / speed
+            force = wheel - kb_bp - road
+            coupled = self._mu(v, self._ratios[gear]) <= 1.0
+            extra = dl.extra_mass_kg(gear, coupled)
+        else:
+            # the paper's losses (m0 eta as a force), no rotating inertia
+            force = m0 * est.accel_flat_mps2 + ca
+            coupled = self._mode == 0 or self._mu(v, self._ratios[gear]) <= 1.0
+            extra = 0.0
+        # 2. learn
+        may_learn = coupled and bp <= opt.max_brake_for_learning_bar
+        lrn.step(t, am, force, extra, may_learn)
+        m = lrn.m
+        resid = force - ca * m / m0 - (m + extra) * am  # = m g sin(theta) + b
+        lrn.learn_bias(t - self._t_valid, resid)
+        self._t_valid = t
+        # 3. the output: the paper's direct inversion with the learned m and b
+        x = (resid - lrn.b) / (m * _G)
+        x = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+        grade_rad = math.asin(x)
+        grade = math.degrees(grade_rad)
+        # one-sigma: the mass's uncertainty propagated, plus the model's noise floor
+        dsm = (ca / m0 + am + _G * x) / (m * _G)
+        var = self._grade_floor2 + dsm * dsm * lrn.p_m
+        cos = math.cos(grade_rad)
+        std = math.degrees(math.sqrt(var) / (cos if cos > 1e-3 else 1e-3))
+        if not (math.isfinite(grade) and math.isfinite(std)) or abs(grade) > self._grade_max:
+            self._t_env = t
+            return Estimate(t, 0.0, False, Status.OUTSIDE_ENVELOPE, v, am, est.accel_flat_mps2,
+                            0.0, m, None)  # fmt: skip
+        return Estimate(t, grade, True, Status.VALID, v, am, est.accel_flat_mps2, std, m, None)
+
+
+@dataclass(frozen=True)
+class RobustBatchResult:
+    """One row per accepted vehicle_speed sample, as RobustEstimator.push would return."""
+
+    t_s: np.ndarray
+    grade_deg: np.ndarray
+    valid: np.ndarray
+    status: np.ndarray
+    speed_mps: np.ndarray
+    grade_std_deg: np.ndarray
+    mass_kg: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+def estimate_batch_robust(
+    samples: Sequence[Sample], vehicle: VehicleParams, settings: EstimatorSettings
+) -> RobustBatchResult:
+    """Batch twin: the paper's numpy front end, then the same EKF recursion over its rows.
+
+    The recursion is sequential by nature (each step depends on the last), so it runs
+    row by row over the front end's arrays; held inputs per row come from push()'s own
+    acceptance rules. Agrees with streaming to the front end's batch/streaming agreement.
+    """
+    front = estimate_batch(samples, vehicle, settings)
+    held = _held_values(samples, len(front))
+    est = RobustEstimator(vehicle, settings)
+    n = len(front)
+    grade = np.zeros(n)
+    std = np.zeros(n)
+    mass = np.zeros(n)
+    valid = np.zeros(n, dtype=bool)
+    status = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        e = Estimate(
+            float(front.t_s[i]),
+            float(front.grade_deg[i]),
+            bool(front.valid[i]),
+            Status(int(front.status[i])),
+            float(front.speed_mps[i]),
+            float(front.accel_measured_mps2[i]),
+            float(front.accel_flat_mps2[i]),
+        )
+        est._val = held[i]
+        gear = int(front.gear[i])
+        out = est._robust(e, e.t_s, e.speed_mps, held[i][BRAKE], gear if gear >= 0 else 0)
+        grade[i], std[i], mass[i] = out.grade_deg, out.grade_std_deg, out.mass_kg
+        valid[i], status[i] = out.valid, int(out.status)
+    return RobustBatchResult(front.t_s, grade, valid, status, front.speed_mps, std, mass)
+
+
+def _held_values(samples: Sequence[Sample], rows: int) -> list[list[float]]:
+    """The held input values at each accepted speed sample, with push()'s acceptance."""
+    out: list[list[float]] = []
+    t_latest = -math.inf
+    val = [0.0] * len(_SLOT)
+    for s in samples:
+        try:
+            slot = _SLOT[s.signal]
+            t, x = float(s.t_s), float(s.value)
+        except (KeyError, TypeError, AttributeError, ValueError):
+            continue
+        if not (math.isfinite(t) and math.isfinite(x)) or t < t_latest:
+            continue
+        lo, hi = _LIMITS[slot]
+        if not lo <= x <= hi or (slot == GEAR and x != int(x)):
+            continue
+        t_latest = t
+        if slot == SPEED:
+            out.append(list(val))
+        else:
+            val[slot] = x
+    return out[:rows]

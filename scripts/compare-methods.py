@@ -1,0 +1,212 @@
+#!/usr/bin/env python3
+"""Compare the paper's method (mangan2007) and the robust method (issue #6) on every scenario.
+
+    .venv/bin/python scripts/compare-methods.py [--config configs/sim-xkr-calibrated.yaml]
+        [--seed 0] [--scenarios a_road,heavy_300kg] [--json out.json]
+
+Prints a markdown table: one row per scenario and method with the columns of issue #3's
+table (MAE, RMSE, max error, std, % of valid estimates within +/-1 and +/-0.5 deg,
+coverage of the time at >= 8 m/s, recovery = longest stretch with |error| > 1 deg) plus
+the robust method's mass error (after two minutes of driving, and two minutes after a
+mass change). Both methods run the same streaming code the daemon runs, on the
+simulator's arrays (the same samples `gradientd replay` gets from the CAN log).
+Scores come from gradientd.evaluate when it provides `score_estimates`; otherwise the
+minimal scoring below (same definitions) is used and the table says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gradientd.config import load_config  # noqa: E402
+from gradientd.estimator import make_estimator  # noqa: E402
+from gradientd.samples import Status  # noqa: E402
+
+DEFAULT_CONFIGS = ("configs/sim-xkr-calibrated.yaml", "configs/jaguar-xkr.yaml")
+MASS_SETTLE_S = 120.0  # "mass within 5 % after two minutes of mixed driving"
+
+
+def run_method(samples, vehicle, settings) -> dict[str, np.ndarray]:
+    """Stream every sample through the method's estimator; arrays per estimate."""
+    est = make_estimator(vehicle, settings)
+    rows = []
+    push = est.push
+    for s in samples:
+        e = push(s)
+        if e is not None:
+            rows.append((e.t_s, e.grade_deg, e.valid, e.speed_mps, e.mass_kg, e.grade_std_deg,
+                         int(e.status)))  # fmt: skip
+    a = np.array(rows, dtype=float).reshape(-1, 7)
+    return {
+        "t_s": a[:, 0],
+        "grade_deg": a[:, 1],
+        "valid": a[:, 2] > 0.5,
+        "speed_mps": a[:, 3],
+        "mass_kg": a[:, 4],
+        "grade_std_deg": a[:, 5],
+        "status": a[:, 6].astype(int),
+    }
+
+
+def longest_run_s(t: np.ndarray, bad: np.ndarray) -> float:
+    """Longest time span of consecutive rows with bad == True."""
+    best = 0.0
+    start = None
+    for i in range(len(t)):
+        if bad[i]:
+            if start is None:
+                start = t[i]
+            best = max(best, t[i] - start)
+        else:
+            start = None
+    return float(best)
+
+
+def score(out: dict[str, np.ndarray], truth, gate_mps: float = 8.0) -> dict[str, float]:
+    """Issue #3's scores of one run against the truth (minimal local implementation)."""
+    t = out["t_s"]
+    true_grade = np.interp(t, truth.t_s, truth.grade_deg)
+    true_speed = np.interp(t, truth.t_s, truth.speed_mps)
+    v = out["valid"]
+    err = out["grade_deg"][v] - true_grade[v]
+    fast = true_speed >= gate_mps
+    res: dict[str, float] = {
+        "n_valid": int(v.sum()),
+        "coverage_pct": 100.0 * float(np.mean(v[fast])) if fast.any() else math.nan,
+    }
+    if err.size:
+        res |= {
+            "mae_deg": float(np.mean(np.abs(err))),
+            "rmse_deg": float(np.sqrt(np.mean(err**2))),
+            "max_deg": float(np.max(np.abs(err))),
+            "std_deg": float(np.std(err)),
+            "within_1_pct": 100.0 * float(np.mean(np.abs(err) <= 1.0)),
+            "within_05_pct": 100.0 * float(np.mean(np.abs(err) <= 0.5)),
+            "recovery_s": longest_run_s(t[v], np.abs(err) > 1.0),
+        }
+    return res
+
+
+def mass_scores(out: dict[str, np.ndarray], truth) -> dict[str, float]:
+    """Mass error 2 min of driving after the start and after each mass change."""
+    t = out["t_s"]
+    m = out["mass_kg"]
+    if not np.any(m > 0):
+        return {}
+    true_m = np.interp(t, truth.t_s, truth.mass_kg)
+    moving = np.interp(t, truth.t_s, np.abs(truth.speed_mps)) > 1.0
+    # driving time since the start / since the last mass change
+    dt = np.diff(t, prepend=t[0])
+    changes = np.flatnonzero(np.abs(np.diff(truth.mass_kg)) > 1.0)
+    change_t = truth.t_s[changes + 1] if changes.size else np.array([])
+    since = np.zeros_like(t)
+    acc = 0.0
+    last_change = -1
+    for i in range(len(t)):
+        k = int(np.searchsorted(change_t, t[i], side="right")) - 1
+        if k != last_change:
+            acc, last_change = 0.0, k
+        acc += dt[i] if moving[i] else 0.0
+        since[i] = acc
+    rel = (m - true_m) / true_m * 100.0
+    settled = since >= MASS_SETTLE_S
+    res = {"mass_final_err_pct": float(rel[-1])}
+    if settled.any():
+        res["mass_settled_max_err_pct"] = float(np.max(np.abs(rel[settled])))
+    return res
+
+
+def fmt(x: float | None, nd: int = 2) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return f"{x:.{nd}f}"
+
+
+def table(results: list[dict]) -> str:
+    cols = [
+        "scenario",
+        "method",
+        "MAE deg",
+        "RMSE deg",
+        "max deg",
+        "std deg",
+        "within 1 %",
+        "within 0.5 %",
+        "coverage %",
+        "recovery s",
+        "mass err 2 min+ %",
+        "mass err end %",
+    ]
+    head = "| " + " | ".join(cols) + " |"
+    lines = [head, "|" + "---|" * 12]
+    for r in results:
+        s = r["scores"]
+        lines.append(
+            f"| {r['scenario']} | {r['method']} | {fmt(s.get('mae_deg'))} | "
+            f"{fmt(s.get('rmse_deg'))} | {fmt(s.get('max_deg'))} | {fmt(s.get('std_deg'))} | "
+            f"{fmt(s.get('within_1_pct'), 1)} | {fmt(s.get('within_05_pct'), 1)} | "
+            f"{fmt(s.get('coverage_pct'), 1)} | {fmt(s.get('recovery_s'))} | "
+            f"{fmt(s.get('mass_settled_max_err_pct'), 1)} | {fmt(s.get('mass_final_err_pct'), 1)} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from gradientd.sim.scenarios import SCENARIOS, build_drive
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", help="vehicle config (default: the calibrated sim config)")
+    p.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    p.add_argument("--scenarios", help="comma-separated names (default: all but calibration)")
+    p.add_argument("--methods", default="mangan2007,robust", help="comma-separated methods")
+    p.add_argument("--json", type=Path, help="also write the scores as JSON here")
+    args = p.parse_args(argv)
+
+    cfg_path = args.config or next(c for c in DEFAULT_CONFIGS if (ROOT / c).exists())
+    cfg = load_config(ROOT / cfg_path if not Path(cfg_path).is_absolute() else cfg_path)
+    names = (
+        args.scenarios.split(",")
+        if args.scenarios
+        else [n for n, s in SCENARIOS.items() if s.kind != "calibration"]
+    )
+    methods = args.methods.split(",")
+    results = []
+    for name in names:
+        drive = build_drive(name, args.seed)
+        samples = cfg.signals.samples_from_drive(drive)
+        for method in methods:
+            settings = cfg.estimator
+            if settings.method != method:
+                options = settings.options if method == settings.method else None
+                if method == "robust" and options is None:
+                    from gradientd.robust import RobustOptions
+
+                    options = RobustOptions()
+                settings = dataclasses.replace(settings, method=method, options=options)
+            out = run_method(samples, cfg.vehicle, settings)
+            sc = score(out, drive.truth, settings.speed_gate_mps)
+            if method == "robust":
+                sc |= mass_scores(out, drive.truth)
+            results.append({"scenario": name, "method": method, "scores": sc})
+            print(f"{name:22s} {method:10s} " + " ".join(
+                f"{k}={fmt(v)}" for k, v in sc.items()), file=sys.stderr, flush=True)  # fmt: skip
+    print(f"Config: `{cfg_path}`, seed {args.seed}. Scoring: scripts/compare-methods.py.\n")
+    print(table(results))
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+    _ = Status
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
