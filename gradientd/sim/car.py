@@ -75,7 +75,12 @@ class Environment:
     headwind_mps: float = 0.0  # mean wind component against the direction of travel
     gust_sigma_mps: float = 1.0
     gust_tau_s: float = 4.0
-    ac_on: bool = False
+    # A/C compressor: "variable" (modern swash-plate compressor: a slowly varying load),
+    # "cycling" (clutched fixed-displacement compressor: on/off), or "off"
+    ac_mode: str = "variable"
+    ac_torque_nm: float = 7.0  # mean load of the variable compressor
+    ac_sigma_nm: float = 2.5
+    ac_tau_s: float = 60.0
     ac_duty: float = 0.6
     ac_period_s: float = 35.0
 
@@ -131,6 +136,9 @@ def simulate(
     gust_a = math.exp(-dt_s / env.gust_tau_s)
     gust_w = (rng.standard_normal(n) * env.gust_sigma_mps * math.sqrt(1 - gust_a * gust_a)).tolist()
     ac_phase = float(rng.uniform(0, env.ac_period_s))
+    ac_a = math.exp(-dt_s / env.ac_tau_s)
+    ac_w = (rng.standard_normal(n) * env.ac_sigma_nm * math.sqrt(1 - ac_a * ac_a)).tolist()
+    ac_var = 0.0
 
     cols = (  # noqa: SIM905
         "t_s v_mps a_mps2 s_m we_rads wt_rads te_gross_nm te_net_nm gear_sig pedal brake_bar "
@@ -257,7 +265,12 @@ def simulate(
                 te_gross = te * (1.0 - gb.upshift_torque_cut * math.sin(math.pi * u))
         w_acc = we if we > 40.0 else 40.0
         t_acc = eng.alternator_w / eng.alternator_eff / w_acc
-        if env.ac_on and ((t + ac_phase) % env.ac_period_s) < env.ac_duty * env.ac_period_s:
+        if env.ac_mode == "variable":
+            ac_var = ac_var * ac_a + ac_w[k]
+            t_acc += max(0.0, env.ac_torque_nm + ac_var)
+        elif env.ac_mode == "cycling" and (t + ac_phase) % env.ac_period_s < (
+            env.ac_duty * env.ac_period_s
+        ):
             t_acc += eng.ac_w / max(w_acc, 100.0)
         te_net = te_gross - t_acc - (eng.trans_pump_a_nm + eng.trans_pump_b_nm_per_rads * we)
         # --- external forces on the body

@@ -44,7 +44,7 @@ class Variant:
     torque_bias: float = 0.0  # relative error added to the ECU torque signal, e.g. +0.05
     rolling_factor: float = 1.0  # rolling resistance x this (wet road, tyres)
     mass_change_kg: float = 0.0  # passengers getting in at a stop halfway through
-    ac_on: bool = False
+    ac_mode: str = "variable"  # A/C compressor: variable, cycling or off
 
 
 @dataclass(frozen=True)
@@ -453,7 +453,7 @@ _add(
         "30 minutes: town, A-road, motorway, country road, town (replay benchmarks)",
         1800.0,
         _plan_long,
-        Variant(ac_on=True),
+        Variant(ac_mode="cycling"),
     )
 )
 
@@ -497,7 +497,7 @@ def build_drive(
         f2_s2pm2=base.f2_s2pm2 * v.rolling_factor,
     )
     wind = float(rng_env.uniform(-1.0, 1.0)) * sc.mean_wind_mps + v.headwind_mps
-    env = Environment(headwind_mps=wind, gust_sigma_mps=sc.gust_sigma_mps, ac_on=v.ac_on)
+    env = Environment(headwind_mps=wind, gust_sigma_mps=sc.gust_sigma_mps, ac_mode=v.ac_mode)
     driver = Driver(plan.legs, rng_drv, plan.style)
     rec = simulate(car, plan.road, driver, env, duration, rng_car, DT_S)
     messages = make_messages(rec, car, sens, rng_sens, DT_S)

@@ -126,3 +126,11 @@ def test_brake_force_is_not_exactly_the_papers_kb():
     pb = 20.0 - p.brake_pushout_bar
     f = p.brake_gain_n_per_bar * pb * (1 + p.brake_progression_per_bar * pb)
     assert not math.isclose(f / 20.0, 253.5, rel_tol=0.02)
+
+
+def test_accessories_load_the_engine_but_not_the_ecu_torque(launch):
+    a = launch.arrays
+    unreported = a["te_gross_nm"] - a["te_net_nm"]
+    # alternator (about 900 W / 0.55 at engine speed), A/C compressor, transmission pump
+    assert np.all(unreported > 5.0)
+    assert unreported.max() > 15.0
