@@ -209,8 +209,9 @@ def test_auto_integrity_accepts_a_sender_that_leaves_them_at_zero(jaguar) -> Non
     can, smap = jaguar
     decoder = FrameDecoder(can.db, smap, can_settings=can)
     message = can.db.get_message_by_name("BRAKE_DATA")
-    zeros = message.encode({"BrakePressure": 5.0, "BrakeSwitch": 1, "BrakeCounter": 0,
-                            "BrakeChecksum": 0})  # fmt: skip
+    zeros = message.encode(
+        {"BrakePressure": 5.0, "BrakeSwitch": 1, "BrakeCounter": 0, "BrakeChecksum": 0}
+    )
     for k in range(50):
         assert decoder.decode(0xD0, zeros, k * 0.02)[0].value == pytest.approx(5.0)
     assert decoder.integrity_state("BRAKE_DATA") == "unprotected"

@@ -57,8 +57,12 @@ def test_bundled_example_config_loads() -> None:
 
 def test_wheel_speeds_are_averaged_and_converted_to_mps(tmp_path: Path) -> None:
     _, smap = parse(BASE, tmp_path)
-    values = {"WheelSpeedFL": 36.0, "WheelSpeedFR": 36.0, "WheelSpeedRL": 72.0,
-              "WheelSpeedRR": 72.0}  # fmt: skip
+    values = {
+        "WheelSpeedFL": 36.0,
+        "WheelSpeedFR": 36.0,
+        "WheelSpeedRL": 72.0,
+        "WheelSpeedRR": 72.0,
+    }
     (sample,) = smap.samples_from_message("WHEEL_SPEEDS", 1.5, values)
     assert sample == Sample(1.5, Signal.VEHICLE_SPEED, pytest.approx(15.0))
 

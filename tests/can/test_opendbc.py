@@ -56,9 +56,19 @@ def test_frames_encoded_with_cantools_decode_to_samples(opel) -> None:
         }
     )
     (speed,) = decoder.decode(wheels.frame_id, payload, 1.0)
-    expected = sum(wheels.decode(payload)[n] for n in
-                   ("FrontLeftWheelSpeed", "FrontRightWheelSpeed", "RearLeftWheelSpeed",
-                    "RearRightWheelSpeed")) / 4 / 3.6  # fmt: skip
+    expected = (
+        sum(
+            wheels.decode(payload)[n]
+            for n in (
+                "FrontLeftWheelSpeed",
+                "FrontRightWheelSpeed",
+                "RearLeftWheelSpeed",
+                "RearRightWheelSpeed",
+            )
+        )
+        / 4
+        / 3.6
+    )
     assert speed.signal is Signal.VEHICLE_SPEED
     assert speed.value == pytest.approx(expected, rel=1e-12)
     assert speed.value == pytest.approx(20.0, abs=0.112 / 3.6)
