@@ -1,0 +1,309 @@
+"""Fault injection for the HIL fault tests: a synthetic car, an output monitor, CPU/RSS probes.
+
+`Car` sends every mapped input message of dbc/gradientd.dbc at its DBC cycle time on a
+raw AF_CAN socket (counters and checksums filled as a real ECU does), from a thread, and
+can stop a message, add extra (faulty) frames next to the good ones, or be joined by a
+spoofing sender. `OutputMonitor` reads gradientd's output frame off the bus with receive
+times, so a test can say *when* the status changed. `cpu_seconds`/`rss_bytes` read /proc.
+Nothing here imports pytest; the soak script uses it too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import socket
+import struct
+import subprocess
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import hilkit
+
+CAN_ERR_FLAG = 0x20000000
+OUTPUT_ID = 0x3A0
+_FRAME = struct.Struct("=IB3x8s")  # struct can_frame
+# message -> cycle time (s), as GenMsgCycleTime in dbc/gradientd.dbc
+CYCLES_S = {
+    "ENGINE_DATA": 0.01,
+    "WHEEL_SPEEDS": 0.02,
+    "TRANSMISSION_DATA": 0.02,
+    "BRAKE_DATA": 0.02,
+    "INCLINOMETER": 0.01,
+}
+# Which logical signals stop when a message stops (configs/jaguar-xkr.yaml).
+MESSAGE_SIGNALS = {
+    "ENGINE_DATA": ("engine_torque", "engine_speed"),
+    "WHEEL_SPEEDS": ("vehicle_speed",),
+    "TRANSMISSION_DATA": ("gear", "turbine_speed"),
+    "BRAKE_DATA": ("brake_pressure",),
+    "INCLINOMETER": ("inclinometer",),
+}
+
+
+def load_db() -> Any:
+    from gradientd.can.dbc import load_dbc
+
+    return load_dbc(hilkit.DBC)
+
+
+def cruise_values(t: float) -> dict[str, dict[str, float]]:
+    """72-80 km/h in 4th gear on a level road, engine torque that moves with the speed."""
+    kph = 72.0 + 8.0 * math.sin(0.6 * t)
+    return {
+        "ENGINE_DATA": {"EngineTorque": 160 + 60 * math.sin(0.6 * t + 0.5), "EngineSpeed": 2100},
+        "WHEEL_SPEEDS": {f"WheelSpeed{w}": kph for w in ("FL", "FR", "RL", "RR")},
+        "TRANSMISSION_DATA": {"GearPosition": 4, "TurbineSpeed": 2090},
+        "BRAKE_DATA": {"BrakePressure": 0.0},
+        "INCLINOMETER": {"InclinationAngle": 0.0, "InclinometerValid": 1},
+    }
+
+
+def raw_socket(channel: str, filters: list[tuple[int, int]] | None = None) -> socket.socket:
+    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    if filters is not None:
+        packed = b"".join(struct.pack("=II", i, m) for i, m in filters)
+        s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, packed)
+    s.bind((channel,))
+    return s
+
+
+def frame(can_id: int, data: bytes) -> bytes:
+    return _FRAME.pack(can_id, len(data), bytes(data).ljust(8, b"\0"))
+
+
+class Car:
+    """The mapped inputs at their DBC rates from one thread; see the module docstring."""
+
+    def __init__(
+        self,
+        channel: str = "vcan0",
+        values: Callable[[float], dict[str, dict[str, float]]] = cruise_values,
+        messages: tuple[str, ...] = tuple(CYCLES_S),
+    ) -> None:
+        from gradientd.can.codec import MessagePacker
+
+        db = load_db()
+        self.channel = channel
+        self.values = values
+        self.packers = {n: MessagePacker(db.get_message_by_name(n)) for n in messages}
+        self.enabled = dict.fromkeys(messages, True)
+        self.counters = dict.fromkeys(messages, 0)
+        self.sent: Counter[str] = Counter()
+        self.send_errors = 0
+        # name -> list of callables(counter, t) -> (can_id, payload) sent right after the
+        # next good frame of that message (consumed one per good frame)
+        self._extras: dict[str, list[Callable[[int, float], tuple[int, bytes]]]] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.t0 = 0.0
+        self._reopened = 0.0
+
+    def start(self) -> Car:
+        self.sock = raw_socket(self.channel, [])  # sends only: receive nothing
+        self.t0 = time.time()
+        self._thread = threading.Thread(target=self._main, name="car", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+    def __enter__(self) -> Car:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def add_extra(self, name: str, make: Callable[[int, float], tuple[int, bytes]], n: int) -> None:
+        """After each of the next n good frames of `name`, also send make(counter, t)."""
+        with self._lock:
+            self._extras.setdefault(name, []).extend([make] * n)
+
+    def extras_pending(self) -> int:
+        with self._lock:
+            return sum(len(v) for v in self._extras.values())
+
+    def pack(self, name: str, t: float, counter: int, **override: float) -> bytes:
+        values = {**self.values(t)[name], **override}
+        return self.packers[name].pack(values, counter)
+
+    def _send(self, can_id: int, data: bytes) -> None:
+        try:
+            self.sock.send(frame(can_id, data))
+        except OSError:
+            # link down (ENETDOWN) or gone (ENODEV: a re-added vcan has a new ifindex, so
+            # rebind, at most every 50 ms)
+            self.send_errors += 1
+            now = time.monotonic()
+            if now - self._reopened > 0.05:
+                self._reopened = now
+                with contextlib.suppress(OSError):
+                    new = raw_socket(self.channel, [])
+                    self.sock.close()
+                    self.sock = new
+
+    def _main(self) -> None:
+        tick = 0.01
+        k = 0
+        m0 = time.monotonic()
+        while not self._stop.is_set():
+            t = k * tick
+            for name, packer in self.packers.items():
+                every = round(CYCLES_S[name] / tick)
+                if k % every or not self.enabled[name]:
+                    continue
+                counter = self.counters[name]
+                data = packer.pack(self.values(t)[name], counter)
+                self.counters[name] = (counter + 1) & 0xF
+                self._send(packer.frame_id, data)
+                self.sent[name] += 1
+                with self._lock:
+                    queue = self._extras.get(name)
+                    make = queue.pop(0) if queue else None
+                if make is not None:
+                    self._send(*make(counter, t))
+            k += 1
+            delay = m0 + k * tick - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.5:  # far behind (a stalled VM): skip ahead instead of bursting
+                k = int((time.monotonic() - m0) / tick)
+
+
+@dataclass(frozen=True, slots=True)
+class Output:
+    mono_s: float  # receive time, time.monotonic()
+    grade_deg: float
+    status: int
+    counter: int
+
+
+class OutputMonitor:
+    """Reads gradientd's output frames (0x3A0) with their receive times, in a thread."""
+
+    def __init__(self, channel: str = "vcan0") -> None:
+        self.channel = channel
+        self.outputs: list[Output] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> OutputMonitor:
+        self.sock = raw_socket(self.channel, [(OUTPUT_ID, 0x7FF | 0x40000000 | 0x80000000)])
+        self.sock.settimeout(0.1)
+        self._thread = threading.Thread(target=self._main, name="monitor", daemon=True)
+        self._thread.start()
+        return self
+
+    def _main(self) -> None:
+        while not self._stop.is_set():
+            try:
+                raw = self.sock.recv(16)
+            except TimeoutError:
+                continue
+            except OSError:  # the interface went away: wait for it
+                time.sleep(0.05)
+                with contextlib.suppress(OSError):
+                    self.sock.close()
+                    self.sock = raw_socket(
+                        self.channel, [(OUTPUT_ID, 0x7FF | 0x40000000 | 0x80000000)]
+                    )
+                    self.sock.settimeout(0.1)
+                continue
+            _cid, _n, data = _FRAME.unpack(raw)
+            grade = int.from_bytes(data[0:2], "little", signed=True) * 0.01
+            self.outputs.append(Output(time.monotonic(), grade, data[2] & 0x0F, data[6] >> 4))
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+    def __enter__(self) -> OutputMonitor:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def since(self, mono_s: float) -> list[Output]:
+        return [o for o in list(self.outputs) if o.mono_s >= mono_s]
+
+    def wait_status(self, status: int, after_s: float, timeout_s: float, stable: int = 1) -> Output:
+        """The first output at/after `after_s` starting `stable` consecutive ones with status."""
+
+        def found() -> Output | None:
+            run: list[Output] = []
+            for o in self.since(after_s):
+                run = [*run, o] if o.status == status else []
+                if len(run) >= stable:
+                    return run[0]
+            return None
+
+        return hilkit.wait_until(found, timeout_s, 0.02, what=f"output status {status}")
+
+
+# ------------------------------------------------------------------ /proc probes
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+PAGE = os.sysconf("SC_PAGE_SIZE")
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process, seconds (/proc/PID/stat fields 14 and 15)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def rss_bytes(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * PAGE
+
+
+@contextlib.contextmanager
+def cpu_share(pid: int) -> Iterator[dict[str, float]]:
+    """Measures the share of one core `pid` used inside the block: out['share']."""
+    out: dict[str, float] = {}
+    c0, w0 = cpu_seconds(pid), time.monotonic()
+    yield out
+    c1, w1 = cpu_seconds(pid), time.monotonic()
+    out["cpu_s"] = c1 - c0
+    out["wall_s"] = w1 - w0
+    out["share"] = (c1 - c0) / max(w1 - w0, 1e-9)
+
+
+# ------------------------------------------------------------------ system tools
+
+
+def sh(*argv: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    """Run a system tool (ip, tc, modprobe, cansend) and return its result."""
+    return subprocess.run(argv, capture_output=True, text=True, check=check, timeout=30)
+
+
+def modprobe(module: str) -> bool:
+    """Load a kernel module; inside vcan-run's UML from the package's module folder."""
+    uml_dir = Path("/run/vcan-run/mod")
+    argv = ["modprobe", *(["-d", str(uml_dir)] if uml_dir.is_dir() else []), module]
+    return sh(*argv, check=False).returncode == 0
+
+
+def error_frame(class_bits: int, data: bytes = b"\0" * 8) -> bytes:
+    """A CAN error frame (CAN_ERR_FLAG | class) as a controller driver would report it."""
+    return frame(CAN_ERR_FLAG | class_bits, data)
+
+
+def daemon_log_problems(text: str) -> list[str]:
+    """Lines that must never appear in a daemon log: tracebacks and internal errors."""
+    bad = ("Traceback", "internal error", "unexpected error")
+    return [line for line in text.splitlines() if any(b in line for b in bad)]
