@@ -123,6 +123,24 @@ def score_result(
     return s, grade_true
 
 
+def score_estimates(
+    name: str,
+    drive: Any,
+    t_s: np.ndarray,
+    grade_deg: np.ndarray,
+    valid: np.ndarray,
+    accel_flat_mps2: np.ndarray | None = None,
+    gate_mps: float = 8.0,
+) -> Score:
+    """`score_result` for plain arrays (e.g. a streaming run collected by a script)."""
+    from types import SimpleNamespace
+
+    t = np.asarray(t_s, dtype=float)
+    flat = np.full(t.size, np.nan) if accel_flat_mps2 is None else accel_flat_mps2
+    res = SimpleNamespace(t_s=t, grade_deg=grade_deg, valid=valid, accel_flat_mps2=flat)
+    return score_result(name, drive, res, gate_mps)[0]
+
+
 def _benchmark(drive: Any, config: Any, samples: Sequence[Any]) -> np.ndarray | None:
     """The paper's inclinometer benchmark on this drive, if the estimator side provides it."""
     try:

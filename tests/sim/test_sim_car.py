@@ -89,12 +89,12 @@ def _balance(rec, road, mass):
 
 def test_energy_is_conserved_on_a_closed_hilly_loop_to_integration_error():
     # up a hill and back down to the starting elevation, from rest to rest
-    road = RoadBuilder().level(100).grade(3.0, 600).grade(-3.0, 600).level(300).build()
-    assert abs(road.elevation_at(road.length_m)) < 3.0
-    legs = [Route(1500, [(0.0, 18.0)], stops=[(1450.0, 3.0, 2.0)])]
+    road = RoadBuilder().level(100).grade(3.0, 300).grade(-3.0, 300).level(200).build()
+    assert abs(road.elevation_at(road.length_m)) < 2.0
+    legs = [Route(900, [(0.0, 18.0)], stops=[(850.0, 3.0, 2.0)])]
     residuals = []
     for dt in (0.005, 0.0025):
-        rec = _run(road, legs, 130.0, dt)
+        rec = _run(road, legs, 110.0, dt)
         assert rec.arrays["v_mps"][-1] == 0.0
         res, throughput = _balance(rec, road, CAR.mass_kg)
         residuals.append(abs(res))
