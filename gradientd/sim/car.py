@@ -171,6 +171,8 @@ def simulate(
     heading = 1.0
     a_prev = 0.0
     wn = 2 * math.pi * car.pitch_freq_hz
+    driver_every = max(1, round(0.02 / dt_s))
+    driver.set_step(driver_every * dt_s)
     # energy bookkeeping (J)
     e_engine = e_conv = e_lu = e_drag_in = e_mesh = e_brake = e_res = e_snap = 0.0
     e0 = None
@@ -191,11 +193,13 @@ def simulate(
         cos_t = math.cos(theta)
         # --- driver
         g_now = ratios[gear] * fd / r if mode == GEAR else 0.0
-        pedal, brake_cmd, sel = driver.step(t, s, v, a_prev, theta, g_now, we)
-        dm = driver.take_mass_change()
-        if dm:
-            mass += dm
-        heading = driver.heading
+        if k % driver_every == 0:
+            # the driver (or ACC) acts every 20 ms; pedal and brake hold in between
+            pedal, brake_cmd, sel = driver.step(t, s, v, a_prev, theta, g_now, we)
+            dm = driver.take_mass_change()
+            if dm:
+                mass += dm
+            heading = driver.heading
         if e0 is None:
             e0 = 0.5 * (mass + m_rot) * v * v + 0.5 * je * we * we + 0.5 * jt * wt * wt
         p_brake += (brake_cmd - p_brake) * dt_s / car.brake_lag_s

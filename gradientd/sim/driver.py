@@ -136,6 +136,10 @@ class Driver:
         self._started = False
 
     # -- interface used by car.simulate
+    def set_step(self, dt_s: float) -> None:
+        """The driver's own control period (it is called every dt_s)."""
+        self._obs.dt = dt_s
+
     def take_mass_change(self) -> float:
         dm, self._mass_change = self._mass_change, 0.0
         return dm
