@@ -37,6 +37,9 @@ CYCLES_S = {
     "BRAKE_DATA": 0.02,
     "INCLINOMETER": 0.01,
 }
+# SO_PRIORITY of the car's socket: TC_PRIO_INTERACTIVE, band 0 of a prio qdisc, so a test
+# can jam the daemon's band (priority 0) without jamming the car.
+CAR_PRIORITY = 6
 # Which logical signals stop when a message stops (configs/jaguar-xkr.yaml).
 MESSAGE_SIGNALS = {
     "ENGINE_DATA": ("engine_torque", "engine_speed"),
@@ -65,8 +68,13 @@ def cruise_values(t: float) -> dict[str, dict[str, float]]:
     }
 
 
-def raw_socket(channel: str, filters: list[tuple[int, int]] | None = None) -> socket.socket:
+def raw_socket(
+    channel: str, filters: list[tuple[int, int]] | None = None, priority: int = 0
+) -> socket.socket:
+    """A raw CAN socket on `channel` with kernel filters (None: all) and SO_PRIORITY."""
     s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    if priority:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_PRIORITY, priority)
     if filters is not None:
         packed = b"".join(struct.pack("=II", i, m) for i, m in filters)
         s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, packed)
@@ -107,7 +115,7 @@ class Car:
         self._reopened = 0.0
 
     def start(self) -> Car:
-        self.sock = raw_socket(self.channel, [])  # sends only: receive nothing
+        self.sock = raw_socket(self.channel, [], CAR_PRIORITY)  # sends only
         self.t0 = time.time()
         self._thread = threading.Thread(target=self._main, name="car", daemon=True)
         self._thread.start()
@@ -150,7 +158,7 @@ class Car:
             if now - self._reopened > 0.05:
                 self._reopened = now
                 with contextlib.suppress(OSError):
-                    new = raw_socket(self.channel, [])
+                    new = raw_socket(self.channel, [], CAR_PRIORITY)
                     self.sock.close()
                     self.sock = new
 
