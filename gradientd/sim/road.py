@@ -57,6 +57,7 @@ class RoadBuilder:
         self._current = start_grade_deg
         self._length = 0.0
         self._vc = vertical_curve_m
+        self._undulation: tuple[np.random.Generator, float, float] | None = None
 
     @property
     def length_m(self) -> float:
@@ -107,8 +108,23 @@ class RoadBuilder:
         self._bumps.append((self._length, height_m, length_m))
         return self.grade(self._current, length_m + 2.0)
 
+    def undulate(self, rng: np.random.Generator, sigma_deg: float, length_m: float) -> RoadBuilder:
+        """Superpose small random undulation (a real road is never a perfect plane)."""
+        self._undulation = (rng, sigma_deg, length_m)
+        return self
+
     def build(self) -> Road:
         g = np.concatenate([[self._grade[0][0] if self._grade else 0.0], *self._grade])
+        und = self._undulation
+        if und is not None:
+            rng, sigma, corr = und
+            # smoothed white noise: a Gaussian kernel over the correlation length
+            n_k = max(3, int(2 * corr / GRID_M))
+            x = np.arange(-n_k, n_k + 1) * GRID_M
+            kern = np.exp(-0.5 * (x / (corr / 2)) ** 2)
+            w = rng.standard_normal(g.size + 2 * n_k)
+            u = np.convolve(w, kern, mode="valid")[: g.size]
+            g = g + sigma * u / np.std(u)
         grade_rad = np.radians(g)
         s = np.arange(grade_rad.size) * GRID_M
         for s0, h, length in self._bumps:
@@ -141,6 +157,7 @@ def random_hilly_road(
     vertical_curve_m: float = 60.0,
     level_share: float = 0.15,
     bumps_per_km: float = 0.0,
+    undulation_deg: float = 0.12,
 ) -> Road:
     """Procedural hills: segments of random grade, hills and crests, with level stretches."""
     b = RoadBuilder(vertical_curve_m=vertical_curve_m)
@@ -159,4 +176,6 @@ def random_hilly_road(
             b.crest(float(rng.uniform(0.3, 1.0) * max(abs(lo), abs(hi))), seg)
         if bumps_per_km > 0 and rng.random() < bumps_per_km * seg / 1000.0:
             b.speed_bump()
+    if undulation_deg > 0:
+        b.undulate(rng, undulation_deg, 30.0)
     return b.build()

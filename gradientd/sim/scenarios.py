@@ -95,19 +95,17 @@ def _with_mass_change(legs: list, v: Variant) -> list:
     return legs
 
 
-def _split_route(route: Route, n: int) -> list:
-    """Cut a route into n legs (so a mass change can happen at a stop in between)."""
-    legs = []
-    for k in range(n):
-        end = route.end_m * (k + 1) / n
-        legs.append(
-            dataclasses.replace(
-                route,
-                end_m=end,
-                stops=[x for x in route.stops if end * (k / (k + 1)) <= x[0] < end],
-            )
-        )
-    return legs
+def _maybe_split(route: Route, v: Variant, duration_s: float, mean_speed_mps: float) -> list:
+    """The route as one leg, or two with a stop between them halfway through the drive
+    (expected distance = mean speed x duration / 2) when the variant has a mass change."""
+    if not v.mass_change_kg:
+        return [route]
+    s_split = 0.5 * mean_speed_mps * duration_s
+    first = dataclasses.replace(
+        route, end_m=s_split, stops=[x for x in route.stops if x[0] < s_split]
+    )
+    second = dataclasses.replace(route, stops=[x for x in route.stops if x[0] >= s_split])
+    return _with_mass_change([first, second], v)
 
 
 # ---------------------------------------------------------------- plans
@@ -161,9 +159,7 @@ def _plan_urban(rng, duration_s, v):
     stops = _stops(rng, length, (150, 420), (5, 25))
     route = Route(length, limits, stops, bumps_m=road.bumps_m)
     style = Style(accel_mps2=1.9, decel_mps2=2.2, noise_mps2=0.08)
-    return Plan(
-        road, _with_mass_change(_split_route(route, 2) if v.mass_change_kg else [route], v), style
-    )
+    return Plan(road, _maybe_split(route, v, duration_s, 7.7), style)
 
 
 def _plan_hilly_urban(rng, duration_s, v):
@@ -174,7 +170,7 @@ def _plan_hilly_urban(rng, duration_s, v):
     limits = _limits(rng, length, [8.9, 11.2, 13.4], seg=(200, 600))
     stops = _stops(rng, length, (250, 600), (4, 15))
     route = Route(length, limits, stops, bumps_m=road.bumps_m)
-    return Plan(road, _with_mass_change(_split_route(route, 2) if v.mass_change_kg else [route], v))
+    return Plan(road, _maybe_split(route, v, duration_s, 7.7))
 
 
 def _plan_motorway(rng, duration_s, v):
@@ -205,7 +201,7 @@ def _plan_a_road(rng, duration_s, v):
         for kind, g in [pattern[i] for i in rng.permutation(len(pattern))]:
             seg = float(rng.uniform(250.0, 600.0))
             getattr(b, kind)(*((seg,) if kind == "level" else (g, seg)))
-    road = b.build()
+    road = b.undulate(rng, 0.12, 30.0).build()
     limits, stops = [], []
     s = 0.0
     while s < length:
@@ -216,9 +212,7 @@ def _plan_a_road(rng, duration_s, v):
         s += leg + 1.0
     route = Route(length, limits, stops)
     style = Style(accel_mps2=0.9, decel_mps2=4.5, noise_mps2=0.05)
-    return Plan(
-        road, _with_mass_change(_split_route(route, 2) if v.mass_change_kg else [route], v), style
-    )
+    return Plan(road, _maybe_split(route, v, duration_s, 13.5), style)
 
 
 def _plan_country(rng, duration_s, v):
@@ -229,9 +223,7 @@ def _plan_country(rng, duration_s, v):
     stops = _stops(rng, length, (1500, 3000), (3, 8), decel=2.5)
     route = Route(length, limits, stops)
     style = Style(accel_mps2=1.7, decel_mps2=2.2, noise_mps2=0.07)
-    return Plan(
-        road, _with_mass_change(_split_route(route, 2) if v.mass_change_kg else [route], v), style
-    )
+    return Plan(road, _maybe_split(route, v, duration_s, 11.0), style)
 
 
 def _plan_dual_acc(rng, duration_s, v):

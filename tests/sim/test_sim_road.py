@@ -36,5 +36,7 @@ def test_random_road_respects_range_and_seed():
     b = random_hilly_road(np.random.default_rng(3), 5000, (-2.0, 4.0))
     assert np.array_equal(a.grade_rad, b.grade_rad)
     g = np.degrees(a.grade_rad)
-    assert g.min() >= -4.01 and g.max() <= 4.01
+    assert g.min() >= -4.8 and g.max() <= 4.8  # the range plus small undulation
+    flat = random_hilly_road(np.random.default_rng(3), 5000, (-2.0, 4.0), undulation_deg=0.0)
+    assert np.degrees(flat.grade_rad).max() <= 4.01
     assert np.allclose(a.elevation_m, integrate_elevation(a.grade_rad, a.step_m))
