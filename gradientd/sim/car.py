@@ -93,6 +93,12 @@ class Record:
     energy: dict[str, float]
 
 
+def choose_gear_speed(gb: GearboxParams, gear: int) -> float:
+    """Speed (km/h) above which a steady cruise leaves `gear` (light pedal)."""
+    lo, hi = gb.upshift_kph[gear - 1]
+    return lo + 0.15 * (hi - lo)
+
+
 def _smoothstep(u: float) -> float:
     if u <= 0.0:
         return 0.0
@@ -109,6 +115,7 @@ def simulate(
     duration_s: float,
     rng: np.random.Generator,
     dt_s: float = 0.005,
+    initial_speed_mps: float = 0.0,
 ) -> Record:
     """Integrate the car along `road` under `driver` for `duration_s`; one row per step."""
     eng, cv, gb = car.engine, car.converter, car.gearbox
@@ -164,6 +171,20 @@ def simulate(
     engage_w0 = 0.0
     lu = LU_OPEN
     t_lu0 = 0.0
+    if initial_speed_mps > 0.0:
+        # start cruising (the paper's ACC and motorway runs): in the scheduled gear at
+        # light load, converter locked where the TCM would lock it, engine at that speed
+        v = initial_speed_mps
+        p_brake = 0.0
+        while gear < 5 and v * 3.6 > choose_gear_speed(gb, gear):
+            gear += 1
+        wt = ratios[gear] * fd / r * v
+        if gear >= 3 and v * 3.6 > cv.lockup_kph[gear - 3]:
+            lu = LU_LOCKED
+            we = wt
+        else:
+            we = max(wt * 1.03, idle_w)
+        te = 60.0
     selector = "D"
     gust = 0.0
     pitch = 0.0

@@ -120,6 +120,7 @@ class Driver:
     rng: np.random.Generator
     style: Style = field(default_factory=Style)
     model: DriverModel = field(default_factory=DriverModel)
+    initial_speed_mps: float = 0.0
 
     def __post_init__(self) -> None:
         self.heading = 1.0
@@ -158,7 +159,8 @@ class Driver:
             self._int = 0.0
             self._a_f = a
             return self._pedal, self._brake, self._sel
-        _, a_des, self._sel = cmd
+        a_des, self._sel = cmd[1], cmd[2]
+        may_brake = len(cmd) < 4 or cmd[3]
         if abs(g_now) < 1e-6 and self._sel != "N" and abs(v) > 0.5:
             # mid-shift: a driver keeps the pedal where it was
             return self._pedal, self._brake, self._sel
@@ -186,7 +188,7 @@ class Driver:
             torque = f_need / 12.0
             coast_torque = -25.0
             brake_n = -200.0 - f_need * sgn
-        if brake_n <= 50.0:
+        if brake_n <= 50.0 or not may_brake:
             self._pedal = max(0.0, min(1.0, (torque - coast_torque) / (m.engine_peak_nm + 30.0)))
             self._brake = 0.0
         else:
@@ -196,7 +198,11 @@ class Driver:
 
     # -- leg scripts
     def _run(self) -> LegGen:
-        o = yield ("raw", 0.0, 25.0, "D")
+        if self.initial_speed_mps > 0:
+            self._brake = 0.0
+            o = yield ("raw", 0.15, 0.0, "D")
+        else:
+            o = yield ("raw", 0.0, 25.0, "D")
         for leg in self.legs:
             if isinstance(leg, Route):
                 yield from self._route(leg)
@@ -300,7 +306,8 @@ class Driver:
             a_des = 0.08 * (gap - gap_ref) + 0.35 * (v_lead - o.v)
             a_des = min(a_des, 0.5 * (leg.set_speed_mps - o.v))
             a_des = max(-1.0, min(0.7, a_des))
-            yield ("a", a_des, "D")
+            # engine braking only, unless the gap closes fast (then the ACC brakes)
+            yield ("a", a_des, "D", a_des < -0.9)
         self.style = saved
 
     def _accelerate_to(self, v_target: float, hold_s: float) -> LegGen:

@@ -52,6 +52,7 @@ class Plan:
     road: Road
     legs: Sequence[object]
     style: Style = field(default_factory=Style)
+    initial_speed_mps: float = 0.0  # 0: start at rest
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,8 @@ def _plan_motorway(rng, duration_s, v):
     road = random_hilly_road(rng, length, (-1.2, 1.2), segment_m=(600, 1500), vertical_curve_m=150)
     more = _limits(rng, length, [29.0, 30.5, 31.3, 32.0], seg=(1500, 3000), start=2000.0)
     limits = [(0.0, 31.3), *more]
-    return Plan(road, [Route(length, limits)], Style(accel_mps2=1.4, noise_mps2=0.04))
+    # joined from the slip road: already cruising
+    return Plan(road, [Route(length, limits)], Style(accel_mps2=1.4, noise_mps2=0.04), 30.0)
 
 
 def _plan_a_road(rng, duration_s, v):
@@ -212,7 +214,8 @@ def _plan_a_road(rng, duration_s, v):
         s += leg + 1.0
     route = Route(length, limits, stops)
     style = Style(accel_mps2=0.9, decel_mps2=4.5, noise_mps2=0.05)
-    return Plan(road, _maybe_split(route, v, duration_s, 13.5), style)
+    # the paper's run starts at 10 m/s and accelerates slowly to 20 m/s
+    return Plan(road, _maybe_split(route, v, duration_s, 13.5), style, 10.0)
 
 
 def _plan_country(rng, duration_s, v):
@@ -231,7 +234,7 @@ def _plan_dual_acc(rng, duration_s, v):
     road = random_hilly_road(rng, length, (-2.0, 2.0), segment_m=(400, 1200), vertical_curve_m=120)
     lead = float(rng.uniform(25.0, 27.0))
     legs = [Route(600.0, [(0.0, lead)]), AccFollow(duration_s, 29.0, lead, 0.8)]
-    return Plan(road, legs)
+    return Plan(road, legs, initial_speed_mps=lead)  # the paper's run: cruising on ACC
 
 
 def _plan_long(rng, duration_s, v):
@@ -490,8 +493,8 @@ def build_drive(
     )
     wind = float(rng_env.uniform(-1.0, 1.0)) * sc.mean_wind_mps + v.headwind_mps
     env = Environment(headwind_mps=wind, gust_sigma_mps=sc.gust_sigma_mps, ac_mode=v.ac_mode)
-    driver = Driver(plan.legs, rng_drv, plan.style)
-    rec = simulate(car, plan.road, driver, env, duration, rng_car, DT_S)
+    driver = Driver(plan.legs, rng_drv, plan.style, initial_speed_mps=plan.initial_speed_mps)
+    rec = simulate(car, plan.road, driver, env, duration, rng_car, DT_S, plan.initial_speed_mps)
     messages = make_messages(rec, car, sens, rng_sens, DT_S)
     truth = _truth(rec, plan.road)
     params = {

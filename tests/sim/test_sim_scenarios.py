@@ -81,6 +81,6 @@ def test_a_road_matches_the_papers_description(a_road):
 
 def test_dual_carriageway_on_acc_is_fifth_gear_without_brakes():
     tr = build_drive("dual_carriageway_acc", 0, 150.0).truth
-    cruise = tr.t_s > 60
-    assert np.mean(tr.gear[cruise] == 5) > 0.97
+    cruise = tr.t_s > 0
+    assert np.mean(tr.gear[cruise] == 5) > 0.98  # the paper: the entire run in 5th
     assert tr.brake_force_n[cruise].max() == 0.0
