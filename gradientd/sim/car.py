@@ -22,6 +22,7 @@ from gradientd.sim.powertrain import (
     converter_torques,
     drag_torque,
     full_load_torque,
+    upshift_speed_kph,
 )
 from gradientd.sim.road import Road
 
@@ -95,8 +96,7 @@ class Record:
 
 def choose_gear_speed(gb: GearboxParams, gear: int) -> float:
     """Speed (km/h) above which a steady cruise leaves `gear` (light pedal)."""
-    lo, hi = gb.upshift_kph[gear - 1]
-    return lo + 0.15 * (hi - lo)
+    return upshift_speed_kph(gb, gear, 0.15)
 
 
 def _smoothstep(u: float) -> float:
