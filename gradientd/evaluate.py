@@ -157,15 +157,53 @@ def _benchmark(drive: Any, config: Any, samples: Sequence[Any]) -> np.ndarray | 
     return getattr(out, "grade_deg", None)
 
 
-def run_scenario(name: str, config: Any, seed: int = 0, duration_s: float | None = None) -> Run:
-    """Simulate one scenario and run the configured estimator over it."""
-    from gradientd.estimator import estimate_batch
+def run_streaming(samples: Sequence[Any], config: Any) -> Any:
+    """The configured method's StreamingEstimator (what the daemon runs), one row per estimate."""
+    from types import SimpleNamespace
+
+    from gradientd.estimator import make_estimator
+
+    est = make_estimator(config.vehicle, config.estimator)
+    push = est.push
+    rows = []
+    for sample in samples:
+        e = push(sample)
+        if e is not None:
+            rows.append((e.t_s, e.grade_deg, e.valid, e.speed_mps, e.accel_measured_mps2,
+                         e.accel_flat_mps2, e.mass_kg, int(e.status)))  # fmt: skip
+    a = np.array(rows, dtype=float).reshape(-1, 8)
+    return SimpleNamespace(
+        t_s=a[:, 0],
+        grade_deg=a[:, 1],
+        valid=a[:, 2] > 0.5,
+        speed_mps=a[:, 3],
+        accel_measured_mps2=a[:, 4],
+        accel_flat_mps2=a[:, 5],
+        mass_kg=a[:, 6],
+        status=a[:, 7].astype(int),
+    )
+
+
+def run_scenario(
+    name: str,
+    config: Any,
+    seed: int = 0,
+    duration_s: float | None = None,
+    batch: bool = False,
+) -> Run:
+    """Simulate one scenario and run the configured estimator over it (streaming, as the
+    daemon does; `batch` uses the numpy twin, which agrees with it to 1e-9 deg)."""
     from gradientd.sim import build_drive
 
     t0 = time.perf_counter()
     drive = build_drive(name, seed, duration_s)
     samples = config.signals.samples_from_drive(drive)
-    result = estimate_batch(samples, config.vehicle, config.estimator)
+    if batch:
+        from gradientd.estimator import estimate_batch
+
+        result = estimate_batch(samples, config.vehicle, config.estimator)
+    else:
+        result = run_streaming(samples, config)
     runtime = time.perf_counter() - t0
     gate = float(getattr(config.estimator, "speed_gate_mps", 8.0))
     score, grade_true = score_result(name, drive, result, gate, runtime)

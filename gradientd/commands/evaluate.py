@@ -51,6 +51,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--json", action="store_true", help="print the scores as JSON")
     parser.add_argument(
+        "--batch",
+        action="store_true",
+        help="run the estimator's numpy batch twin instead of the streaming estimator the "
+        "daemon runs (faster; the paper's method only)",
+    )
+    parser.add_argument(
         "--plot",
         metavar="DIR",
         type=Path,
@@ -86,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     scores = []
     for name in names:
-        result = run_scenario(name, config, args.seed, args.duration)
+        result = run_scenario(name, config, args.seed, args.duration, batch=args.batch)
         scores.append(result.score)
         if args.plot:
             plot_run(result, args.plot / f"{name}.png")
@@ -97,12 +103,13 @@ def run(args: argparse.Namespace) -> int:
         "config": str(path),
         "seed": args.seed,
         "method": config.estimator.method,
+        "path": "batch" if args.batch else "streaming",
         "elapsed_s": round(elapsed, 1),
     }
     if args.json:
         print(to_json(scores, meta))
     else:
-        print(f"config {path}, method {config.estimator.method}, seed {args.seed}")
+        print(f"config {path}, method {config.estimator.method} ({meta['path']}), seed {args.seed}")
         print(format_table(scores))
         for line in paper_check(scores):
             print(line)
