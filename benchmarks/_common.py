@@ -74,3 +74,19 @@ def report(rows: list[tuple[str, str]]) -> None:
     width = max(len(k) for k, _ in rows)
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
+
+
+def gradientd_command() -> list[str]:
+    """argv prefix that starts gradientd: `python -m gradientd`, or the _gradientd.py shim
+    when the CLI does not start (a subcommand module missing while it is being written)."""
+    import subprocess
+
+    argv = [sys.executable, "-m", "gradientd"]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    ok = subprocess.run(
+        [*argv, "--version"], cwd=REPO, env=env, capture_output=True, stdin=subprocess.DEVNULL
+    )
+    if ok.returncode == 0:
+        return argv
+    print("# python -m gradientd does not start; using benchmarks/_gradientd.py", flush=True)
+    return [sys.executable, str(REPO / "benchmarks" / "_gradientd.py")]

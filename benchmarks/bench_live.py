@@ -1,0 +1,426 @@
+"""Live: rx-to-tx latency and CPU share of the daemon on a loaded vcan bus.
+
+A seeded simulated drive (default: 60 s of the A-road scenario, ~350 frames/s on the
+mapped IDs) is played at real speed with `canplayer` onto vcan0 while `cangen` adds
+unrelated traffic at --background-fps (default 4,000 frames/s: a loaded 500 kbit/s bus)
+on an ID gradientd does not use. On the same bus, at the same time:
+
+  gradientd   `python -m gradientd run` as a user starts it (kernel filters on the
+              mapped IDs, metrics on 127.0.0.1)
+  candump     `candump -L -d vcan0`: every frame, with kernel timestamps (the CPU
+              baseline, and the capture the external latency is measured on)
+  echo        baseline for latency: a 10-line Python raw-socket process that answers
+              every speed frame (WHEEL_SPEEDS) with a frame on 0x7F0 (--no-echo: off)
+
+Reported for the time canplayer runs: CPU share of one core of each process from
+/proc/PID/stat (utime + stime); rx-to-tx latency p50/p99/max, from the daemon's
+histogram (kernel rx timestamp of the speed frame -> its output frame sent) and
+externally from candump's timestamps (speed frame in -> first output frame after it);
+the kernel's drop count on the daemon's socket (SO_RXQ_OVFL, its metric) and on
+candump's; mapped-ID frames played vs received by the daemon.
+
+On this project's machines the host kernel has no CAN: the measurement runs inside
+user-mode-linux (scripts/vcan-run), one virtual CPU where a syscall costs ~25 us; on a
+real kernel every figure here is lower. Targets (issue #7): p99 <= 2 ms, daemon < 10 %
+of one core, no mapped frame dropped.
+
+    .venv/bin/python benchmarks/bench_live.py [--duration 60] [--background-fps 4000]
+
+(re-runs itself under scripts/vcan-run when this kernel has no vcan).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import OUT, REPO, drive_log, gradientd_command, machine, report
+
+sys.path.insert(0, str(REPO / "tests" / "hil"))
+import hilkit
+
+SPEED_ID = 0x0B0  # WHEEL_SPEEDS in dbc/gradientd.dbc: the frame that makes an estimate
+OUTPUT_ID = 0x3A0  # GRADIENTD_OUTPUT
+ECHO_ID = 0x7F0  # the echo baseline's answers
+BACKGROUND_ID = 0x555  # cangen's unrelated traffic
+TARGET_P99_S = 0.002
+TARGET_CPU = 0.10
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+# ------------------------------------------------------------------ the echo baseline
+
+
+def echo_main(channel: str) -> int:
+    """Answer every speed frame with one frame: the least a Python rx-to-tx can cost."""
+    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, struct.pack("=II", SPEED_ID, 0x7FF))
+    s.bind((channel,))
+    answer = struct.pack("=IB3x8s", ECHO_ID, 8, bytes(8))
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    while True:
+        s.recv(16)
+        s.send(answer)
+
+
+# ------------------------------------------------------------------ measuring
+
+
+def cpu_ticks(pid: int) -> int:
+    """utime + stime of a process, in clock ticks."""
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    fields = stat[stat.rindex(")") + 2 :].split()
+    return int(fields[11]) + int(fields[12])  # fields 14 and 15 of proc(5)
+
+
+def cpu_total() -> tuple[int, int]:
+    """(busy, all) jiffies of the whole machine from /proc/stat."""
+    values = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    idle = values[3] + (values[4] if len(values) > 4 else 0)
+    return sum(values) - idle, sum(values)
+
+
+def quantile(sorted_values: list[float], q: float) -> float:
+    if not sorted_values:
+        return float("nan")
+    k = min(len(sorted_values) - 1, max(0, round(q * (len(sorted_values) - 1))))
+    return sorted_values[k]
+
+
+def histogram_quantile(buckets: list[tuple[float, float]], q: float) -> float:
+    """Prometheus' histogram_quantile: linear within the bucket holding the q-th value."""
+    buckets = sorted(buckets)
+    total = buckets[-1][1] if buckets else 0.0
+    if total <= 0:
+        return float("nan")
+    rank = q * total
+    prev_le, prev_count = 0.0, 0.0
+    for le, count in buckets:
+        if count >= rank:
+            if le == float("inf"):
+                return prev_le
+            if count == prev_count:
+                return le
+            return prev_le + (le - prev_le) * (rank - prev_count) / (count - prev_count)
+        prev_le, prev_count = le, count
+    return prev_le
+
+
+def read_capture(path: Path) -> tuple[list[tuple[float, int]], int]:
+    """(t_s, can_id) of every frame of a candump -L capture, and candump's drop count."""
+    frames = []
+    dropped = 0
+    with open(path, errors="replace") as f:
+        for line in f:
+            if line.startswith("("):
+                ts, _chan, frame = line.split()[:3]
+                frames.append((float(ts[1:-1]), int(frame.partition("#")[0], 16)))
+            elif "DROPCOUNT" in line:
+                m = re.search(r"total drops (\d+)", line) or re.search(r"dropped (\d+)", line)
+                if m:
+                    dropped = max(dropped, int(m.group(1)))
+    return frames, dropped
+
+
+def answer_latencies(frames: list[tuple[float, int]], answer_id: int) -> tuple[list[float], int]:
+    """Speed frame -> first `answer_id` frame after it (before the next speed frame)."""
+    out: list[float] = []
+    missed = 0
+    t_in = None
+    answered = True
+    for t, can_id in frames:
+        if can_id == SPEED_ID:
+            if not answered:
+                missed += 1
+            t_in, answered = t, False
+        elif can_id == answer_id and not answered and t_in is not None:
+            out.append(t - t_in)
+            answered = True
+    return sorted(out), missed
+
+
+@dataclass
+class Proc:
+    name: str
+    pid: int
+    ticks0: int = 0
+    ticks1: int = 0
+
+    def share(self, wall_s: float) -> float:
+        return (self.ticks1 - self.ticks0) / CLK_TCK / wall_s
+
+
+def measure_cangen_rate(channel: str, gap_ms: float, burst: int, seconds: float = 1.0) -> float:
+    with hilkit.cangen(channel, can_id=f"{BACKGROUND_ID:03X}", gap_ms=gap_ms, burst=burst):
+        time.sleep(0.2)
+        n0, t0 = hilkit.tx_packets(channel), time.monotonic()
+        time.sleep(seconds)
+        n1, t1 = hilkit.tx_packets(channel), time.monotonic()
+    return (n1 - n0) / (t1 - t0)
+
+
+def calibrate_cangen(channel: str, target_fps: float) -> tuple[float, int, float]:
+    """A (gap_ms, burst) for cangen that gives about target_fps here (sleeps overshoot)."""
+    gap_ms = 1.0
+    rate = measure_cangen_rate(channel, gap_ms, 4)
+    burst = max(1, round(4 * target_fps / max(rate, 1.0)))
+    rate = measure_cangen_rate(channel, gap_ms, burst)
+    return gap_ms, burst, rate
+
+
+# ------------------------------------------------------------------ the run
+
+
+def run_live(args: argparse.Namespace) -> int:
+    channel = "vcan0"
+    problem = hilkit.vcan_problem(channel)
+    if problem:
+        print(f"bench_live: {problem}", file=sys.stderr)
+        return 69
+    missing = hilkit.missing_tools(("candump", "canplayer", "cangen"))
+    if missing:
+        print(f"bench_live: can-utils missing: {', '.join(missing)}", file=sys.stderr)
+        return 69
+    log = Path(args.log)
+    played_frames, _ = read_capture(log)
+    played: dict[int, int] = {}
+    for _, can_id in played_frames:
+        played[can_id] = played.get(can_id, 0) + 1
+    where = os.environ.get("VCAN_RUN", "native")
+    print(f"# bench_live: {machine()}")
+    if where == "uml":
+        print(
+            "# inside user-mode-linux (scripts/vcan-run): one virtual CPU, a syscall ~25 us; "
+            "a real kernel is faster"
+        )
+    work = Path(tempfile.mkdtemp(prefix="bench-live-"))
+    gap_ms, burst, cal_rate = calibrate_cangen(channel, args.background_fps)
+    print(
+        f"# cangen: -g {gap_ms:g} -c {burst} on 0x{BACKGROUND_ID:03X} "
+        f"(calibrated: {cal_rate:,.0f} frames/s)"
+    )
+    cmd = gradientd_command()
+    if args.profile:  # cProfile writes its file when the daemon exits on SIGTERM
+        script = cmd[1:] if cmd[1] != "-m" else [str(REPO / "benchmarks" / "_gradientd.py")]
+        cmd = [sys.executable, "-m", "cProfile", "-o", str(Path(args.profile).resolve()), *script]
+    os.environ["GRADIENTD_HIL_CMD"] = " ".join(cmd)
+    port = hilkit.free_tcp_port()
+    config = hilkit.write_config(work / "gradientd.yaml", channel=channel, metrics_port=port)
+    daemon = hilkit.Daemon(config=config, log_path=work / "gradientd.log", metrics_port=port)
+    daemon.start()
+    echo = None
+    try:
+        daemon.wait_metrics(60.0)
+        capture = work / "capture.log"
+        with hilkit.candump(capture, channel, rcvbuf=16 << 20):
+            candump_pid = _pid_of("candump")
+            if not args.no_echo:
+                echo = subprocess.Popen(
+                    [sys.executable, __file__, "--echo-child", channel],
+                    stdin=subprocess.DEVNULL,
+                )
+                time.sleep(1.0 if where == "uml" else 0.3)  # python start-up
+            with hilkit.cangen(
+                channel, can_id=f"{BACKGROUND_ID:03X}", gap_ms=gap_ms, burst=burst
+            ) as gen:
+                time.sleep(0.5)
+                assert daemon.proc is not None
+                procs = [Proc("gradientd", daemon.proc.pid), Proc("candump", candump_pid)]
+                if echo is not None:
+                    procs.append(Proc("echo (Python raw socket)", echo.pid))
+                procs.append(Proc("cangen", gen.pid))
+                for p in procs:
+                    p.ticks0 = cpu_ticks(p.pid)
+                busy0, all0 = cpu_total()
+                t0 = time.monotonic()
+                player = hilkit.start_canplayer(log, channel)
+                procs.append(Proc("canplayer", player.pid, cpu_ticks(player.pid)))
+                while player.poll() is None:
+                    time.sleep(0.05)
+                    with contextlib.suppress(OSError):
+                        procs[-1].ticks1 = cpu_ticks(player.pid)
+                wall = time.monotonic() - t0
+                for p in procs[:-1]:
+                    p.ticks1 = cpu_ticks(p.pid)
+                busy1, all1 = cpu_total()
+            if player.returncode != 0:
+                raise RuntimeError(f"canplayer exited {player.returncode}")
+            time.sleep(0.5)  # the last frames through
+            daemon.check_alive()
+            metrics = daemon.metrics()
+    finally:
+        if echo is not None:
+            echo.terminate()
+            echo.wait(5)
+        rc = daemon.stop()
+    frames, candump_dropped = read_capture(capture)
+    return analyse(
+        args, where, log, played, frames, candump_dropped, metrics, procs, wall,
+        (busy1 - busy0) / max(all1 - all0, 1), rc, daemon,
+    )  # fmt: skip
+
+
+def _pid_of(name: str) -> int:
+    """The newest process called `name` (candump started by hilkit.candump)."""
+    best = 0
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError):
+                if (entry / "comm").read_text().strip() == name:
+                    best = max(best, int(entry.name))
+    return best
+
+
+def analyse(
+    args, where, log, played, frames, candump_dropped, metrics, procs, wall, machine_busy, rc,
+    daemon,
+) -> int:  # fmt: skip
+    m = metrics
+    name_of = {0x0A0: "ENGINE_DATA", 0x0B0: "WHEEL_SPEEDS", 0x0C0: "TRANSMISSION_DATA",
+               0x0D0: "BRAKE_DATA", 0x0E0: "INCLINOMETER"}  # fmt: skip
+    captured: dict[int, int] = {}
+    for _, can_id in frames:
+        captured[can_id] = captured.get(can_id, 0) + 1
+    bg = captured.get(BACKGROUND_ID, 0)
+    n_played = sum(played.values())
+    received = {
+        name: hilkit.metric_sum(m, "gradientd_frames_received_total", message=name)
+        for name in name_of.values()
+    }
+    n_received = sum(received.values())
+    kernel_drops = hilkit.metric_sum(m, "gradientd_kernel_dropped_frames_total")
+    queue_drops = hilkit.metric_sum(m, "gradientd_queue_dropped_frames_total")
+    buckets = [
+        (float(dict(ls)["le"]), v)
+        for (n, ls), v in m.items()
+        if n == "gradientd_rx_to_tx_latency_seconds_bucket"
+    ]
+    h_count = hilkit.metric_sum(m, "gradientd_rx_to_tx_latency_seconds_count")
+    h_sum = hilkit.metric_sum(m, "gradientd_rx_to_tx_latency_seconds_sum")
+    ext, ext_missed = answer_latencies(frames, OUTPUT_ID)
+    echo_lat, echo_missed = answer_latencies(frames, ECHO_ID)
+
+    def lat(values: list[float]) -> str:
+        if not values:
+            return "none measured"
+        return (
+            f"p50 {quantile(values, 0.5) * 1e3:.3f} ms, p99 {quantile(values, 0.99) * 1e3:.3f} ms,"
+            f" max {values[-1] * 1e3:.3f} ms ({len(values):,} frames)"
+        )
+
+    h50, h99 = histogram_quantile(buckets, 0.5), histogram_quantile(buckets, 0.99)
+    rows = [
+        ("drive played", f"{log.name}: {n_played:,} mapped-ID frames in {wall:.1f} s"),
+        (
+            "background (cangen)",
+            f"{bg:,} frames on 0x{BACKGROUND_ID:03X} captured = {bg / wall:,.0f} frames/s; "
+            f"bus total {len(frames) / wall:,.0f} frames/s",
+        ),
+    ]
+    for p in procs:
+        rows.append((f"CPU {p.name}", f"{100 * p.share(wall):5.1f} % of one core"))
+    rows.append(("CPU whole machine", f"{100 * machine_busy:5.1f} % busy"))
+    rows += [
+        (
+            "latency gradientd (metric)",
+            f"p50 {h50 * 1e3:.3f} ms, p99 {h99 * 1e3:.3f} ms (histogram, interpolated), "
+            f"mean {h_sum / max(h_count, 1) * 1e3:.3f} ms ({h_count:,.0f} frames)",
+        ),
+        ("latency gradientd (candump)", f"{lat(ext)}; speed frames unanswered: {ext_missed}"),
+    ]
+    if echo_lat or echo_missed:
+        rows.append(("latency echo baseline", f"{lat(echo_lat)}; unanswered: {echo_missed}"))
+    rows += [
+        (
+            "mapped frames",
+            f"played {n_played:,}, received by gradientd {n_received:,.0f}, "
+            f"captured by candump {sum(captured.get(i, 0) for i in name_of):,}",
+        ),
+    ]
+    for can_id, name in name_of.items():
+        rows.append(
+            (
+                f"  {name}",
+                f"played {played.get(can_id, 0):,}, received {received[name]:,.0f}",
+            )
+        )
+    rows += [
+        (
+            "kernel drops",
+            f"gradientd socket (SO_RXQ_OVFL) {kernel_drops:,.0f}, gradientd queue "
+            f"{queue_drops:,.0f}, candump socket {candump_dropped:,}",
+        ),
+        ("daemon exit", f"{rc} after SIGTERM"),
+    ]
+    report(rows)
+    daemon_cpu = procs[0].share(wall)
+    p99 = max(h99, quantile(ext, 0.99) if ext else 0.0)
+    lost = n_played - n_received
+    print(
+        f"target p99 <= {TARGET_P99_S * 1e3:g} ms: {'PASS' if p99 <= TARGET_P99_S else 'FAIL'} "
+        f"({p99 * 1e3:.3f} ms, the larger of metric and candump)"
+    )
+    print(
+        f"target daemon < {TARGET_CPU:.0%} of one core: "
+        f"{'PASS' if daemon_cpu < TARGET_CPU else 'FAIL'} ({100 * daemon_cpu:.1f} %)"
+    )
+    print(
+        f"target no mapped frame dropped: {'PASS' if lost == 0 and kernel_drops == 0 else 'FAIL'}"
+        f" (played - received = {lost:,.0f}, kernel drops {kernel_drops:,.0f})"
+    )
+    if where == "uml":
+        print("(measured inside user-mode-linux; a real kernel is faster)")
+    if args.keep_logs:
+        print(f"# daemon log {daemon.log_path}")
+    return 0
+
+
+# ------------------------------------------------------------------ entry
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--scenario", default="a_road", help="simulated drive (a_road)")
+    p.add_argument("--duration", type=float, default=60.0, help="drive seconds played (60)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--background-fps", type=float, default=4000.0, help="cangen frames/s")
+    p.add_argument("--no-echo", action="store_true", help="no echo baseline process")
+    p.add_argument("--log", help="play this candump -L log instead of simulating one")
+    p.add_argument("--mem", default="384M", help="UML memory (vcan-run --mem)")
+    p.add_argument("--keep-logs", action="store_true", help="print where the logs are")
+    p.add_argument("--profile", metavar="FILE", help="run the daemon under cProfile into FILE")
+    p.add_argument("--echo-child", metavar="CHANNEL", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.echo_child:
+        return echo_main(args.echo_child)
+    if args.log is None:
+        path, _ = drive_log(args.scenario, args.duration, args.seed, 0.0, OUT)
+        args.log = str(path)
+    if hilkit.vcan_problem("vcan0") is None:
+        return run_live(args)
+    if os.environ.get("VCAN_RUN"):
+        print("bench_live: no vcan0 even under vcan-run", file=sys.stderr)
+        return 69
+    # no CAN in this kernel: run again inside user-mode-linux with vcan0 up
+    argv2 = [str(REPO / "scripts" / "vcan-run"), "--mem", args.mem]
+    argv2 += ["--timeout", str(int(args.duration + 300)), "--", sys.executable, __file__]
+    argv2 += [a for a in (argv if argv is not None else sys.argv[1:])]
+    if "--log" not in argv2:
+        argv2 += ["--log", args.log]
+    return subprocess.call(argv2, cwd=REPO)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
