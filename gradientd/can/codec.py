@@ -13,6 +13,9 @@ counted by (message, reason) and skipped, never used, never raised:
     bad_checksum  checksum = (sum of the other payload bytes + ID low byte + ID high byte)
                   mod 256 XOR 0xFF, on an 8-bit byte-aligned signal named *checksum*/*crc*
     bad_counter   rolling counter (signal named *counter*) not previous + 1 mod 2**bits
+    resync        in sequence, but within RESYNC_FRAMES of a bad counter: a second sender
+                  (a spoofer) interleaved with the real one breaks the sequence at least
+                  once per real frame, so its in-sequence runs are never used
     decode_error  anything else (e.g. payload that is not bytes)
 
 Integrity policy (`can.integrity`): `strict` checks counter and checksum from the first
@@ -44,10 +47,12 @@ REASONS = (
     "out_of_range",
     "bad_counter",
     "bad_checksum",
+    "resync",
     "decode_error",
 )
 CAN_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
 LEARN_FRAMES = 4  # auto integrity: consecutive good frames to trust, failures to give up
+RESYNC_FRAMES = 2  # in-sequence frames dropped after a bad counter (beats a 2x-rate spoofer)
 MAX_UNKNOWN_KEYS = 256  # distinct unknown IDs counted separately; the rest as "other"
 EXTENDED_FLAG = 0x80000000  # key bit separating 29-bit IDs from 11-bit ones
 LEARNING, CHECKED, UNPROTECTED = "learning", "checked", "unprotected"  # integrity states
@@ -280,6 +285,7 @@ class _Plan:
         "mode",
         "name",
         "reset_s",
+        "resync",
         "sources",
         "state",
         "streak",
@@ -309,6 +315,7 @@ class _Plan:
         self.last_t_s = -math.inf
         self.streak = 0
         self.fails = 0
+        self.resync = 0
         self.fast = compile_extractor(self.codecs, self.sources)
 
 
@@ -443,6 +450,12 @@ class FrameDecoder:
             return True
         if reason is not None:
             self.reject(plan.name, reason)
+            if reason == "bad_counter":
+                plan.resync = RESYNC_FRAMES
+            return False
+        if plan.resync:
+            plan.resync -= 1
+            self.reject(plan.name, "resync")
             return False
         return True
 
