@@ -107,7 +107,10 @@ class Car:
         self.send_errors = 0
         # name -> list of callables(counter, t) -> (can_id, payload) sent right after the
         # next good frame of that message (consumed one per good frame)
-        self._extras: dict[str, list[Callable[[int, float], tuple[int, bytes]]]] = {}
+        self._extras: dict[str, list[Callable[[int, float], tuple[int, bytes]] | None]] = {}
+        self._spoofs: dict[str, dict[str, float]] = {}
+        self.spoof_counters: dict[str, int] = {}
+        self.spoofed: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -134,10 +137,16 @@ class Car:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def add_extra(self, name: str, make: Callable[[int, float], tuple[int, bytes]], n: int) -> None:
-        """After each of the next n good frames of `name`, also send make(counter, t)."""
+    def add_extra(
+        self,
+        name: str,
+        make: Callable[[int, float], tuple[int, bytes]],
+        n: int,
+        every: int = 1,
+    ) -> None:
+        """After n of the next good frames of `name` (every `every`-th), send make(counter, t)."""
         with self._lock:
-            self._extras.setdefault(name, []).extend([make] * n)
+            self._extras.setdefault(name, []).extend(([make] + [None] * (every - 1)) * n)
 
     def extras_pending(self) -> int:
         with self._lock:
@@ -162,12 +171,24 @@ class Car:
                     self.sock.close()
                     self.sock = new
 
+    def spoof(self, name: str, overrides: dict[str, float] | None) -> None:
+        """A second sender of `name` at twice its rate (every half cycle, interleaved with
+        the real frames: R S S R S S ...), own rolling counter, valid checksums, forged
+        values; None stops it. Sent from this thread so UML's scheduling cannot reorder it."""
+        with self._lock:
+            if overrides is None:
+                self._spoofs.pop(name, None)
+            else:
+                self._spoofs[name] = dict(overrides)
+
     def _main(self) -> None:
-        tick = 0.01
+        tick = 0.005
         k = 0
         m0 = time.monotonic()
         while not self._stop.is_set():
-            t = k * tick
+            # values follow the wall clock (as the kernel's receive stamps do), so a late
+            # wake-up of this thread never packs a burst of frames with stale values
+            t = time.monotonic() - m0
             for name, packer in self.packers.items():
                 every = round(CYCLES_S[name] / tick)
                 if k % every or not self.enabled[name]:
@@ -182,12 +203,23 @@ class Car:
                     make = queue.pop(0) if queue else None
                 if make is not None:
                     self._send(*make(counter, t))
+            with self._lock:
+                spoofs = list(self._spoofs.items())
+            for name, overrides in spoofs:
+                packer = self.packers[name]
+                if k % max(1, round(CYCLES_S[name] / tick / 2)):
+                    continue
+                counter = self.spoof_counters.get(name, 7)
+                data = packer.pack({**self.values(t)[name], **overrides}, counter)
+                self.spoof_counters[name] = (counter + 1) & 0xF
+                self._send(packer.frame_id, data)
+                self.spoofed[name] += 1
             k += 1
             delay = m0 + k * tick - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -0.5:  # far behind (a stalled VM): skip ahead instead of bursting
-                k = int((time.monotonic() - m0) / tick)
+            elif delay < -2 * tick:  # behind (a stalled VM): skip ahead instead of bursting
+                k = int((time.monotonic() - m0) / tick) + 1
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,213 @@
+"""Signal faults: inputs that stop, never come, or come malformed, forged or spoofed.
+
+Each mapped message stops in turn: the output goes INPUT_STALE within the staleness
+timeout of its signals (from the DBC cycle times) and recovers on its own; never seen
+since start it says INPUT_MISSING. Malformed frames (wrong DLC, short data, out-of-range
+raw values, bad counters, bad checksums) and a spoofing sender at twice the rate are
+counted by reason and never used: they carry values (3000 N*m, 300 bar) that would put
+the estimate OUTSIDE_ENVELOPE if any were.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+
+import faultkit
+import hilkit
+from faultkit import MESSAGE_SIGNALS, Car, OutputMonitor
+
+from gradientd.can.codec import RESYNC_FRAMES
+from gradientd.config import load_config
+from gradientd.samples import Signal, Status
+
+REQUIRED = ("ENGINE_DATA", "WHEEL_SPEEDS", "TRANSMISSION_DATA", "BRAKE_DATA")
+SLACK_S = 0.15  # UML scheduling and the 1.5-period output tick on top of the timeout
+
+
+def _ages(m) -> dict[str, float]:
+    return {
+        dict(labels)["signal"]: value
+        for (name, labels), value in m.items()
+        if name == "gradientd_input_age_seconds"
+    }
+
+
+def _rejects(m) -> Counter[tuple[str, str]]:
+    out: Counter[tuple[str, str]] = Counter()
+    for (name, labels), value in m.items():
+        if name == "gradientd_frames_rejected_total":
+            lab = dict(labels)
+            out[(lab["message"], lab["reason"])] = int(value)
+    return out
+
+
+def test_each_input_stops_goes_stale_and_recovers(vcan, daemon_config, start_daemon):
+    staleness = load_config(daemon_config).estimator.staleness_s
+    results = []
+    with OutputMonitor(vcan) as mon, Car(vcan) as car:
+        d = start_daemon(daemon_config)
+        d.wait_ready()
+        mon.wait_status(Status.VALID, 0.0, 20.0, stable=10)
+        for name in (*REQUIRED, "INCLINOMETER"):
+            timeout = max(staleness[Signal(s)] for s in MESSAGE_SIGNALS[name])
+            car.enabled[name] = False
+            t_stop = time.monotonic()
+            if name == "INCLINOMETER":  # the benchmark reference only: the estimate goes on
+                time.sleep(1.0)
+                assert {o.status for o in mon.since(t_stop)} == {Status.VALID}
+                ages = _ages(d.metrics())
+                assert ages["inclinometer"] > timeout
+                car.enabled[name] = True
+                results.append(f"{name}: stays VALID")
+                continue
+            stale = mon.wait_status(Status.INPUT_STALE, t_stop, 3.0, stable=3)
+            ages = _ages(d.metrics())
+            t_resume = time.monotonic()
+            car.enabled[name] = True
+            valid = mon.wait_status(Status.VALID, t_resume, 5.0, stable=5)
+            between = mon.since(stale.mono_s)
+            between = [o for o in between if o.mono_s < t_resume]
+            delay = stale.mono_s - t_stop
+            results.append(
+                f"{name}: INPUT_STALE {delay * 1e3:.0f} ms after it stopped "
+                f"(timeout {timeout * 1e3:.0f} ms), VALID {(valid.mono_s - t_resume) * 1e3:.0f} "
+                f"ms after it resumed"
+            )
+            assert delay <= timeout + SLACK_S
+            # nothing valid while it was away, and the stale input is the one named by age
+            assert {o.status for o in between} == {Status.INPUT_STALE}
+            for s in MESSAGE_SIGNALS[name]:
+                assert ages[s] > staleness[Signal(s)]
+            others = [s for n in REQUIRED if n != name for s in MESSAGE_SIGNALS[n]]
+            assert all(ages[s] < 0.5 for s in others)
+    print("; ".join(results))
+    assert faultkit.daemon_log_problems(d.log_text()) == []
+
+
+def test_inputs_never_seen_are_input_missing(vcan, daemon_config, start_daemon):
+    with OutputMonitor(vcan) as mon, Car(vcan) as car:
+        for name in car.enabled:
+            car.enabled[name] = False
+        d = start_daemon(daemon_config)
+        d.wait_metrics()
+        order = ["ENGINE_DATA", "TRANSMISSION_DATA", "BRAKE_DATA", "WHEEL_SPEEDS"]
+        missing = {s for n in order for s in MESSAGE_SIGNALS[n]} - {"engine_speed"}
+        for name in order:
+            t = time.monotonic()
+            mon.wait_status(Status.INPUT_MISSING, t, 5.0, stable=5)
+            ages = _ages(d.metrics())
+            for s in missing:
+                if s in ages:
+                    assert math.isinf(ages[s]), (s, ages)
+            car.enabled[name] = True
+            missing -= set(MESSAGE_SIGNALS[name])
+            time.sleep(0.3)
+        t = time.monotonic()
+        valid = mon.wait_status(Status.VALID, t, 10.0, stable=5)
+        assert valid
+    assert faultkit.daemon_log_problems(d.log_text()) == []
+
+
+def test_malformed_frames_counted_by_reason_never_used(vcan, daemon_config, start_daemon):
+    n = 50
+    with OutputMonitor(vcan) as mon, Car(vcan) as car:
+        d = start_daemon(daemon_config)
+        d.wait_ready()
+        mon.wait_status(Status.VALID, 0.0, 20.0, stable=10)
+        time.sleep(0.5)  # integrity checks learned (auto: 4 good frames), so enforced
+        before = d.metrics()
+        eng = car.packers["ENGINE_DATA"].frame_id
+        brk = car.packers["BRAKE_DATA"].frame_id
+        inc = car.packers["INCLINOMETER"].frame_id
+
+        def forged_engine(counter: int, t: float, bad: str) -> tuple[int, bytes]:
+            if bad == "checksum":  # the next counter, right values, wrong checksum
+                data = bytearray(car.pack("ENGINE_DATA", t, (counter + 1) & 0xF, EngineTorque=3000))
+                data[7] ^= 0x5A
+            else:  # a repeated counter with a valid checksum (a replayed frame)
+                data = bytearray(car.pack("ENGINE_DATA", t, counter, EngineTorque=3000))
+            return eng, bytes(data)
+
+        def forged_brake(counter: int, t: float) -> tuple[int, bytes]:
+            data = bytearray(car.pack("BRAKE_DATA", t, (counter + 1) & 0xF, BrakePressure=300))
+            data[3] ^= 0xFF
+            return brk, bytes(data)
+
+        heavy = car.pack("ENGINE_DATA", 0.0, 0, EngineTorque=3000)
+        expected = {
+            ("ENGINE_DATA", "short_data"): lambda c, t: (eng, heavy[:5]),
+            ("BRAKE_DATA", "bad_dlc"): lambda c, t: (brk, forged_brake(c, t)[1] + b"\0" * 4),
+            ("INCLINOMETER", "out_of_range"): lambda c, t: (inc, b"\xff\x7f\x01\x00"),
+            ("ENGINE_DATA", "bad_checksum"): lambda c, t: forged_engine(c, t, "checksum"),
+            ("ENGINE_DATA", "bad_counter"): lambda c, t: forged_engine(c, t, "counter"),
+            ("BRAKE_DATA", "bad_checksum"): forged_brake,
+        }
+        t_inject = time.monotonic()
+        for (message, reason), make in expected.items():
+            # after a bad counter the next RESYNC_FRAMES in-sequence frames are dropped too
+            # (so a spoofer's runs are never used): space those out so the torque stays fresh
+            car.add_extra(
+                message, make, n, every=RESYNC_FRAMES + 2 if reason == "bad_counter" else 1
+            )
+        hilkit.wait_until(lambda: car.extras_pending() == 0, 20.0, 0.1, "injection done")
+        time.sleep(0.3)
+        after = d.metrics()
+        outputs = mon.since(t_inject)
+    got = _rejects(after) - _rejects(before)
+    statuses = Counter(Status(o.status).name for o in outputs)
+    print(f"injected {n} of each; rejected by (message, reason): {dict(got)}; {statuses}")
+    for key in expected:
+        assert got[key] == n, (key, got)
+    # the only good frames dropped: RESYNC_FRAMES after each bad counter, by design
+    assert got[("ENGINE_DATA", "resync")] == RESYNC_FRAMES * n
+    assert sum(got.values()) == n * len(expected) + RESYNC_FRAMES * n
+    # never used: not one estimate left the envelope, the output stayed VALID throughout
+    envelope = hilkit.metric_sum(
+        after, "gradientd_estimates_total", status="OUTSIDE_ENVELOPE"
+    ) - hilkit.metric_sum(before, "gradientd_estimates_total", status="OUTSIDE_ENVELOPE")
+    assert envelope == 0
+    assert len(outputs) > 50
+    assert {o.status for o in outputs} == {Status.VALID}
+    assert faultkit.daemon_log_problems(d.log_text()) == []
+
+
+def test_spoofing_sender_at_twice_the_rate_is_never_used(vcan, daemon_config, start_daemon):
+    """A second node sends ENGINE_DATA at twice its rate with its own valid counter and
+    checksum sequence (MessagePacker fills both) and a forged torque. Interleaved with the
+    real ECU's frames the counter breaks at least once per real frame, and runs shorter
+    than RESYNC_FRAMES are dropped: the output must never carry a gradient computed from
+    the forged torque; it says INPUT_STALE (torque) instead."""
+    with OutputMonitor(vcan) as mon, Car(vcan) as car:
+        d = start_daemon(daemon_config)
+        d.wait_ready()
+        mon.wait_status(Status.VALID, 0.0, 20.0, stable=10)
+        time.sleep(0.5)
+        before = d.metrics()
+        t_spoof = time.monotonic()
+        car.spoof("ENGINE_DATA", {"EngineTorque": 3000})
+        time.sleep(3.0)
+        car.spoof("ENGINE_DATA", None)
+        spoofed = car.spoofed["ENGINE_DATA"]
+        t_end = time.monotonic()
+        during = [o for o in mon.since(t_spoof) if o.mono_s < t_end]
+        after = d.metrics()
+        back = mon.wait_status(Status.VALID, t_end, 5.0, stable=5)
+    got = _rejects(after) - _rejects(before)
+    envelope = hilkit.metric_sum(
+        after, "gradientd_estimates_total", status="OUTSIDE_ENVELOPE"
+    ) - hilkit.metric_sum(before, "gradientd_estimates_total", status="OUTSIDE_ENVELOPE")
+    statuses = Counter(Status(o.status).name for o in during)
+    print(
+        f"spoofer sent {spoofed} ENGINE_DATA frames in 3 s; rejected {dict(got)}; output "
+        f"statuses while spoofed {dict(statuses)}; VALID again "
+        f"{(back.mono_s - t_end) * 1e3:.0f} ms after it stopped"
+    )
+    assert spoofed > 300
+    assert got[("ENGINE_DATA", "bad_counter")] > spoofed // 2
+    assert envelope == 0, "a spoofed torque reached the estimator"
+    # invalid rather than spoofed: stale (or warming up again when a run of real frames got
+    # through while the spoofer's thread lagged), never a value computed from the forgery
+    assert Status.INPUT_STALE in {o.status for o in during}
+    assert {o.status for o in during} <= {Status.VALID, Status.INPUT_STALE, Status.WARMING_UP}
