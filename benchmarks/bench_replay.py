@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import OUT, REPO, drive_log, load_default_config, machine, report
+from _common import OUT, REPO, drive_log, gradientd_command, load_default_config, machine, report
 
 TARGET_FPS = 100_000.0
 TARGET_RATIO = 1.5
@@ -76,19 +76,10 @@ def bench_replay(path: Path, config):
     return summary, t
 
 
-# `gradientd replay` without the top-level parser (which imports every subcommand): used
-# only when `python -m gradientd` itself fails to start, and then said so.
-DIRECT = (
-    "import argparse, sys; from gradientd.commands import replay as r; "
-    "p = argparse.ArgumentParser(); r.add_arguments(p); sys.exit(r.run(p.parse_args()))"
-)
-
-
-def bench_cli(path: Path, out_dir: Path, direct: bool = False) -> tuple[float, float, int]:
+def bench_cli(path: Path, out_dir: Path) -> tuple[float, float, int]:
     csv = out_dir / "bench_replay.csv"
     frames_out = out_dir / "bench_replay.out.log"
-    argv = [sys.executable, "-c", DIRECT] if direct else [sys.executable, "-m", "gradientd"]
-    argv += ([] if direct else ["replay"]) + [str(path)]
+    argv = [*gradientd_command(), "replay", str(path)]
     argv += ["--out", str(csv), "--frames-out", str(frames_out)]
     env = dict(os.environ, PYTHONPATH=str(REPO))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -153,28 +144,17 @@ def main(argv: list[str] | None = None) -> int:
     ]
     figures = [(n_rp / t_rp.wall, base_wall), (n_rp / t_rp.cpu, base_cpu)]
     if not args.no_cli:
-        label = "gradientd replay (CLI)"
-        try:
-            wall, cpu, csv_rows = bench_cli(path, args.out_dir)
-        except subprocess.CalledProcessError as exc:
-            print(
-                f"# python -m gradientd replay exited {exc.returncode}; running the replay "
-                "command module directly",
-                flush=True,
+        wall, cpu, csv_rows = bench_cli(path, args.out_dir)
+        t_cli = Timer()
+        t_cli.wall, t_cli.cpu = wall, cpu
+        rows.append(
+            (
+                "gradientd replay (CLI)",
+                line(n_frames, t_cli, f", {csv_rows:,} CSV rows, with process start")
+                + ratio(n_frames, t_cli),
             )
-            label = "commands.replay.run"
-            wall, cpu, csv_rows = bench_cli(path, args.out_dir, direct=True)
-        if csv_rows >= 0:
-            t_cli = Timer()
-            t_cli.wall, t_cli.cpu = wall, cpu
-            rows.append(
-                (
-                    label,
-                    line(n_frames, t_cli, f", {csv_rows:,} CSV rows, with process start")
-                    + ratio(n_frames, t_cli),
-                )
-            )
-            figures += [(n_frames / wall, base_wall), (n_frames / cpu, base_cpu)]
+        )
+        figures += [(n_frames / wall, base_wall), (n_frames / cpu, base_cpu)]
     report(rows)
     worst = min(f for f, _ in figures)
     worst_ratio = min(f / b for f, b in figures)
