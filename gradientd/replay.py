@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from gradientd.can.codec import FrameDecoder, OutputEncoder, id_label
-from gradientd.can.logs import LogStats, read_frames
+from gradientd.can.logs import LogStats, read_frames, time_ordered
 from gradientd.samples import Estimate, Sample, Signal
 
 ROW_FIELDS = (
@@ -86,6 +86,8 @@ class ReplaySummary:
             lines.append(f"  {status}: {n}")
         if self.output_frames:
             lines.append(f"output frames: {self.output_frames}")
+        if st.reordered:
+            lines.append(f"frames put back in time order: {st.reordered}")
         if self.estimator_resets:
             lines.append(
                 f"estimator restarts (time went back between logs): {self.estimator_resets}"
@@ -136,13 +138,15 @@ def replay(
     on_estimate: Callable[[Estimate, float, float], None] | None = None,
     on_output_frame: Callable[[float, bytes], None] | None = None,
     progress: Progress | None = None,
+    reorder_s: float = 0.25,
 ) -> ReplaySummary:
     """Run the streaming estimator over the logs, in order, as one recording.
 
     `on_estimate(estimate, inclinometer_deg, gear)` gets each estimate with the latest
     inclinometer reading and gear code (NaN while there is none); `on_output_frame(t_s,
-    payload)` each output frame on the output-period grid. If time goes back between
-    logs the estimator starts afresh.
+    payload)` each output frame on the output-period grid. Frames out of time order by
+    up to `reorder_s` are put back in order (`time_ordered`); if time goes back by more
+    than a second (e.g. between logs) the estimator starts afresh.
     """
     summary = ReplaySummary(logs=[str(p) for p in paths])
     decoder = FrameDecoder(config.can.db, config.signals, can_settings=config.can)
@@ -165,7 +169,8 @@ def replay(
     n_estimates = n_valid = 0
     for path in paths:
         stats = LogStats()
-        for k, (t_s, frame_id, ext, data) in enumerate(read_frames(path, wanted, stats)):
+        frames = time_ordered(read_frames(path, wanted, stats), reorder_s, stats)
+        for k, (t_s, frame_id, ext, data) in enumerate(frames):
             if t_s < t_last - 1.0:  # time went back: a new recording, start afresh
                 ignored.update(estimator.counts())
                 estimator = _make_estimator(config)
@@ -228,7 +233,7 @@ def load_samples(paths: Iterable[str | Path], config: Any) -> list[Sample]:
     decoder = FrameDecoder(config.can.db, config.signals, can_settings=config.can)
     out: list[Sample] = []
     for path in paths:
-        for t_s, frame_id, ext, data in read_frames(path, decoder.keys):
+        for t_s, frame_id, ext, data in time_ordered(read_frames(path, decoder.keys)):
             out.extend(decoder.decode(frame_id, data, t_s, ext))
     return out
 

@@ -6,6 +6,7 @@ import argparse
 import csv
 import io
 import math
+import random
 from pathlib import Path
 
 import cantools
@@ -135,6 +136,23 @@ def test_garbage_logs_replay_to_the_end(config, tmp_path: Path, drive_log) -> No
     assert summary.rejects[("WHEEL_SPEEDS", "bad_dlc")] == 1
     assert summary.estimates > 1000  # it went on to the end
     assert "lines skipped: 5" in summary.format()
+
+
+def test_lines_out_of_order_are_put_back_in_order(config, tmp_path: Path, drive_log) -> None:
+    lines = drive_log.read_text().splitlines()
+    rng = random.Random(5)
+    for i in range(0, len(lines) - 8, 8):  # shuffle within blocks of 8 lines (~2 ms)
+        block = lines[i : i + 8]
+        rng.shuffle(block)
+        lines[i : i + 8] = block
+    shuffled = tmp_path / "can_shuffled.log"
+    shuffled.write_text("\n".join(lines) + "\n")
+    a, b = [], []
+    replay([drive_log], config, on_estimate=lambda e, i, g: a.append(e))
+    summary = replay([shuffled], config, on_estimate=lambda e, i, g: b.append(e))
+    assert summary.log_stats.reordered > 1000
+    assert sum(summary.samples_ignored.values()) == 0
+    assert a == b
 
 
 def test_missing_log_is_ex_noinput(tmp_path: Path, capsys) -> None:

@@ -13,9 +13,11 @@ from __future__ import annotations
 import contextlib
 import copy
 import gzip
+import heapq
 import io
+import math
 from collections import Counter
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Collection, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,12 +40,14 @@ class LogStats:
     lines: int = 0  # text lines (or records) read
     frames: int = 0  # data frames found, on any ID
     passed: int = 0  # frames handed on (on a wanted ID, or all when nothing is filtered)
+    reordered: int = 0  # frames that came earlier than one before them (see time_ordered)
     skipped: Counter[str] = field(default_factory=Counter)
 
     def merge(self, other: LogStats) -> None:
         self.lines += other.lines
         self.frames += other.frames
         self.passed += other.passed
+        self.reordered += other.reordered
         self.skipped.update(other.skipped)
 
 
@@ -68,6 +72,42 @@ def read_frames(
         yield from _read_candump(path, wanted, stats)
     else:
         yield from _read_with_logreader(path, wanted, stats)
+
+
+def time_ordered(
+    frames: Iterable[Frame], window_s: float = 0.25, stats: LogStats | None = None
+) -> Iterator[Frame]:
+    """The frames in time order, for logs whose lines are out of order by up to `window_s`.
+
+    A capture from a bus is in order, but logs merged from several captures, or written
+    by a tool that jitters time stamps after ordering, are not; the estimator needs
+    non-decreasing time. Frames are held back `window_s` of log time (a heap; ties keep
+    file order). A step back by more than `window_s` (e.g. the next log of a set) first
+    releases everything held. Frames with a NaN or infinite time pass straight through.
+    """
+    heap: list[tuple[float, int, Frame]] = []
+    seq = 0
+    newest = -math.inf
+    for frame in frames:
+        t = frame[0]
+        if t - t != 0.0:
+            yield frame
+            continue
+        if t < newest - window_s:
+            while heap:
+                yield heapq.heappop(heap)[2]
+            newest = t
+        elif t > newest:
+            newest = t
+        elif t < newest and stats is not None:
+            stats.reordered += 1
+        heapq.heappush(heap, (t, seq, frame))
+        seq += 1
+        limit = newest - window_s
+        while heap[0][0] <= limit:
+            yield heapq.heappop(heap)[2]
+    while heap:
+        yield heapq.heappop(heap)[2]
 
 
 # -- candump text ---------------------------------------------------------------------

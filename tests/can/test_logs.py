@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gzip
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -16,6 +17,7 @@ from gradientd.can.logs import (
     LogStats,
     log_format,
     read_frames,
+    time_ordered,
     write_drive_log,
 )
 from gradientd.samples import Signal
@@ -282,3 +284,13 @@ def test_drive_with_a_message_not_in_the_dbc_is_refused(jaguar, tmp_path: Path) 
     )
     with pytest.raises(ValueError, match="NOPE"):
         write_drive_log(drive, can_settings.db, tmp_path / "x.log")
+
+
+def test_time_ordered_sorts_within_the_window_and_flushes_on_a_step_back() -> None:
+    frames = [(t, 1, False, b"") for t in (1.0, 1.1, 1.05, 1.3, 1.2, 1.6, 0.2, 0.1, 0.3)]
+    stats = LogStats()
+    out = [f[0] for f in time_ordered(frames, 0.25, stats)]
+    assert out == [1.0, 1.05, 1.1, 1.2, 1.3, 1.6, 0.1, 0.2, 0.3]
+    assert stats.reordered == 3  # 1.05, 1.2 and 0.1
+    nan = [(1.0, 1, False, b""), (math.nan, 2, False, b""), (0.9, 3, False, b"")]
+    assert [f[1] for f in time_ordered(nan)] == [2, 3, 1]
