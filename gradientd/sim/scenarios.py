@@ -66,6 +66,7 @@ class Scenario:
     sensors: SensorSpec = field(default_factory=SensorSpec)
     gust_sigma_mps: float = 1.0
     mean_wind_mps: float = 1.5  # scale of the day's random wind
+    base: str = ""  # a variant draws road, driver and weather as this scenario does
 
 
 # ---------------------------------------------------------------- route helpers
@@ -389,6 +390,7 @@ _add(
         300.0,
         _ROBUST_BASE,
         Variant(mass_offset_kg=300.0),
+        base="country",
     )
 )
 _add(
@@ -399,6 +401,7 @@ _add(
         300.0,
         _plan_a_road,
         Variant(headwind_mps=10.0),
+        base="a_road",
     )
 )
 _add(
@@ -409,6 +412,7 @@ _add(
         300.0,
         _ROBUST_BASE,
         Variant(torque_bias=0.05),
+        base="country",
     )
 )
 _add(
@@ -419,6 +423,7 @@ _add(
         300.0,
         _ROBUST_BASE,
         Variant(torque_bias=-0.05),
+        base="country",
     )
 )
 _add(
@@ -429,6 +434,7 @@ _add(
         300.0,
         _plan_a_road,
         Variant(rolling_factor=1.3),
+        base="a_road",
     )
 )
 _add(
@@ -439,6 +445,17 @@ _add(
         600.0,
         _plan_a_road,
         Variant(mass_change_kg=300.0),
+    )
+)
+_add(
+    Scenario(
+        "a_road_dropouts",
+        "robustness",
+        "A-road with 1 % of frames lost and four 0.2-1 s gaps in single messages",
+        300.0,
+        _plan_a_road,
+        sensors=SensorSpec(dropout_rate=0.01, dropout_bursts=4),
+        base="a_road",
     )
 )
 _add(
@@ -481,7 +498,7 @@ def build_drive(
             sens, torque_gain_bias=(1 + sens.torque_gain_bias) * (1 + v.torque_bias) - 1
         )
     duration = float(duration_s if duration_s is not None else sc.duration_s)
-    ss = _seed_of(name, seed)
+    ss = _seed_of(sc.base or name, seed)
     rng_plan, rng_drv, rng_car, rng_sens, rng_env = (np.random.default_rng(x) for x in ss.spawn(5))
     plan = sc.plan(rng_plan, duration, v)
     base = CarParams()

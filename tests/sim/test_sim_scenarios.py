@@ -84,3 +84,12 @@ def test_dual_carriageway_on_acc_is_fifth_gear_without_brakes():
     cruise = tr.t_s > 0
     assert np.mean(tr.gear[cruise] == 5) > 0.98  # the paper: the entire run in 5th
     assert tr.brake_force_n[cruise].max() == 0.0
+
+
+def test_variants_drive_the_same_road_as_their_base_scenario():
+    base = build_drive("a_road", 2, 20.0)
+    windy = build_drive("headwind_10mps", 2, 20.0)
+    assert np.array_equal(
+        np.round(base.truth.grade_deg[:50], 9), np.round(windy.truth.grade_deg[:50], 9)
+    )
+    assert windy.params["headwind_mps"] == 10.0
