@@ -89,7 +89,8 @@ def test_dual_carriageway_on_acc_is_fifth_gear_without_brakes():
 def test_variants_drive_the_same_road_as_their_base_scenario():
     base = build_drive("a_road", 2, 20.0)
     windy = build_drive("headwind_10mps", 2, 20.0)
-    assert np.array_equal(
-        np.round(base.truth.grade_deg[:50], 9), np.round(windy.truth.grade_deg[:50], 9)
-    )
+    s = np.linspace(10.0, 150.0, 50)  # the same road: same gradient at the same place
+    g_base = np.interp(s, base.truth.distance_m, base.truth.grade_deg)
+    g_windy = np.interp(s, windy.truth.distance_m, windy.truth.grade_deg)
+    assert np.max(np.abs(g_base - g_windy)) < 1e-3
     assert windy.params["headwind_mps"] == 10.0
