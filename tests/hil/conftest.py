@@ -72,13 +72,14 @@ def daemon_config(tmp_path: Path, vcan: str, metrics_port: int) -> Path:
 def start_daemon(tmp_path: Path, metrics_port: int) -> Iterator[object]:
     """start_daemon(config, *args, **kw) -> hilkit.Daemon running `python -m gradientd run`.
 
+    start=False returns it unstarted (hilkit.play_drive starts it once candump runs).
     Stopped with SIGTERM at teardown; its log is in tmp_path/gradientd-N.log and is printed
     when the test fails.
     """
     started: list[hilkit.Daemon] = []
 
     def start(
-        config: Path, *extra_args: str, port: int | None = None, **kw: object
+        config: Path, *extra_args: str, port: int | None = None, start: bool = True, **kw: object
     ) -> hilkit.Daemon:
         d = hilkit.Daemon(
             config=config,
@@ -88,7 +89,7 @@ def start_daemon(tmp_path: Path, metrics_port: int) -> Iterator[object]:
             **kw,  # type: ignore[arg-type]
         )
         started.append(d)
-        return d.start()
+        return d.start() if start else d
 
     yield start
     for d in started:

@@ -75,6 +75,84 @@ def wait_until(predicate: Any, timeout_s: float, interval_s: float = 0.05, what:
         time.sleep(interval_s)
 
 
+def gradientd_argv(*args: str) -> list[str]:
+    """`python -m gradientd ARGS` from the venv running the tests, as a user starts it.
+
+    $GRADIENTD_HIL_CMD (a space-separated prefix, e.g. to run it under a profiler)
+    replaces `python -m gradientd`.
+    """
+    prefix = os.environ.get("GRADIENTD_HIL_CMD", "").split() or [PYTHON, "-m", "gradientd"]
+    return [*prefix, *args]
+
+
+def _gradientd_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+    return env
+
+
+def run_gradientd(*args: str, timeout_s: float = 300.0) -> subprocess.CompletedProcess[str]:
+    """Run a gradientd subcommand to completion; RuntimeError with its output if it fails."""
+    proc = subprocess.run(
+        gradientd_argv(*args),
+        cwd=REPO,
+        env=_gradientd_env(),
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(
+            f"gradientd {' '.join(args)} exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr}"
+        )
+    return proc
+
+
+def simulate(out_dir: Path, scenario: str, duration_s: float, seed: int = 0) -> tuple[Path, Path]:
+    """`gradientd simulate`: (candump -L log, truth CSV) of a seeded scenario."""
+    out_dir = Path(out_dir).resolve()
+    run_gradientd(
+        "simulate", "--scenario", scenario, "--seed", str(seed), "--duration", str(duration_s),
+        "--out", str(out_dir),
+    )  # fmt: skip
+    return out_dir / f"{scenario}.log", out_dir / f"{scenario}.truth.csv"
+
+
+@dataclass(frozen=True)
+class ReplayRow:
+    t_s: float
+    grade_deg: float
+    valid: bool
+    status: str
+
+
+def replay(log: Path, config: Path, out_csv: Path) -> list[ReplayRow]:
+    """`gradientd replay LOG --config C --out CSV`, read back: one row per speed sample."""
+    import csv
+
+    log, config, out_csv = (Path(p).resolve() for p in (log, config, out_csv))
+    run_gradientd("replay", str(log), "--config", str(config), "--out", str(out_csv))
+    with open(out_csv, newline="") as f:
+        return [
+            ReplayRow(
+                float(r["t_s"]),
+                float(r["grade_deg"]),
+                r["valid"].strip().lower() in ("1", "true"),
+                r["status"],
+            )
+            for r in csv.DictReader(f)
+        ]
+
+
+def read_truth(path: Path) -> dict[str, Any]:
+    """The simulator's truth CSV as numpy columns."""
+    import numpy as np
+
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: data[name] for name in data.dtype.names or ()}
+
+
 # ------------------------------------------------------------------ systemd notify
 
 
@@ -88,15 +166,16 @@ class NotifySocket:
     def __init__(self) -> None:
         name = f"gradientd-test-{os.getpid()}-{time.monotonic_ns()}"
         self.env_value = "@" + name
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.sock.bind(b"\0" + name.encode())
-        self.sock.setblocking(False)
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        sock.bind(b"\0" + name.encode())
+        sock.setblocking(False)
+        self.sock: socket.socket | None = sock
         self.messages: list[tuple[float, dict[str, str]]] = []
 
     def poll(self) -> list[tuple[float, dict[str, str]]]:
         """Read every pending datagram; returns the new ones."""
-        new = []
-        while True:
+        new: list[tuple[float, dict[str, str]]] = []
+        while self.sock is not None:
             try:
                 data = self.sock.recv(65536)
             except BlockingIOError:
@@ -126,7 +205,11 @@ class NotifySocket:
         return [f[key] for _, f in self.messages if key in f]
 
     def close(self) -> None:
-        self.sock.close()
+        """Read what is left, then close (messages stay readable)."""
+        self.poll()
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
 
 
 # ------------------------------------------------------------------ config and daemon
@@ -176,12 +259,12 @@ class Daemon:
 
     @property
     def argv(self) -> list[str]:
-        return [PYTHON, "-m", "gradientd", "run", "--config", str(self.config), *self.extra_args]
+        config = str(Path(self.config).resolve())
+        return gradientd_argv("run", "--config", config, *self.extra_args)
 
     def start(self) -> Daemon:
         self.notify = NotifySocket()
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+        env = _gradientd_env()
         env["NOTIFY_SOCKET"] = self.notify.env_value
         env["PYTHONUNBUFFERED"] = "1"
         env.pop("WATCHDOG_PID", None)
@@ -513,3 +596,96 @@ def count_ids(frames: Sequence[LoggedFrame]) -> dict[int, int]:
     for fr in frames:
         counts[fr.can_id] = counts.get(fr.can_id, 0) + 1
     return counts
+
+
+# ------------------------------------------------------------------ a drive played live
+
+
+@dataclass
+class LiveRun:
+    """What one live drive on the bus produced."""
+
+    capture: list[LoggedFrame]  # candump of the mapped inputs and the output, in bus order
+    capture_dropped: int  # frames the kernel dropped on candump's own socket
+    metrics_before: dict[tuple[str, frozenset[tuple[str, str]]], float]  # scraped at t_scrape_a
+    t_scrape_a: float  # wall clock just before the final scrape (same clock as the capture)
+    t_scrape_b: float  # ... and just after it
+    play_s: float  # how long canplayer ran
+    background_frames: int  # frames cangen put on the bus while the drive played
+    exit_status: int  # the daemon's, after SIGTERM
+    stop_s: float  # SIGTERM to exit
+
+
+def play_drive(
+    daemon: Daemon,
+    log: Path,
+    capture_path: Path,
+    capture_ids: Sequence[int],
+    channel: str = "vcan0",
+    background: dict[str, Any] | None = None,
+) -> LiveRun:
+    """Play `log` onto the bus at real speed while `daemon` runs and candump captures.
+
+    candump starts first, then the daemon (unless it runs already), so every frame it
+    sends is captured. `background` (cangen keyword arguments) adds unrelated traffic
+    while the drive plays. The daemon is scraped once the drive is over, then stopped
+    with SIGTERM.
+    """
+    filters = [f"{i:03X}:7FF" for i in capture_ids]
+    with candump(capture_path, channel, filters, rcvbuf=8 << 20):
+        if daemon.proc is None:
+            daemon.start()
+        daemon.wait_metrics(timeout_s=60)
+        bg_cm = cangen(channel, **background) if background else contextlib.nullcontext()
+        with bg_cm:
+            tx0 = tx_packets(channel)
+            w0 = time.time()
+            t0 = time.monotonic()
+            player = start_canplayer(log, channel)
+            _, err = player.communicate()
+            play_s = time.monotonic() - t0
+            tx1 = tx_packets(channel)
+            w1 = time.time()
+        if player.returncode != 0:
+            raise RuntimeError(f"canplayer exited {player.returncode}: {err.decode()}")
+        time.sleep(0.3)  # the last frames through the daemon
+        daemon.check_alive()
+        t_a = time.time()
+        metrics = daemon.metrics()
+        t_b = time.time()
+    t_stop = time.monotonic()
+    rc = daemon.stop()
+    stop_s = time.monotonic() - t_stop
+    frames, dropped = read_candump(capture_path)
+    played = count_ids(read_candump(log)[0])
+    n_played = sum(played.values())
+    # tx_packets counts every sender on the bus: the drive, the daemon's output, cangen
+    out_ids = set(capture_ids) - set(played)
+    n_out = sum(1 for f in frames if f.can_id in out_ids and w0 <= f.t_s <= w1)
+    return LiveRun(
+        capture=frames,
+        capture_dropped=dropped,
+        metrics_before=metrics,
+        t_scrape_a=t_a,
+        t_scrape_b=t_b,
+        play_s=play_s,
+        background_frames=max(0, (tx1 - tx0) - n_played - n_out),
+        exit_status=rc,
+        stop_s=stop_s,
+    )
+
+
+def decode_outputs(
+    frames: Sequence[LoggedFrame], output_id: int, dbc: Path = DBC
+) -> list[tuple[int, float, int]]:
+    """(index in `frames`, RoadGradient, GradientStatus) of each output frame, via cantools."""
+    import cantools
+
+    db = cantools.database.load_file(str(dbc))
+    msg = db.get_message_by_frame_id(output_id)
+    out = []
+    for i, fr in enumerate(frames):
+        if fr.can_id == output_id:
+            sig = msg.decode(fr.data, decode_choices=False)
+            out.append((i, float(sig["RoadGradient"]), int(sig["GradientStatus"])))
+    return out

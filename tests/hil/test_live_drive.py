@@ -1,0 +1,317 @@
+"""A simulated drive played onto vcan0 at real speed, through the daemon as users run it.
+
+canplayer plays a `gradientd simulate` log; `python -m gradientd run` estimates live;
+candump captures the bus (inputs and the daemon's output frames, in bus order); the
+output frames are decoded with cantools through dbc/gradientd.dbc and compared with
+
+- the simulator's truth (accuracy of the live path),
+- `gradientd replay` of the captured inputs: the same frames with the same kernel
+  timestamps the daemon saw, so the live estimate must equal the replay's to one LSB of
+  RoadGradient (0.01 deg), status for status,
+- the daemon's /metrics, scraped over HTTP: frames received per message = frames played,
+  frames sent = output frames captured, no kernel drops.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hilkit
+import numpy as np
+import pytest
+
+from gradientd.config import load_config
+from gradientd.samples import Status
+
+pytestmark = pytest.mark.usefixtures("can_utils")
+
+# The paper's kind of drive (#3: motorway, A-road, dual carriageway on ACC): a standing
+# start, shifts up to 5th, then ACC cruise; 60 s keeps the test near a minute.
+SCENARIO = "dual_carriageway_acc"
+DURATION_S = 60.0
+# What this test guards is the live path: it must give what the offline path gives
+# (asserted to 1 LSB and within 0.05 deg of MAE above). #3's accuracy target, 0.45 deg
+# MAE, is scored by `gradientd evaluate` over whole scenarios; on this first minute (a
+# standing start with five shifts) the paper method's replay scores about 0.5 deg, so
+# the absolute bound here is the paper's +/-1 deg band, and the MAE is printed.
+MAE_TARGET_DEG = 0.45
+MAE_BOUND_DEG = 1.0
+LSB_DEG = 0.01  # RoadGradient resolution in the DBC
+LAG_WINDOW_S = 0.25  # a cycle-timer frame may carry the estimate of a speed frame this old
+STALE_WINDOW_S = 0.5  # an INPUT_STALE frame must follow a real input gap within this
+
+SPEED_ID = 0x0B0  # WHEEL_SPEEDS: one estimate per frame
+OUTPUT_ID = 0x3A0  # GRADIENTD_OUTPUT
+MAPPED = {0x0A0: "ENGINE_DATA", 0x0B0: "WHEEL_SPEEDS", 0x0C0: "TRANSMISSION_DATA",
+          0x0D0: "BRAKE_DATA", 0x0E0: "INCLINOMETER"}  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def drive(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return hilkit.simulate(tmp_path_factory.mktemp("drive"), SCENARIO, DURATION_S)
+
+
+@pytest.fixture(scope="session")
+def short_drive(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return hilkit.simulate(tmp_path_factory.mktemp("short"), SCENARIO, 30.0, seed=1)
+
+
+def _staleness_by_id(config: Path) -> dict[int, float]:
+    """Staleness timeout of each mapped message (the shortest of its inputs')."""
+    smap = load_config(config).signals
+    return {
+        m.frame_id: min(smap.staleness_s[src.signal] for src in m.sources)
+        for m in smap.messages.values()
+    }
+
+
+def _compare_with_replay(
+    run: hilkit.LiveRun, rows: list[hilkit.ReplayRow], config: Path
+) -> tuple[list[tuple[int, float, int]], dict[str, float]]:
+    """Pair each live output frame with the replay's estimate it carries.
+
+    Replay gives one estimate per WHEEL_SPEEDS frame (row k for the k-th in the capture).
+    A live frame that follows speed frame k carries row k (the estimate it triggered), or
+    an earlier row (speed frame at most LAG_WINDOW_S old) when the cycle timer fired
+    before the daemon had read the newest frames: inside UML the guest is sometimes
+    descheduled for ~100 ms, then canplayer catches up with a burst. A frame saying
+    INPUT_STALE is right only if the bus really was silent for longer than a mapped
+    message's staleness timeout shortly before it; that is checked too. Every other live
+    frame must equal its row to one LSB of RoadGradient and in status; at most 0.1 % (or
+    2) may not, and those are printed.
+
+    Returns (row, grade, status) of every paired frame between the first and the last
+    speed frame, and summary numbers.
+    """
+    outputs = hilkit.decode_outputs(run.capture, OUTPUT_ID)
+    speed_idx = [i for i, f in enumerate(run.capture) if f.can_id == SPEED_ID]
+    assert len(rows) == len(speed_idx), "replay gives one estimate per WHEEL_SPEEDS frame"
+    stale_after = _staleness_by_id(config)
+    last_seen: dict[int, float] = {}
+    gap_ends: list[float] = []  # times at which a message came back after a stale gap
+    paired = []
+    lags: dict[int, int] = {}
+    unmatched: list[str] = []
+    stale_frames = 0
+    max_diff = 0.0
+    k = -1
+    pos = 0
+    for i, grade, status in outputs:
+        while pos < i:  # inputs up to this output frame, in bus order
+            f = run.capture[pos]
+            if f.can_id in stale_after:
+                if f.t_s - last_seen.get(f.can_id, f.t_s) > stale_after[f.can_id]:
+                    gap_ends.append(f.t_s)
+                last_seen[f.can_id] = f.t_s
+            if f.can_id == SPEED_ID:
+                k += 1
+            pos += 1
+        if k < 0 or k >= len(speed_idx) - 1:
+            continue  # before the drive's first speed frame or after its last one
+        t_out = run.capture[i].t_s
+        if status == Status.INPUT_STALE:
+            # a message silent for longer than its timeout, now or within the last
+            # STALE_WINDOW_S (frames the daemon had not read yet when it said so)
+            silent_now = any(t_out - last_seen[c] > stale_after[c] for c in last_seen)
+            recent_gap = bool(gap_ends) and t_out - gap_ends[-1] <= STALE_WINDOW_S
+            assert silent_now or recent_gap, (
+                f"live frame #{i} says INPUT_STALE but no input was silent for its timeout "
+                f"in the {STALE_WINDOW_S} s before it"
+            )
+            stale_frames += 1
+            continue
+        matched = None
+        lag = 0
+        while k - lag >= 0 and t_out - run.capture[speed_idx[k - lag]].t_s <= LAG_WINDOW_S:
+            row = rows[k - lag]
+            diff = abs(grade - row.grade_deg)
+            if Status[row.status] == status and diff <= LSB_DEG + 1e-9:
+                matched = lag
+                max_diff = max(max_diff, diff)
+                break
+            lag += 1
+        if matched is None:
+            unmatched.append(
+                f"#{i} at {t_out:.6f}: {grade:.2f} deg {Status(status).name}, replay rows "
+                f"{k - 3}..{k}: {[(r.grade_deg, r.status) for r in rows[max(0, k - 3) : k + 1]]}"
+            )
+            continue
+        lags[matched] = lags.get(matched, 0) + 1
+        paired.append((k - matched, grade, status))
+    stats = {
+        "frames": len(paired) + stale_frames + len(unmatched),
+        "exact": lags.get(0, 0),
+        "lagged": sum(n for lag, n in lags.items() if lag),
+        "max_lag": max(lags, default=0),
+        "stale_after_bus_gap": stale_frames,
+        "unmatched": len(unmatched),
+        "max_abs_diff_deg": round(max_diff, 4),
+    }
+    if unmatched:
+        print("live frames the replay never produced:\n  " + "\n  ".join(unmatched))
+    assert len(unmatched) <= max(2, stats["frames"] // 1000), unmatched
+    return paired, stats
+
+
+def _truth_error(
+    paired: list[tuple[int, float, int]], log: Path, truth_csv: Path
+) -> tuple[float, int]:
+    """MAE of valid live frames vs the true gradient at their speed frame's log time."""
+    log_frames, _ = hilkit.read_candump(log)
+    t_speed = np.array([f.t_s for f in log_frames if f.can_id == SPEED_ID])
+    truth = hilkit.read_truth(truth_csv)
+    ks = np.array([k for k, _, s in paired if s == Status.VALID], dtype=int)
+    grades = np.array([g for _, g, s in paired if s == Status.VALID])
+    true = np.interp(t_speed[ks], truth["t_s"], truth["grade_deg"])
+    return float(np.mean(np.abs(grades - true))), int(ks.size)
+
+
+def _check_counts(run: hilkit.LiveRun, log: Path) -> dict[str, float]:
+    """Metrics vs frames: received per message = played = captured; sent = captured."""
+    played = hilkit.count_ids(hilkit.read_candump(log)[0])
+    captured = hilkit.count_ids(run.capture)
+    m = run.metrics_before
+    for can_id, name in MAPPED.items():
+        n_played = played.get(can_id, 0)
+        assert captured.get(can_id, 0) == n_played, f"{name}: bus carried a different count"
+        received = hilkit.metric_sum(m, "gradientd_frames_received_total", message=name)
+        assert received == n_played, f"{name}: daemon received {received}, played {n_played}"
+    # Output frames sent before the scrape: those captured before it, give or take the
+    # one being sent while the scrape ran (sent is counted after the kernel stamped it).
+    sent = hilkit.metric_sum(m, "gradientd_frames_sent_total")
+    out_t = [f.t_s for f in run.capture if f.can_id == OUTPUT_ID]
+    before_a = sum(t < run.t_scrape_a for t in out_t)
+    before_b = sum(t < run.t_scrape_b for t in out_t)
+    assert before_a - 1 <= sent <= before_b, (sent, before_a, before_b)
+    assert hilkit.metric_sum(m, "gradientd_send_errors_total") == 0
+    assert hilkit.metric_sum(m, "gradientd_kernel_dropped_frames_total") == 0
+    assert hilkit.metric_sum(m, "gradientd_queue_dropped_frames_total") == 0
+    assert hilkit.metric_sum(m, "gradientd_pipeline_errors_total") == 0
+    estimates = hilkit.metric_sum(m, "gradientd_estimates_total")
+    assert estimates == played[SPEED_ID], "one estimate per speed frame"
+    return {"played": sum(played.values()), "sent": sent, "estimates": estimates}
+
+
+def _rows_agreement(a: list[hilkit.ReplayRow], b: list[hilkit.ReplayRow]) -> dict[str, float]:
+    """Row-by-row (same speed frame) agreement of two replays of the same drive."""
+    assert len(a) == len(b), "both logs carry the same speed frames"
+    va = np.array([r.valid for r in a])
+    vb = np.array([r.valid for r in b])
+    both = va & vb
+    diff = np.abs(np.array([r.grade_deg for r in a]) - np.array([r.grade_deg for r in b]))[both]
+    return {
+        "median_abs_diff_deg": float(np.median(diff)),
+        "mean_abs_diff_deg": float(np.mean(diff)),
+        "validity_differs_pct": 100.0 * float(np.mean(va != vb)),
+    }
+
+
+def _replay_mae(rows: list[hilkit.ReplayRow], truth_csv: Path) -> float:
+    tr = hilkit.read_truth(truth_csv)
+    t = np.array([r.t_s for r in rows if r.valid])
+    g = np.array([r.grade_deg for r in rows if r.valid])
+    return float(np.mean(np.abs(g - np.interp(t, tr["t_s"], tr["grade_deg"]))))
+
+
+def test_drive_on_vcan_matches_truth_replay_and_metrics(
+    tmp_path: Path, drive: tuple[Path, Path], daemon_config: Path, start_daemon
+) -> None:
+    log, truth = drive
+    daemon = start_daemon(daemon_config, start=False)
+    run = hilkit.play_drive(daemon, log, tmp_path / "capture.log", [*MAPPED, OUTPUT_ID])
+    assert daemon.notify is not None
+    assert daemon.notify.values("READY") == ["1"], "READY=1 once the first frame decoded"
+    assert run.exit_status == 0, "SIGTERM ends the daemon cleanly"
+    assert "Traceback" not in daemon.log_text()
+
+    counts = _check_counts(run, log)
+    # 1. live == replay of the captured inputs (the very frames and kernel timestamps the
+    #    daemon saw), frame by frame
+    rows = hilkit.replay(tmp_path / "capture.log", daemon_config, tmp_path / "replay.csv")
+    paired, stats = _compare_with_replay(run, rows, daemon_config)
+    # 2. accuracy of the live output against the simulator's truth
+    mae, n_valid = _truth_error(paired, log, truth)
+    # 3. replay of the simulator's own log: the same drive, but with the log's timestamps
+    #    instead of canplayer's real-time ones (jitter ~0.03 ms median, and stalls of tens
+    #    of ms when UML is descheduled), which the differentiator sees: close, not equal.
+    ref_rows = hilkit.replay(log, daemon_config, tmp_path / "replay-ref.csv")
+    ref_mae = _replay_mae(ref_rows, truth)
+    agree = _rows_agreement(rows, ref_rows)
+    print(
+        f"\nlive drive {SCENARIO} {DURATION_S:.0f} s: played {counts['played']} frames in "
+        f"{run.play_s:.1f} s, {counts['sent']:.0f} output frames; live vs replay of the "
+        f"capture: {stats}; live MAE vs truth {mae:.3f} deg over {n_valid} valid frames "
+        f"(#3 target {MAE_TARGET_DEG}); replay of the original log: MAE {ref_mae:.3f}, "
+        f"row agreement {agree}; SIGTERM -> exit in {run.stop_s:.2f} s"
+    )
+    assert stats["frames"] >= 0.95 * DURATION_S / 0.02, "an output frame at least every 20 ms"
+    assert stats["exact"] >= 0.95 * stats["frames"]
+    assert n_valid > 0.5 * stats["frames"]
+    assert agree["median_abs_diff_deg"] <= 0.02
+    assert agree["mean_abs_diff_deg"] <= 0.05
+    assert agree["validity_differs_pct"] <= 5.0
+    assert abs(mae - ref_mae) <= 0.05, "live accuracy = offline accuracy"
+    assert mae <= MAE_BOUND_DEG
+
+
+def test_no_mapped_frame_lost_under_4000_fps_unrelated_traffic(
+    tmp_path: Path, short_drive: tuple[Path, Path], daemon_config: Path, start_daemon
+) -> None:
+    """cangen fills the bus (~4,000 frames/s on 0x555); kernel filters keep it out."""
+    log, _ = short_drive
+    daemon = start_daemon(daemon_config, start=False)
+    # cangen sleeps -g after each burst of -c frames; in UML a sleep overshoots, so
+    # 25 frames per 5 ms (nominally 5,000/s) gives about 4,000-4,500/s.
+    run = hilkit.play_drive(
+        daemon,
+        log,
+        tmp_path / "capture.log",
+        [*MAPPED, OUTPUT_ID],
+        background={"can_id": "555", "gap_ms": 5.0, "burst": 25},
+    )
+    assert run.exit_status == 0
+    bg_fps = run.background_frames / run.play_s
+    counts = _check_counts(run, log)  # received == played for every mapped message
+    rows = hilkit.replay(tmp_path / "capture.log", daemon_config, tmp_path / "replay.csv")
+    _, stats = _compare_with_replay(run, rows, daemon_config)
+    print(
+        f"\nunder load: {run.background_frames} unrelated frames in {run.play_s:.1f} s "
+        f"= {bg_fps:.0f} frames/s; mapped frames played {counts['played']}, all received; "
+        f"kernel drops on the daemon's socket 0, on candump's {run.capture_dropped}; "
+        f"live vs replay: {stats}"
+    )
+    assert bg_fps >= 3800, f"background traffic only {bg_fps:.0f} frames/s"
+    assert run.capture_dropped == 0
+
+
+def test_prometheus_scrapes_the_daemon_and_serves_the_gradient(
+    tmp_path: Path, short_drive: tuple[Path, Path], daemon_config: Path, start_daemon
+) -> None:
+    """A real Prometheus (1 s scrape interval) reads /metrics; the gradient comes back
+    through its HTTP query API and equals what the daemon put in its last output frame."""
+    log, _ = short_drive
+    daemon = start_daemon(daemon_config)
+    daemon.wait_metrics(timeout_s=60)
+    prom = hilkit.PrometheusServer(tmp_path / "prom", [f"127.0.0.1:{daemon.metrics_port}"])
+    try:
+        prom.start()
+        prom.wait_for_series("up == 1", timeout_s=60)
+        run = hilkit.play_drive(daemon, log, tmp_path / "capture.log", [*MAPPED, OUTPUT_ID])
+        # While the drive played, Prometheus stored the gradient every second.
+        series = prom.query("max_over_time(gradientd_gradient_valid[5m])")
+        assert series and float(series[0]["value"][1]) == 1.0, series
+        frames = prom.query("max_over_time(gradientd_frames_received_total[5m])")
+        got = {s["metric"]["message"]: float(s["value"][1]) for s in frames}
+        played = hilkit.count_ids(hilkit.read_candump(log)[0])
+        assert got["WHEEL_SPEEDS"] <= played[SPEED_ID]
+        assert got["WHEEL_SPEEDS"] >= 0.8 * played[SPEED_ID]  # scraped within the last second
+        history = prom.query("gradientd_gradient_degrees[5m]")
+        assert history, "gradient series stored"
+        values = [float(v) for _, v in history[0]["values"]]
+        print(f"\nprometheus: {len(values)} gradient samples, last {values[-1]:.2f} deg")
+        assert len(values) >= 10
+        outputs = hilkit.decode_outputs(run.capture, OUTPUT_ID)
+        live_values = {round(g, 2) for _, g, _ in outputs}
+        assert all(round(v, 2) in live_values for v in values), "every stored value was sent"
+    finally:
+        prom.stop()
