@@ -46,14 +46,18 @@ from gradientd.estimator import (
     _LIMITS,
     _SLOT,
     BRAKE,
+    ENGINE,
     GEAR,
+    SLIP,
     SPEED,
+    TURBINE,
     StreamingEstimator,
     estimate_batch,
 )
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import Estimate, Sample, Status
 from gradientd.validate import Section
+from gradientd.vehicle import turbine_rpm_from_speed
 
 __all__ = [
     "MassLearner",
@@ -75,11 +79,13 @@ class RobustOptions:
     mass_drift_kg_per_sqrt_s: float = 0.2  # fuel burn and the like, while excited
     stop_s: float = 3.0  # standstill this long re-opens the mass (people get in or out)
     stop_speed_mps: float = 0.3
-    force_noise_n: float = 60.0  # one-sigma error of the high-passed force balance
-    excitation_mps2: float = 0.15  # |a - running mean of a| needed to learn mass
-    excitation_time_constant_s: float = 2.0  # the running means (the high-pass)
+    force_noise_n: float = 100.0  # one-sigma error of the high-passed force balance
+    excitation_mps2: float = 0.2  # |HP(a)| and |HP(F)|/m needed (same sign) to learn mass
+    excitation_time_constant_s: float = 1.0  # the running means (the high-pass)
+    max_slip_change_rpm: float = 100.0  # converter slip moving more (engine inertia): no learning
     gap_reset_s: float = 2.0  # a longer gap in valid estimates restarts the running means
-    max_brake_for_learning_bar: float = 1.0
+    max_brake_for_learning_bar: float = 0.3  # brake applied: no learning (kb, pushout, lag)
+    brake_holdoff_s: float = 2.0  # ... nor this long after (the high-pass remembers it)
     bias_time_constant_s: float = 0.0  # 0: off (b = 0); else the slow running mean of b
     grade_noise_deg: float = 0.3  # one-sigma floor of the gradient (model and sensors)
 
@@ -100,10 +106,12 @@ def parse_robust(section: Section, vehicle: VehicleParams) -> RobustOptions:
         excitation_time_constant_s=n(
             "excitation_time_constant_s", d.excitation_time_constant_s, gt=0.0, le=600.0
         ),
+        max_slip_change_rpm=n("max_slip_change_rpm", d.max_slip_change_rpm, gt=0.0, le=1e4),
         gap_reset_s=n("gap_reset_s", d.gap_reset_s, gt=0.0, le=600.0),
         max_brake_for_learning_bar=n(
             "max_brake_for_learning_bar", d.max_brake_for_learning_bar, ge=0.0
         ),
+        brake_holdoff_s=n("brake_holdoff_s", d.brake_holdoff_s, ge=0.0, le=600.0),
         bias_time_constant_s=n("bias_time_constant_s", d.bias_time_constant_s, ge=0.0, le=1e6),
         grade_noise_deg=n("grade_noise_deg", d.grade_noise_deg, ge=0.0, le=10.0),
     )
@@ -116,6 +124,7 @@ class MassLearner:
         "_a_lp",
         "_f_lp",
         "_r",
+        "_s_lp",
         "_t_last",
         "b",
         "m",
@@ -141,30 +150,47 @@ class MassLearner:
         self.b = 0.0
         self.p_b = 0.0
         self._t_last = -math.inf
-        self._a_lp = self._f_lp = 0.0
+        self._a_lp = self._f_lp = self._s_lp = 0.0
 
     def reopen(self) -> None:
         """After a stop: the mass may have changed by up to mass_std_kg."""
         self.p_m = max(self.p_m, self.opt.mass_std_kg**2)
 
     def step(
-        self, t_s: float, accel: float, force_n: float, extra_kg: float, may_learn: bool
+        self,
+        t_s: float,
+        accel: float,
+        force_n: float,
+        extra_kg: float,
+        may_learn: bool,
+        slip_rpm: float = 0.0,
     ) -> None:
-        """One valid sample: a filtered acceleration and the known force F (N)."""
+        """One valid sample: filtered acceleration, known force F (N), converter slip."""
         opt = self.opt
         dt = t_s - self._t_last
         self._t_last = t_s
         if not dt <= opt.gap_reset_s:  # first sample or a long gap: restart the means
-            self._a_lp, self._f_lp = accel, force_n
+            self._a_lp, self._f_lp, self._s_lp = accel, force_n, slip_rpm
             return
         w = dt / opt.excitation_time_constant_s
         w = 1.0 if w > 1.0 else w
         self._a_lp += w * (accel - self._a_lp)
         self._f_lp += w * (force_n - self._f_lp)
+        self._s_lp += w * (slip_rpm - self._s_lp)
+        # a changing slip means the engine speeds up or slows down against the turbine:
+        # its inertia takes or gives torque the ECU figure does not show
+        if abs(slip_rpm - self._s_lp) > opt.max_slip_change_rpm:
+            may_learn = False
         ha = accel - self._a_lp
-        if may_learn and abs(ha) >= opt.excitation_mps2:
+        hf = force_n - self._f_lp
+        ex = opt.excitation_mps2
+        # Information about m: the force changed AND the acceleration followed, the same
+        # way. An acceleration change without a force change is a gradient change (or a
+        # gust); a force change the acceleration does not follow is a driver or cruise
+        # controller holding speed against one. Neither teaches the mass.
+        if may_learn and abs(ha) >= ex and abs(hf) >= ex * self.m and (ha > 0.0) == (hf > 0.0):
             # HP(F) - dM HP(a) = m HP(a) + e
-            y = force_n - self._f_lp - extra_kg * ha
+            y = hf - extra_kg * ha
             p = self.p_m
             sv = ha * ha * p + self._r
             nu = y - self.m * ha
@@ -202,6 +228,7 @@ class RobustEstimator(StreamingEstimator):
         "_opt",
         "_stop_since",
         "_stopped",
+        "_t_brake",
         "_t_valid",
     )
 
@@ -219,6 +246,7 @@ class RobustEstimator(StreamingEstimator):
         super().reset()
         self._learn.reset()
         self._t_valid = -math.inf
+        self._t_brake = -math.inf
         self._stop_since = math.inf
         self._stopped = False
 
@@ -231,6 +259,18 @@ class RobustEstimator(StreamingEstimator):
     def bias_n(self) -> float:
         """The current lumped force bias, N (0 unless bias learning is on)."""
         return self._learn.b
+
+    def _slip_rpm(self, v: float, gear: int) -> float:
+        """Converter slip, engine minus turbine speed (0 when the bus does not tell)."""
+        mode = self._mode
+        val = self._val
+        if mode == 1:  # turbine speed on the bus
+            return val[ENGINE] - val[TURBINE]
+        if mode == 2:  # slip on the bus
+            return val[SLIP]
+        if mode == 3:  # turbine speed from the wheels
+            return val[ENGINE] - turbine_rpm_from_speed(v, self._ratios[gear], self.vehicle)
+        return 0.0
 
     def _on_speed(self, t: float, v: float) -> Estimate:
         est = super()._on_speed(t, v)
@@ -250,6 +290,8 @@ class RobustEstimator(StreamingEstimator):
         else:
             self._stop_since = math.inf
             self._stopped = False
+        if brake > opt.max_brake_for_learning_bar:
+            self._t_brake = t
         if est.status != Status.VALID:
             return Estimate(
                 t, 0.0, False, est.status, v, est.accel_measured_mps2, est.accel_flat_mps2,
@@ -274,15 +316,15 @@ class RobustEstimator(StreamingEstimator):
             wheel -= dl.params.accessory_power_w / speed
             force = wheel - kb_bp - road
             coupled = self._mu(v, self._ratios[gear]) <= 1.0
-            extra = dl.extra_mass_kg(gear, coupled)
+            extra = dl.extra_mass_kg(gear, True)  # fluid coupling keeps the engine near-tied
         else:
             # the paper's losses (m0 eta as a force), no rotating inertia
             force = m0 * est.accel_flat_mps2 + ca
             coupled = self._mode == 0 or self._mu(v, self._ratios[gear]) <= 1.0
             extra = 0.0
         # 2. learn
-        may_learn = coupled and bp <= opt.max_brake_for_learning_bar
-        lrn.step(t, am, force, extra, may_learn)
+        may_learn = coupled and t - self._t_brake >= opt.brake_holdoff_s
+        lrn.step(t, am, force, extra, may_learn, self._slip_rpm(v, gear))
         m = lrn.m
         resid = force - ca * m / m0 - (m + extra) * am  # = m g sin(theta) + b
         lrn.learn_bias(t - self._t_valid, resid)

@@ -30,7 +30,6 @@ sys.path.insert(0, str(ROOT))
 
 from gradientd.config import load_config  # noqa: E402
 from gradientd.estimator import make_estimator  # noqa: E402
-from gradientd.samples import Status  # noqa: E402
 
 DEFAULT_CONFIGS = ("configs/sim-xkr-calibrated.yaml", "configs/jaguar-xkr.yaml")
 MASS_SETTLE_S = 120.0  # "mass within 5 % after two minutes of mixed driving"
@@ -72,11 +71,32 @@ def longest_run_s(t: np.ndarray, bad: np.ndarray) -> float:
     return float(best)
 
 
-def score(out: dict[str, np.ndarray], truth, gate_mps: float = 8.0) -> dict[str, float]:
-    """Issue #3's scores of one run against the truth (minimal local implementation)."""
+def score(name: str, out: dict[str, np.ndarray], drive, gate_mps: float = 8.0) -> dict:
+    """Issue #3's scores of one run, by gradientd.evaluate (a minimal local copy if absent)."""
+    try:
+        from gradientd.evaluate import score_estimates
+    except ImportError:
+        return _score_local(out, drive.truth, gate_mps)
+    s = score_estimates(name, drive, out["t_s"], out["grade_deg"], out["valid"], None, gate_mps)
+    return {
+        "n_valid": s.n_valid,
+        "mae_deg": s.mae_deg,
+        "rmse_deg": s.rmse_deg,
+        "max_deg": s.max_err_deg,
+        "std_deg": s.std_err_deg,
+        "bias_deg": s.bias_deg,
+        "within_1_pct": s.within_1deg_pct,
+        "within_05_pct": s.within_05deg_pct,
+        "coverage_pct": s.coverage_pct,
+        "recovery_s": s.recovery_s,
+    }
+
+
+def _score_local(out: dict[str, np.ndarray], truth, gate_mps: float) -> dict[str, float]:
+    """The same definitions as gradientd.evaluate.score_result, for when it is missing."""
     t = out["t_s"]
     true_grade = np.interp(t, truth.t_s, truth.grade_deg)
-    true_speed = np.interp(t, truth.t_s, truth.speed_mps)
+    true_speed = np.abs(np.interp(t, truth.t_s, truth.speed_mps))
     v = out["valid"]
     err = out["grade_deg"][v] - true_grade[v]
     fast = true_speed >= gate_mps
@@ -90,6 +110,7 @@ def score(out: dict[str, np.ndarray], truth, gate_mps: float = 8.0) -> dict[str,
             "rmse_deg": float(np.sqrt(np.mean(err**2))),
             "max_deg": float(np.max(np.abs(err))),
             "std_deg": float(np.std(err)),
+            "bias_deg": float(np.mean(err)),
             "within_1_pct": 100.0 * float(np.mean(np.abs(err) <= 1.0)),
             "within_05_pct": 100.0 * float(np.mean(np.abs(err) <= 0.5)),
             "recovery_s": longest_run_s(t[v], np.abs(err) > 1.0),
@@ -194,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
                     options = RobustOptions()
                 settings = dataclasses.replace(settings, method=method, options=options)
             out = run_method(samples, cfg.vehicle, settings)
-            sc = score(out, drive.truth, settings.speed_gate_mps)
+            sc = score(name, out, drive, settings.speed_gate_mps)
             if method == "robust":
                 sc |= mass_scores(out, drive.truth)
             results.append({"scenario": name, "method": method, "scores": sc})
@@ -204,7 +225,6 @@ def main(argv: list[str] | None = None) -> int:
     print(table(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
-    _ = Status
     return 0
 
 

@@ -1,0 +1,350 @@
+"""What calibration can learn of the richer driveline (gradientd.driveline) from recorded drives.
+
+On a road of known gradient (a level test road, or a drive with the inclinometer
+benchmark as reference) the force the wheels must have delivered is known:
+
+    y = m a + m g sin(theta_ref) + kb bp + A + B v + C v^2
+
+and the driveline model says it was
+
+    y = eff_g F_ideal - loss_g - loss_v v - P_acc / v - dM_g a,   F_ideal = Te mu i_g i_d / r
+
+which is linear in the unknowns (per forward gear: efficiency eff_g, constant loss
+loss_g and rotating inertia dM_g; shared: spin loss loss_v and accessory power P_acc).
+One least-squares fit over all gears gives them (overrun rows, where the mesh losses
+take torque from the wheels, enter as F_ideal / eff_g, solved by a fixed point).
+
+The inertias are then fitted physically: dM_g = J_wheels / r^2 + J_in (i_g i_d / r)^2
+(two numbers for five gears, so a gear with little acceleration in the data cannot
+run away). What cannot be learned: J_in cannot be split into engine and turbine (they
+always move together once coupled), and where a gear has too few rows or too little
+acceleration its efficiency and loss keep the paper's defaults (the fit says so).
+
+The inputs come from the paper's own front end (estimate_batch: gated, lag-matched
+acceleration and flat-road prediction), so calibration sees what the estimator sees.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineParams
+from gradientd.estimator import BRAKE, estimate_batch
+from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
+from gradientd.samples import Sample
+
+__all__ = [
+    "DrivelineFit",
+    "DrivelineRows",
+    "driveline_rows",
+    "driveline_yaml",
+    "fit_driveline",
+]
+
+MIN_ROWS_PER_GEAR = 200  # ~4 s of valid 50 Hz data
+MIN_ACCEL_SPREAD_MPS2 = 0.15  # std of a in a gear needed to fit its inertia
+
+
+@dataclass(frozen=True)
+class DrivelineRows:
+    """Aligned per-row arrays (valid estimator rows) of one or more drives."""
+
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    ideal_force_n: np.ndarray  # Te mu i_g i_d / r, lag-matched like the acceleration
+    brake_bar: np.ndarray
+    gear: np.ndarray
+    grade_ref_rad: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.speed_mps)
+
+    @staticmethod
+    def concat(parts: Sequence[DrivelineRows]) -> DrivelineRows:
+        return DrivelineRows(
+            *(
+                np.concatenate([getattr(p, f.name) for p in parts])
+                for f in dataclasses.fields(DrivelineRows)
+            )
+        )
+
+
+def driveline_rows(
+    samples: Sequence[Sample],
+    vehicle: VehicleParams,
+    settings: EstimatorSettings,
+    grade_ref_deg: np.ndarray | float = 0.0,
+) -> DrivelineRows:
+    """Rows for the fit from one drive; grade_ref_deg per speed row (or 0: a level road).
+
+    F_ideal is recovered from the paper's lag-matched prediction:
+    m0 (a_flat + eta_g) = F_ideal - kb bp - (A + B v + C v^2).
+    """
+    from gradientd.robust import _held_values
+
+    res = estimate_batch(samples, vehicle, settings)
+    held = _held_values(samples, len(res))
+    bp = np.array([max(0.0, h[BRAKE]) for h in held]) if held else np.zeros(0)
+    ref = np.broadcast_to(np.radians(np.asarray(grade_ref_deg, dtype=float)), res.t_s.shape)
+    keep = res.valid & (res.gear >= 1) & (res.gear <= 5) & np.isfinite(ref)
+    v = res.speed_mps[keep]
+    gear = res.gear[keep]
+    eta = np.array([vehicle.eta(int(g)) for g in gear])
+    a, b, c = vehicle.coastdown_a_n, vehicle.coastdown_b_n_per_mps, vehicle.coastdown_c_n_per_mps2
+    kb_bp = bp[keep] * vehicle.brake_coefficient_n_per_bar
+    ideal = vehicle.mass_kg * (res.accel_flat_mps2[keep] + eta) + kb_bp + a + b * v + c * v * v
+    return DrivelineRows(v, res.accel_measured_mps2[keep], ideal, bp[keep], gear, ref[keep])
+
+
+@dataclass(frozen=True)
+class DrivelineFit:
+    """The fitted driveline and how well it explains the data."""
+
+    params: DrivelineParams
+    inertia_per_gear_kg: dict[int, float]  # the raw per-gear dM_g of the linear fit
+    rows_per_gear: dict[int, int]
+    accel_mae_before_mps2: float  # |a - a_model| with the paper's eta model
+    accel_mae_after_mps2: float  # with the fitted driveline
+    notes: tuple[str, ...]
+
+
+# Priors (mean, one-sigma) that keep the fit physical where the data say little: a
+# ridge regression towards them. Mesh efficiency of an automatic ~0.93-0.97 per gear.
+PRIOR_EFF = (0.95, 0.05)
+PRIOR_LOSS_N = (0.0, 150.0)
+PRIOR_POWER_W = (0.0, 1500.0)
+PRIOR_INERTIA_KG = (0.0, 300.0)
+ROW_FORCE_NOISE_N = 150.0  # one-sigma force error of one row ...
+ROWS_PER_INDEPENDENT = 25  # ... correlated over the differentiator's window (0.5 s at 50 Hz)
+
+
+def _design(rows: DrivelineRows, vehicle: VehicleParams, eff0: np.ndarray, gears: Sequence[int]):
+    """Columns: per gear [eff_g, dM_g], then shared [loss, P_acc]; the target y."""
+    m = vehicle.mass_kg
+    v = rows.speed_mps
+    a = rows.accel_mps2
+    f = rows.ideal_force_n
+    y = (
+        m * a
+        + m * GRAVITY_MPS2 * np.sin(rows.grade_ref_rad)
+        + rows.brake_bar * vehicle.brake_coefficient_n_per_bar
+        + vehicle.coastdown_a_n
+        + vehicle.coastdown_b_n_per_mps * v
+        + vehicle.coastdown_c_n_per_mps2 * v * v
+    )
+    pos = np.maximum(f, 0.0)
+    neg = np.minimum(f, 0.0)
+    cols = []
+    e0 = eff0[rows.gear - 1]
+    # F/e ~ 2 F/e0 - e F/e0^2 (tangent at e0): overrun rows enter the efficiency column too
+    y = y - 2.0 * neg / e0
+    for g in gears:
+        on = (rows.gear == g).astype(float)
+        cols += [on * (pos - neg / e0**2), -on * a]
+    vv = np.maximum(v, MIN_SPEED_FOR_POWER_LOSS_MPS)
+    cols += [-np.ones_like(v), -1.0 / vv]
+    return np.column_stack(cols), y
+
+
+def _solve_with_priors(x: np.ndarray, y: np.ndarray, n_gears: int) -> np.ndarray:
+    """Weighted least squares with the priors above as extra rows (ridge regression)."""
+    w_row = 1.0 / (ROW_FORCE_NOISE_N * np.sqrt(ROWS_PER_INDEPENDENT))
+    prior_mean, prior_std = [], []
+    for _ in range(n_gears):
+        prior_mean += [PRIOR_EFF[0], PRIOR_INERTIA_KG[0]]
+        prior_std += [PRIOR_EFF[1], PRIOR_INERTIA_KG[1]]
+    prior_mean += [PRIOR_LOSS_N[0], PRIOR_POWER_W[0]]
+    prior_std += [PRIOR_LOSS_N[1], PRIOR_POWER_W[1]]
+    k = x.shape[1]
+    xa = np.vstack([x * w_row, np.diag(1.0 / np.array(prior_std))])
+    ya = np.concatenate([y * w_row, np.array(prior_mean) / np.array(prior_std)])
+    assert xa.shape[1] == k
+    return np.linalg.lstsq(xa, ya, rcond=None)[0]
+
+
+def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
+    """Least-squares fit of the driveline (see the module docstring)."""
+    notes: list[str] = []
+    counts = {g: int(np.sum(rows.gear == g)) for g in range(1, 6)}
+    gears = [
+        g
+        for g in range(1, 6)
+        if counts[g] >= MIN_ROWS_PER_GEAR
+        and float(np.std(rows.accel_mps2[rows.gear == g])) >= MIN_ACCEL_SPREAD_MPS2
+    ]
+    for g in range(1, 6):
+        if g not in gears:
+            notes.append(f"gear {g}: {counts[g]} rows or too little acceleration, prior kept")
+    sel = np.isin(rows.gear, gears)
+    r = DrivelineRows(*(getattr(rows, f.name)[sel] for f in dataclasses.fields(DrivelineRows)))
+    eff = np.full(5, PRIOR_EFF[0])
+    coef = np.zeros(2 * len(gears) + 2)
+    if len(r):
+        for _ in range(3):
+            x, y = _design(r, vehicle, eff, gears)
+            coef = _solve_with_priors(x, y, len(gears))
+            for k, g in enumerate(gears):
+                eff[g - 1] = float(np.clip(coef[2 * k], 0.6, 1.0))
+    dm = {g: float(coef[2 * k + 1]) for k, g in enumerate(gears)}
+    loss_const, power = float(coef[-2]), float(max(0.0, coef[-1]))
+    # physical inertias from the per-gear equivalent masses
+    rr = vehicle.tyre_radius_m
+    k2 = np.array([(vehicle.gear_ratio(g) * vehicle.final_drive_ratio / rr) ** 2 for g in gears])
+    if len(gears) >= 2:
+        w = np.array([counts[g] for g in gears], dtype=float) ** 0.5
+        dmv = np.array([dm[g] for g in gears])
+        design = np.column_stack([np.ones(len(gears)), k2 * eff[np.array(gears) - 1]])
+        c0, c1 = np.linalg.lstsq(design * w[:, None], dmv * w, rcond=None)[0]
+    else:
+        c0, c1 = 0.0, 0.0
+        notes.append("fewer than two gears fitted: no rotating inertia")
+    j_wheels = float(max(0.0, c0) * rr * rr)
+    j_in = float(max(0.0, c1))
+    params = DrivelineParams(
+        engine_inertia_kgm2=j_in,
+        turbine_inertia_kgm2=0.0,
+        wheel_inertia_kgm2=j_wheels,
+        efficiency=tuple(float(e) for e in eff),  # type: ignore[arg-type]
+        loss_n=(loss_const,) * 5,
+        loss_n_per_mps=0.0,
+        accessory_power_w=power,
+        calibrated=True,
+    )
+    before, after = _accel_errors(rows, vehicle, params)
+    return DrivelineFit(params, dm, counts, before, after, tuple(notes))
+
+
+def _accel_errors(
+    rows: DrivelineRows, vehicle: VehicleParams, p: DrivelineParams
+) -> tuple[float, float]:
+    """Mean |a_meas - a_model| of the paper's eta model and of the fitted driveline."""
+    from gradientd.driveline import equivalent_mass_kg, wheel_force_n
+
+    m = vehicle.mass_kg
+    v = rows.speed_mps
+    g = rows.gear
+    road = (
+        vehicle.coastdown_a_n
+        + vehicle.coastdown_b_n_per_mps * v
+        + vehicle.coastdown_c_n_per_mps2 * v * v
+        + rows.brake_bar * vehicle.brake_coefficient_n_per_bar
+        + m * GRAVITY_MPS2 * np.sin(rows.grade_ref_rad)
+    )
+    eta = np.array([vehicle.eta(int(x)) for x in g])
+    a_paper = (rows.ideal_force_n - road) / m - eta
+    eff = np.array(p.efficiency)[g - 1]
+    loss = np.array(p.loss_n)[g - 1]
+    ratio = np.array([vehicle.gear_ratio(int(x)) * vehicle.final_drive_ratio for x in g])
+    meq = equivalent_mass_kg(m, ratio, vehicle.tyre_radius_m, eff, p, True)
+    a_new = (wheel_force_n(rows.ideal_force_n, v, eff, loss, p) - road) / meq
+    a = rows.accel_mps2
+    if not len(a):
+        return float("nan"), float("nan")
+    return float(np.mean(np.abs(a - a_paper))), float(np.mean(np.abs(a - a_new)))
+
+
+def driveline_yaml(p: DrivelineParams) -> str:
+    """The ``vehicle.driveline:`` block for a config file (2-space indented under vehicle)."""
+
+    def gears(xs: Sequence[float], nd: int) -> str:
+        return (
+            "{" + ", ".join(f"{g}: {x:.{nd}f}" for g, x in zip(range(1, 6), xs, strict=True)) + "}"
+        )
+
+    return "\n".join(
+        [
+            "  driveline:  # fitted by gradientd.calibrate_driveline from the calibration drives",
+            f"    engine_inertia_kgm2: {p.engine_inertia_kgm2:.4f}  # engine + gear input",
+            f"    turbine_inertia_kgm2: {p.turbine_inertia_kgm2:.4f}",
+            f"    wheel_inertia_kgm2: {p.wheel_inertia_kgm2:.3f}",
+            f"    efficiency: {gears(p.efficiency, 4)}",
+            f"    loss_n: {gears(p.loss_n, 1)}",
+            f"    loss_n_per_mps: {p.loss_n_per_mps:.3f}",
+            f"    accessory_power_w: {p.accessory_power_w:.1f}",
+            "    calibrated: true",
+        ]
+    )
+
+
+def insert_driveline(config_text: str, block: str) -> str:
+    """Config text with `block` as the last key of the top-level ``vehicle:`` section.
+
+    An existing ``driveline:`` block under vehicle is replaced.
+    """
+    lines = config_text.splitlines()
+    out: list[str] = []
+    in_vehicle = False
+    skipping = False
+    inserted = False
+    for line in lines:
+        top = bool(line) and not line[0].isspace() and not line.startswith("#")
+        if top and in_vehicle and not inserted:
+            while out and not out[-1].strip():
+                out.pop()
+            out += [*block.splitlines(), ""]
+            inserted = True
+        if top:
+            in_vehicle = line.split(":")[0].strip() == "vehicle"
+            skipping = False
+        if in_vehicle and line.startswith("  driveline:"):
+            skipping = True
+            continue
+        if skipping and (line.startswith("    ") or not line.strip()):
+            continue
+        skipping = False
+        out.append(line)
+    if in_vehicle and not inserted:
+        out += block.splitlines()
+    return "\n".join(out) + "\n"
+
+
+CALIBRATION_DRIVES = ("cal_level_mixed",)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Fit the driveline on the simulator's level calibration drive and write a config."""
+    import argparse
+    from pathlib import Path
+
+    from gradientd.config import load_config
+    from gradientd.sim.scenarios import build_drive
+
+    p = argparse.ArgumentParser(
+        prog="python -m gradientd.calibrate_driveline",
+        description="Fit vehicle.driveline (inertia, efficiency, losses) from level drives "
+        "(the road's gradient is 0 there) and write the config with it.",
+    )
+    p.add_argument("--config", required=True, help="config to start from (coastdown, eta fitted)")
+    p.add_argument("--out", required=True, help="config file to write")
+    p.add_argument("--drives", default=",".join(CALIBRATION_DRIVES), help="level drives to use")
+    p.add_argument("--seed", type=int, default=0, help="simulator seed of the drives")
+    args = p.parse_args(argv)
+    cfg = load_config(args.config)
+    parts = []
+    for name in args.drives.split(","):
+        drive = build_drive(name, args.seed)
+        samples = cfg.signals.samples_from_drive(drive)
+        parts.append(driveline_rows(samples, cfg.vehicle, cfg.estimator, 0.0))
+    fit = fit_driveline(DrivelineRows.concat(parts), cfg.vehicle)
+    block = driveline_yaml(fit.params)
+    text = insert_driveline(Path(args.config).read_text(encoding="utf-8"), block)
+    Path(args.out).write_text(text, encoding="utf-8")
+    load_config(args.out)  # refuse to leave a config that does not load
+    print(block)
+    print(f"rows per gear: {fit.rows_per_gear}")
+    print("raw equivalent inertia per gear (kg): "
+          + ", ".join(f"{g}: {m:.0f}" for g, m in fit.inertia_per_gear_kg.items()))  # fmt: skip
+    before, after = fit.accel_mae_before_mps2, fit.accel_mae_after_mps2
+    print(f"flat-road acceleration MAE: paper eta model {before:.4f} m/s^2, "
+          f"fitted driveline {after:.4f} m/s^2 (on the fitted drives)")  # fmt: skip
+    for note in fit.notes:
+        print("note:", note)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,230 @@
+"""Tests for gradientd.robust: the robust method (mass and force bias learned online)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from est_synth import synth_drive, truth_at
+from hypothesis import HealthCheck, given, settings
+from test_estimator import EXAMPLES, sample_sequences
+
+from gradientd.estimator import StreamingEstimator, make_estimator
+from gradientd.params import parse_estimator, parse_vehicle
+from gradientd.robust import (
+    MassLearner,
+    RobustEstimator,
+    RobustOptions,
+    estimate_batch_robust,
+)
+from gradientd.samples import Estimate, Signal, Status
+from gradientd.validate import ConfigError, parse_yaml
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "jaguar-xkr.yaml"
+BASIC = frozenset({Signal.VEHICLE_SPEED, Signal.ENGINE_TORQUE, Signal.GEAR, Signal.BRAKE_PRESSURE})
+_root = parse_yaml(CONFIG.read_text(), CONFIG)
+VEHICLE = parse_vehicle(_root.section("vehicle"))
+PAPER = dataclasses.replace(
+    parse_estimator(_root.section("estimator", None), VEHICLE), mapped_signals=BASIC
+)
+ROBUST = dataclasses.replace(PAPER, method="robust", options=RobustOptions())
+
+
+def stream(samples, settings=ROBUST, vehicle=VEHICLE) -> tuple[list[Estimate], StreamingEstimator]:
+    est = make_estimator(vehicle, settings)
+    return [e for x in samples if (e := est.push(x)) is not None], est
+
+
+def step_target(t: float) -> float:
+    """A driver who changes speed in steps (throttle tip-ins and lift-offs: excitation)."""
+    return 13.0 if int(t // 15.0) % 2 == 0 else 19.0
+
+
+def gentle_road(s_m: float) -> float:
+    return 2.0 * math.sin(2 * math.pi * s_m / 1500.0)
+
+
+@pytest.fixture(scope="module")
+def heavy_drive():
+    """The real car is 300 kg heavier than the config says."""
+    heavy = dataclasses.replace(VEHICLE, mass_kg=VEHICLE.mass_kg + 300.0)
+    return synth_drive(
+        heavy, duration_s=240.0, seed=5, target=step_target, grade_deg=gentle_road,
+        torque_noise_nm=1.0,
+    )  # fmt: skip
+
+
+def _errors(out: list[Estimate], truth) -> np.ndarray:
+    t = np.array([e.t_s for e in out])
+    g = np.array([e.grade_deg for e in out])
+    v = np.array([e.valid for e in out])
+    return (g - truth_at(truth, t, "grade_deg"))[v]
+
+
+# -- config -----------------------------------------------------------------------
+
+
+def test_config_selects_robust_with_options() -> None:
+    text = CONFIG.read_text().replace("method: mangan2007", "method: robust", 1)
+    text = text.replace(
+        "  warmup_s: 0.5\n", "  warmup_s: 0.5\n  robust:\n    mass_std_kg: 250\n", 1
+    )
+    root = parse_yaml(text, CONFIG)
+    v = parse_vehicle(root.section("vehicle"))
+    s = parse_estimator(root.section("estimator", None), v)
+    assert s.method == "robust"
+    assert isinstance(s.options, RobustOptions) and s.options.mass_std_kg == 250.0
+    assert isinstance(make_estimator(v, s), RobustEstimator)
+
+
+def test_config_refuses_unknown_robust_key() -> None:
+    text = CONFIG.read_text().replace("method: mangan2007", "method: robust", 1)
+    text = text.replace("  warmup_s: 0.5\n", "  warmup_s: 0.5\n  robust:\n    mass_sdt_kg: 2\n", 1)
+    root = parse_yaml(text, CONFIG)
+    v = parse_vehicle(root.section("vehicle"))
+    with pytest.raises(ConfigError, match=r"estimator\.robust\.mass_sdt_kg.*mass_std_kg"):
+        parse_estimator(root.section("estimator", None), v)
+
+
+def test_config_refuses_bad_robust_value() -> None:
+    text = CONFIG.read_text().replace("method: mangan2007", "method: robust", 1)
+    text = text.replace("  warmup_s: 0.5\n", "  warmup_s: 0.5\n  robust:\n    stop_s: -1\n", 1)
+    root = parse_yaml(text, CONFIG)
+    v = parse_vehicle(root.section("vehicle"))
+    with pytest.raises(ConfigError, match=r"estimator\.robust\.stop_s"):
+        parse_estimator(root.section("estimator", None), v)
+
+
+# -- behaviour ----------------------------------------------------------------------
+
+
+def test_equals_paper_when_nothing_is_learned() -> None:
+    """m = m0, b = 0, no driveline calibration: exactly the paper's gradient."""
+    d = synth_drive(VEHICLE, duration_s=60.0, seed=3)
+    frozen = dataclasses.replace(ROBUST, options=RobustOptions(excitation_mps2=100.0))
+    robust, est = stream(d.samples, frozen)
+    paper, _ = stream(d.samples, PAPER)
+    assert est.mass_kg == VEHICLE.mass_kg
+    assert [e.status for e in robust] == [e.status for e in paper]
+    np.testing.assert_allclose(
+        [e.grade_deg for e in robust], [e.grade_deg for e in paper], rtol=0, atol=1e-9
+    )
+    assert all(e.mass_kg == VEHICLE.mass_kg for e in robust)
+
+
+def test_learns_a_heavier_car_and_beats_the_paper(heavy_drive) -> None:
+    robust, est = stream(heavy_drive.samples)
+    paper, _ = stream(heavy_drive.samples, PAPER)
+    true_mass = VEHICLE.mass_kg + 300.0
+    assert abs(est.mass_kg - true_mass) / true_mass < 0.05
+    mae_robust = float(np.mean(np.abs(_errors(robust, heavy_drive.truth))))
+    mae_paper = float(np.mean(np.abs(_errors(paper, heavy_drive.truth))))
+    assert mae_robust < 0.6 * mae_paper
+    # the quality figure is filled: positive, finite, shrinking as the mass is learned
+    stds = [e.grade_std_deg for e in robust if e.valid]
+    assert all(math.isfinite(x) and x > 0 for x in stds)
+    assert np.median(stds[-500:]) < np.median(stds[:200])
+
+
+def test_holds_mass_without_excitation() -> None:
+    """Steady cruise on a constant grade carries no information about the mass."""
+    d = synth_drive(
+        VEHICLE,
+        duration_s=60.0,
+        seed=4,
+        v0_mps=22.0,
+        target=lambda t: 22.0,
+        grade_deg=lambda s: 1.5,
+    )
+    _, est = stream(d.samples)
+    assert est.mass_kg == VEHICLE.mass_kg
+    assert est._learn.updates == 0
+
+
+def test_mass_learner_reopens_at_a_stop_and_holds_otherwise() -> None:
+    lrn = MassLearner(2000.0, RobustOptions(mass_std_kg=300.0), 0.5, 0.02)
+    lrn.p_m = 20.0**2
+    lrn.reopen()
+    assert lrn.p_m == 300.0**2
+    before = lrn.m
+    for k in range(100):  # no excitation: constant acceleration and force
+        lrn.step(k * 0.02, 0.3, 1200.0, 0.0, True)
+    assert lrn.m == before and lrn.updates == 0
+
+
+def test_stop_reopens_mass_in_the_estimator() -> None:
+    est = RobustEstimator(VEHICLE, ROBUST)
+    est._learn.p_m = 10.0
+    nan_est = Estimate(0.0, 0.0, False, Status.BELOW_SPEED_GATE)
+    for k in range(200):  # 4 s standing still
+        est._robust(nan_est, k * 0.02, 0.0, 20.0, 1)
+    assert est._learn.p_m == ROBUST.options.mass_std_kg**2
+
+
+def test_bias_learning_is_off_by_default_and_learns_a_constant_force_when_on() -> None:
+    # a constant extra resistance of 150 N the config does not know: raise A in the truth
+    stronger = dataclasses.replace(VEHICLE, coastdown_a_n=VEHICLE.coastdown_a_n + 150.0)
+    d = synth_drive(stronger, duration_s=150.0, seed=6, grade_deg=lambda s: 0.0)
+    _, est = stream(d.samples)
+    assert est.bias_n == 0.0
+    on = dataclasses.replace(ROBUST, options=RobustOptions(bias_time_constant_s=30.0))
+    out, est = stream(d.samples, on)
+    assert 100.0 < est.bias_n < 200.0
+    late = [e for e in out if e.valid and e.t_s > 110.0]
+    assert abs(np.mean([e.grade_deg for e in late])) < 0.15
+
+
+def test_never_valid_below_gate_or_shifting_and_mass_always_reported(heavy_drive) -> None:
+    out, _ = stream(heavy_drive.samples)
+    for e in out:
+        if e.valid:
+            assert e.speed_mps >= ROBUST.speed_gate_mps
+        else:
+            assert e.grade_deg == 0.0
+        assert e.mass_kg > 0.0
+
+
+def test_batch_equals_streaming(heavy_drive) -> None:
+    out, _ = stream(heavy_drive.samples)
+    b = estimate_batch_robust(heavy_drive.samples, VEHICLE, ROBUST)
+    assert len(b) == len(out)
+    np.testing.assert_array_equal(b.valid, [e.valid for e in out])
+    np.testing.assert_allclose(b.grade_deg, [e.grade_deg for e in out], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.mass_kg, [e.mass_kg for e in out], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(b.grade_std_deg, [e.grade_std_deg for e in out], atol=1e-9)
+
+
+# -- hypothesis -------------------------------------------------------------------
+
+
+@settings(
+    max_examples=max(10, EXAMPLES // 2), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(sample_sequences())
+def test_property_no_nan_out_never_valid_below_gate_or_shifting(samples) -> None:
+    s = dataclasses.replace(ROBUST, mapped_signals=BASIC | {Signal.ENGINE_SPEED, Signal.TC_SLIP})
+    est = RobustEstimator(VEHICLE, s)
+    last_gear = None
+    for x in samples:
+        before = est.ignored_samples
+        e = est.push(x)
+        if est.ignored_samples == before and x.signal is Signal.GEAR:
+            last_gear = x.value
+        if e is None:
+            continue
+        for f in (e.t_s, e.grade_deg, e.speed_mps, e.grade_std_deg, e.mass_kg):
+            assert math.isfinite(f)
+        assert e.mass_kg > 0.0 and e.grade_std_deg >= 0.0
+        if e.valid:
+            assert e.speed_mps >= s.speed_gate_mps
+            assert last_gear is not None and 1 <= last_gear <= 5
+            assert abs(e.grade_deg) <= s.envelope.max_abs_grade_deg
+        else:
+            assert e.grade_deg == 0.0
+        c = est.current(e.t_s + 0.05)
+        assert math.isfinite(c.grade_deg) and math.isfinite(c.mass_kg)
+    b = estimate_batch_robust(samples, VEHICLE, s)
+    assert np.all(np.isfinite(b.grade_deg)) and np.all(np.isfinite(b.mass_kg))
