@@ -347,3 +347,59 @@ def daemon_log_problems(text: str) -> list[str]:
     """Lines that must never appear in a daemon log: tracebacks and internal errors."""
     bad = ("Traceback", "internal error", "unexpected error")
     return [line for line in text.splitlines() if any(b in line for b in bad)]
+
+
+# ------------------------------------------------------------------ a faulty estimator
+
+FAULT_FILE_ENV = "GRADIENTD_TEST_FAULT_FILE"
+TEST_METHOD = "test-faulty"
+
+
+class FaultyEstimator:
+    """The paper's estimator, until the file named by $GRADIENTD_TEST_FAULT_FILE says
+    `hang` (push blocks: a hung pipeline) or `raise` (push raises every time).
+
+    Registered as estimator method `test-faulty` only by this module's `__main__` (the
+    test's launcher), never by gradientd itself: production code carries no test hook.
+    """
+
+    def __init__(self, vehicle: Any, settings: Any) -> None:
+        from gradientd.estimator import StreamingEstimator
+
+        self._inner = StreamingEstimator(vehicle, settings)
+        self._flag = Path(os.environ[FAULT_FILE_ENV])
+
+    def _mode(self) -> str:
+        try:
+            return self._flag.read_text().strip()
+        except OSError:
+            return ""
+
+    def push(self, sample: Any) -> Any:
+        mode = self._mode()
+        if mode == "hang":
+            time.sleep(3600.0)
+        elif mode == "raise":
+            raise RuntimeError("injected estimator fault")
+        return self._inner.push(sample)
+
+    def current(self, t_s: float) -> Any:
+        return self._inner.current(t_s)
+
+    def counts(self) -> dict[str, int]:
+        return self._inner.counts()
+
+
+def launcher_argv(config: Path, *extra: str) -> list[str]:
+    """`gradientd run` through this module, with the test-only estimator method registered."""
+    return [hilkit.PYTHON, str(Path(__file__).resolve()), "run", "--config", str(config), *extra]
+
+
+if __name__ == "__main__":  # the daemon as `gradientd run`, plus the test-only method
+    import sys
+
+    from gradientd.cli import main
+    from gradientd.params import register_method
+
+    register_method(TEST_METHOD, "faultkit:FaultyEstimator")
+    sys.exit(main(sys.argv[1:]))
