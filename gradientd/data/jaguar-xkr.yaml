@@ -44,6 +44,20 @@ estimator:
     holdoff_s: 0.5
   shift_holdoff_s: 0.5
   warmup_s: 0.5
+  # method: robust (issue #6) learns the mass (and optionally a force bias) online; its
+  # tuning lives in a `robust:` sub-section, every key optional (gradientd/robust.py):
+  # robust:
+  #   mass_std_kg: 300.0            # prior one-sigma of the mass; re-opened after a stop
+  #   stop_s: 3.0                   # standstill this long: people may have got in or out
+  #   force_noise_n: 100.0          # error of the high-passed force balance
+  #   excitation_mps2: 0.2          # |HP(a)| and |HP(F)|/m needed to learn mass
+  #   excitation_time_constant_s: 1.0
+  #   max_brake_for_learning_bar: 0.3
+  #   brake_holdoff_s: 2.0
+  #   max_slip_change_rpm: 100.0    # converter slip moving more: no mass learning
+  #   bias_time_constant_s: 0.0     # > 0: learn a lasting force (headwind) over this time;
+  #                                 #   a lasting climb is then learned as one too
+  #   grade_noise_deg: 0.3          # floor of the reported one-sigma (GradientStdDev)
 
 can:
   # The CAN database, relative to this file (the bundled copy of this config finds the
