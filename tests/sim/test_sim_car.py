@@ -134,3 +134,17 @@ def test_accessories_load_the_engine_but_not_the_ecu_torque(launch):
     # alternator (about 900 W / 0.55 at engine speed), A/C compressor, transmission pump
     assert np.all(unreported > 5.0)
     assert unreported.max() > 15.0
+
+
+def test_coastdown_of_the_simulated_car_gives_about_the_papers_coefficients():
+    from gradientd.sim import build_drive
+
+    tr = build_drive("cal_coastdown", 0).truth
+    coasting = (tr.gear == 0) & (tr.speed_mps > 6.0) & (tr.brake_force_n == 0)
+    v, a = tr.speed_mps[coasting], tr.accel_mps2[coasting]
+    # F = m a as a coastdown fit sees it (m = 1950 kg, rotating parts lumped in)
+    x = np.column_stack([np.ones_like(v), v, v * v])
+    a_n, b_n, c_n = np.linalg.lstsq(x, -1950.0 * a, rcond=None)[0]
+    assert a_n == pytest.approx(207.2, rel=0.10)
+    assert b_n == pytest.approx(2.1085, rel=0.6)
+    assert c_n == pytest.approx(0.5809, rel=0.10)
