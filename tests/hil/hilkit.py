@@ -15,6 +15,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from collections.abc import Iterator, Sequence
@@ -159,41 +160,56 @@ def read_truth(path: Path) -> dict[str, Any]:
 class NotifySocket:
     """What systemd does for Type=notify: a datagram socket named by $NOTIFY_SOCKET.
 
-    Abstract namespace (no path length or file system issues); every datagram is kept,
-    split into KEY=value assignments, with its receive time.
+    Abstract namespace (no path length or file system issues). A thread drains it as
+    systemd would (an AF_UNIX datagram queue holds only ~10 messages; a full one makes the
+    sender's sd_notify fail with EAGAIN); every datagram is kept, split into KEY=value
+    assignments, with its receive time (time.monotonic()).
     """
 
     def __init__(self) -> None:
         name = f"gradientd-test-{os.getpid()}-{time.monotonic_ns()}"
         self.env_value = "@" + name
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        sock.bind(b"\0" + name.encode())
-        sock.setblocking(False)
-        self.sock: socket.socket | None = sock
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(b"\0" + name.encode())
+        self.sock.settimeout(0.1)
         self.messages: list[tuple[float, dict[str, str]]] = []
+        self._lock = threading.Lock()
+        self._polled = 0
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._drain, name="notify-socket", daemon=True)
+        self._thread.start()
 
-    def poll(self) -> list[tuple[float, dict[str, str]]]:
-        """Read every pending datagram; returns the new ones."""
-        new: list[tuple[float, dict[str, str]]] = []
-        while self.sock is not None:
+    def _drain(self) -> None:
+        while not self._closed.is_set():
             try:
                 data = self.sock.recv(65536)
-            except BlockingIOError:
-                break
+            except TimeoutError:
+                continue
+            except OSError:
+                return
             fields: dict[str, str] = {}
             for line in data.decode("utf-8", "replace").splitlines():
                 key, _, value = line.partition("=")
                 fields[key] = value
-            new.append((time.monotonic(), fields))
-        self.messages.extend(new)
+            with self._lock:
+                self.messages.append((time.monotonic(), fields))
+
+    def poll(self) -> list[tuple[float, dict[str, str]]]:
+        """The datagrams received since the previous poll() (the thread does the reading)."""
+        with self._lock:
+            new = self.messages[self._polled :]
+            self._polled = len(self.messages)
         return new
+
+    def snapshot(self) -> list[tuple[float, dict[str, str]]]:
+        with self._lock:
+            return list(self.messages)
 
     def wait_for(self, key: str, value: str | None = None, timeout_s: float = 20.0) -> float:
         """Block until a datagram carries key (=value); returns its receive time."""
 
         def seen() -> float | None:
-            self.poll()
-            for t, fields in self.messages:
+            for t, fields in self.snapshot():
                 if key in fields and (value is None or fields[key] == value):
                     return t
             return None
@@ -201,15 +217,19 @@ class NotifySocket:
         return float(wait_until(seen, timeout_s, what=f"{key}={value or '*'} on NOTIFY_SOCKET"))
 
     def values(self, key: str) -> list[str]:
-        self.poll()
-        return [f[key] for _, f in self.messages if key in f]
+        return [f[key] for _, f in self.snapshot() if key in f]
+
+    def times(self, key: str, value: str | None = None) -> list[float]:
+        """Receive times of every datagram carrying key (=value), e.g. WATCHDOG=1 pings."""
+        return [t for t, f in self.snapshot() if key in f and (value is None or f[key] == value)]
 
     def close(self) -> None:
-        """Read what is left, then close (messages stay readable)."""
-        self.poll()
-        if self.sock is not None:
+        """Stop reading (what was received stays readable)."""
+        if not self._closed.is_set():
+            time.sleep(0.15)  # the last datagrams in
+            self._closed.set()
+            self._thread.join(1.0)
             self.sock.close()
-            self.sock = None
 
 
 # ------------------------------------------------------------------ config and daemon
@@ -347,7 +367,6 @@ class Daemon:
             self._log.close()
             self._log = None
         if self.notify is not None:
-            self.notify.poll()
             self.notify.close()
         return int(self.proc.returncode)
 

@@ -14,6 +14,7 @@ output frames are decoded with cantools through dbc/gradientd.dbc and compared w
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import hilkit
@@ -29,13 +30,9 @@ pytestmark = pytest.mark.usefixtures("can_utils")
 # start, shifts up to 5th, then ACC cruise; 60 s keeps the test near a minute.
 SCENARIO = "dual_carriageway_acc"
 DURATION_S = 60.0
-# What this test guards is the live path: it must give what the offline path gives
-# (asserted to 1 LSB and within 0.05 deg of MAE above). #3's accuracy target, 0.45 deg
-# MAE, is scored by `gradientd evaluate` over whole scenarios; on this first minute (a
-# standing start with five shifts) the paper method's replay scores about 0.5 deg, so
-# the absolute bound here is the paper's +/-1 deg band, and the MAE is printed.
-MAE_TARGET_DEG = 0.45
-MAE_BOUND_DEG = 1.0
+# The live path must give what the offline path gives (asserted to 1 LSB, and within
+# 0.05 deg of MAE), and the paper method's accuracy on this drive must meet #3's bound.
+MAE_BOUND_DEG = 0.45
 LSB_DEG = 0.01  # RoadGradient resolution in the DBC
 LAG_WINDOW_S = 0.25  # a cycle-timer frame may carry the estimate of a speed frame this old
 STALE_WINDOW_S = 0.5  # an INPUT_STALE frame must follow a real input gap within this
@@ -92,6 +89,8 @@ def _compare_with_replay(
     paired = []
     lags: dict[int, int] = {}
     unmatched: list[str] = []
+    stale_stall = 0
+    prev_out = -math.inf
     stale_frames = 0
     max_diff = 0.0
     k = -1
@@ -109,16 +108,25 @@ def _compare_with_replay(
         if k < 0 or k >= len(speed_idx) - 1:
             continue  # before the drive's first speed frame or after its last one
         t_out = run.capture[i].t_s
+        if prev_out == -math.inf:
+            prev_out = t_out
         if status == Status.INPUT_STALE:
             # a message silent for longer than its timeout, now or within the last
             # STALE_WINDOW_S (frames the daemon had not read yet when it said so)
             silent_now = any(t_out - last_seen[c] > stale_after[c] for c in last_seen)
             recent_gap = bool(gap_ends) and t_out - gap_ends[-1] <= STALE_WINDOW_S
-            assert silent_now or recent_gap, (
+            # or the daemon itself was held up (no output frame for longer than a
+            # timeout): on waking, its cycle timer judged what it had read so far
+            daemon_stall = t_out - prev_out > min(stale_after.values())
+            assert silent_now or recent_gap or daemon_stall, (
                 f"live frame #{i} says INPUT_STALE but no input was silent for its timeout "
-                f"in the {STALE_WINDOW_S} s before it"
+                f"in the {STALE_WINDOW_S} s before it, nor was the daemon held up"
             )
-            stale_frames += 1
+            if silent_now or recent_gap:
+                stale_frames += 1
+            else:
+                stale_stall += 1
+            prev_out = t_out
             continue
         matched = None
         lag = 0
@@ -138,12 +146,14 @@ def _compare_with_replay(
             continue
         lags[matched] = lags.get(matched, 0) + 1
         paired.append((k - matched, grade, status))
+        prev_out = t_out
     stats = {
-        "frames": len(paired) + stale_frames + len(unmatched),
+        "frames": len(paired) + stale_frames + stale_stall + len(unmatched),
         "exact": lags.get(0, 0),
         "lagged": sum(n for lag, n in lags.items() if lag),
         "max_lag": max(lags, default=0),
         "stale_after_bus_gap": stale_frames,
+        "stale_after_daemon_stall": stale_stall,
         "unmatched": len(unmatched),
         "max_abs_diff_deg": round(max_diff, 4),
     }
@@ -241,7 +251,7 @@ def test_drive_on_vcan_matches_truth_replay_and_metrics(
         f"\nlive drive {SCENARIO} {DURATION_S:.0f} s: played {counts['played']} frames in "
         f"{run.play_s:.1f} s, {counts['sent']:.0f} output frames; live vs replay of the "
         f"capture: {stats}; live MAE vs truth {mae:.3f} deg over {n_valid} valid frames "
-        f"(#3 target {MAE_TARGET_DEG}); replay of the original log: MAE {ref_mae:.3f}, "
+        f"(#3 bound {MAE_BOUND_DEG}); replay of the original log: MAE {ref_mae:.3f}, "
         f"row agreement {agree}; SIGTERM -> exit in {run.stop_s:.2f} s"
     )
     assert stats["frames"] >= 0.95 * DURATION_S / 0.02, "an output frame at least every 20 ms"
@@ -261,13 +271,13 @@ def test_no_mapped_frame_lost_under_4000_fps_unrelated_traffic(
     log, _ = short_drive
     daemon = start_daemon(daemon_config, start=False)
     # cangen sleeps -g after each burst of -c frames; in UML a sleep overshoots, so
-    # 25 frames per 5 ms (nominally 5,000/s) gives about 4,000-4,500/s.
+    # 30 frames per 5 ms (nominally 6,000/s) gives 4,000-5,500/s, host load permitting.
     run = hilkit.play_drive(
         daemon,
         log,
         tmp_path / "capture.log",
         [*MAPPED, OUTPUT_ID],
-        background={"can_id": "555", "gap_ms": 5.0, "burst": 25},
+        background={"can_id": "555", "gap_ms": 5.0, "burst": 30},
     )
     assert run.exit_status == 0
     bg_fps = run.background_frames / run.play_s
