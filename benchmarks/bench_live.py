@@ -78,11 +78,11 @@ def echo_main(channel: str) -> int:
 # ------------------------------------------------------------------ measuring
 
 
-def cpu_ticks(pid: int) -> int:
-    """utime + stime of a process, in clock ticks."""
+def proc_stat(pid: int) -> tuple[int, int, int]:
+    """(utime + stime in clock ticks, minor faults, major faults) of a process."""
     stat = Path(f"/proc/{pid}/stat").read_text()
-    fields = stat[stat.rindex(")") + 2 :].split()
-    return int(fields[11]) + int(fields[12])  # fields 14 and 15 of proc(5)
+    fields = stat[stat.rindex(")") + 2 :].split()  # fields[0] is field 3 of proc(5)
+    return int(fields[11]) + int(fields[12]), int(fields[7]), int(fields[9])
 
 
 def cpu_total() -> tuple[int, int]:
@@ -155,32 +155,110 @@ def answer_latencies(frames: list[tuple[float, int]], answer_id: int) -> tuple[l
 class Proc:
     name: str
     pid: int
-    ticks0: int = 0
-    ticks1: int = 0
+    at0: tuple[int, int, int] = (0, 0, 0)
+    at1: tuple[int, int, int] = (0, 0, 0)
+
+    def start(self) -> None:
+        self.at0 = self.at1 = proc_stat(self.pid)
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.at1 = proc_stat(self.pid)
 
     def share(self, wall_s: float) -> float:
-        return (self.ticks1 - self.ticks0) / CLK_TCK / wall_s
+        return (self.at1[0] - self.at0[0]) / CLK_TCK / wall_s
 
 
-def measure_cangen_rate(channel: str, gap_ms: float, burst: int, seconds: float = 1.0) -> float:
-    with hilkit.cangen(channel, can_id=f"{BACKGROUND_ID:03X}", gap_ms=gap_ms, burst=burst):
-        time.sleep(0.2)
-        n0, t0 = hilkit.tx_packets(channel), time.monotonic()
+class Background:
+    """cangen on BACKGROUND_ID at about `target_fps`, its burst size tuned while running.
+
+    cangen sleeps -g ms after each burst of -c frames; inside UML a sleep overshoots, more
+    so on a busy guest, so the burst is adjusted from the measured rate (tx_packets of
+    the interface minus the other traffic) during a warm-up.
+    """
+
+    def __init__(self, channel: str, target_fps: float, gap_ms: float = 1.0) -> None:
+        self.channel, self.target_fps, self.gap_ms = channel, target_fps, gap_ms
+        self.burst = max(1, round(target_fps * (gap_ms + 0.4) / 1000.0))
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        argv = ["cangen", self.channel, "-g", str(self.gap_ms), "-c", str(self.burst)]
+        argv += ["-I", f"{BACKGROUND_ID:03X}", "-L", "8", "-D", "r", "-i"]
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+    def tune(self, seconds: float, other_fps: float) -> float:
+        """Measure for `seconds`, restart with a burst scaled to the target; the rate seen."""
+        n0, t0 = hilkit.tx_packets(self.channel), time.monotonic()
         time.sleep(seconds)
-        n1, t1 = hilkit.tx_packets(channel), time.monotonic()
-    return (n1 - n0) / (t1 - t0)
+        n1, t1 = hilkit.tx_packets(self.channel), time.monotonic()
+        rate = max((n1 - n0) / (t1 - t0) - other_fps, 1.0)
+        burst = max(1, round(self.burst * self.target_fps / rate))
+        if abs(rate - self.target_fps) > 0.03 * self.target_fps and burst != self.burst:
+            self.stop()
+            self.burst = burst
+            self.start()
+        return rate
 
 
-def calibrate_cangen(channel: str, target_fps: float) -> tuple[float, int, float]:
-    """A (gap_ms, burst) for cangen that gives about target_fps here (sleeps overshoot)."""
-    gap_ms = 1.0
-    rate = measure_cangen_rate(channel, gap_ms, 4)
-    burst = max(1, round(4 * target_fps / max(rate, 1.0)))
-    rate = measure_cangen_rate(channel, gap_ms, burst)
-    return gap_ms, burst, rate
+def warmup_log(log: Path, out: Path, seconds: float) -> Path:
+    """The first `seconds` of a candump -L log."""
+    with open(log) as f, open(out, "w") as g:
+        t0 = None
+        for line in f:
+            if not line.startswith("("):
+                continue
+            t = float(line[1 : line.index(")")])
+            t0 = t if t0 is None else t0
+            if t - t0 > seconds:
+                break
+            g.write(line)
+    return out
 
 
 # ------------------------------------------------------------------ the run
+
+
+def _window(procs: list[Proc], log: Path, channel: str) -> tuple[float, float, float, float]:
+    """Play `log` at real speed, measuring `procs` meanwhile; (wall_s, machine busy share,
+    t0, t1 on the wall clock the frame timestamps use)."""
+    for p in procs:
+        p.start()
+    busy0, all0 = cpu_total()
+    t_wall0, t0 = time.time(), time.monotonic()
+    player = hilkit.start_canplayer(log, channel)
+    player_proc = Proc("canplayer", player.pid)
+    player_proc.start()
+    while player.poll() is None:
+        time.sleep(0.05)
+        player_proc.stop()
+    wall = time.monotonic() - t0
+    for p in procs:
+        p.stop()
+    busy1, all1 = cpu_total()
+    if player.returncode != 0:
+        raise RuntimeError(f"canplayer exited {player.returncode}")
+    procs.append(player_proc)
+    return wall, (busy1 - busy0) / max(all1 - all0, 1), t_wall0, time.time()
+
+
+@dataclass
+class Phase:
+    """What one measured play of the drive gave."""
+
+    procs: list[Proc]
+    wall_s: float
+    busy: float
+    background_fps: float
 
 
 def run_live(args: argparse.Namespace) -> int:
@@ -206,11 +284,6 @@ def run_live(args: argparse.Namespace) -> int:
             "a real kernel is faster"
         )
     work = Path(tempfile.mkdtemp(prefix="bench-live-"))
-    gap_ms, burst, cal_rate = calibrate_cangen(channel, args.background_fps)
-    print(
-        f"# cangen: -g {gap_ms:g} -c {burst} on 0x{BACKGROUND_ID:03X} "
-        f"(calibrated: {cal_rate:,.0f} frames/s)"
-    )
     cmd = gradientd_command()
     if args.profile:  # cProfile writes its file when the daemon exits on SIGTERM
         script = cmd[1:] if cmd[1] != "-m" else [str(REPO / "benchmarks" / "_gradientd.py")]
@@ -219,57 +292,84 @@ def run_live(args: argparse.Namespace) -> int:
     port = hilkit.free_tcp_port()
     config = hilkit.write_config(work / "gradientd.yaml", channel=channel, metrics_port=port)
     daemon = hilkit.Daemon(config=config, log_path=work / "gradientd.log", metrics_port=port)
-    daemon.start()
     echo = None
+    background = Background(channel, args.background_fps)
+    drive_fps = len(played_frames) / max(played_frames[-1][0] - played_frames[0][0], 1.0)
+    lat_capture = work / "latency.log"
+    all_capture = work / "all.log"
     try:
+        daemon.start()
         daemon.wait_metrics(60.0)
-        capture = work / "capture.log"
-        with hilkit.candump(capture, channel, rcvbuf=16 << 20):
-            candump_pid = _pid_of("candump")
+        background.start()
+        ids = [SPEED_ID, OUTPUT_ID, ECHO_ID]
+        with hilkit.candump(lat_capture, channel, [f"{i:03X}:7FF" for i in ids], 8 << 20):
+            lat_candump = _pid_of("candump")
             if not args.no_echo:
                 echo = subprocess.Popen(
                     [sys.executable, __file__, "--echo-child", channel],
                     stdin=subprocess.DEVNULL,
                 )
                 time.sleep(1.0 if where == "uml" else 0.3)  # python start-up
-            with hilkit.cangen(
-                channel, can_id=f"{BACKGROUND_ID:03X}", gap_ms=gap_ms, burst=burst
-            ) as gen:
-                time.sleep(0.5)
-                assert daemon.proc is not None
-                procs = [Proc("gradientd", daemon.proc.pid), Proc("candump", candump_pid)]
-                if echo is not None:
-                    procs.append(Proc("echo (Python raw socket)", echo.pid))
-                procs.append(Proc("cangen", gen.pid))
-                for p in procs:
-                    p.ticks0 = cpu_ticks(p.pid)
-                busy0, all0 = cpu_total()
-                t0 = time.monotonic()
-                player = hilkit.start_canplayer(log, channel)
-                procs.append(Proc("canplayer", player.pid, cpu_ticks(player.pid)))
-                while player.poll() is None:
-                    time.sleep(0.05)
-                    with contextlib.suppress(OSError):
-                        procs[-1].ticks1 = cpu_ticks(player.pid)
-                wall = time.monotonic() - t0
-                for p in procs[:-1]:
-                    p.ticks1 = cpu_ticks(p.pid)
-                busy1, all1 = cpu_total()
-            if player.returncode != 0:
-                raise RuntimeError(f"canplayer exited {player.returncode}")
+            # warm-up: the start of the drive plays while cangen's burst is tuned
+            warm = hilkit.start_canplayer(warmup_log(log, work / "warmup.log", args.warmup))
+            rates = []
+            while warm.poll() is None:
+                rates.append(background.tune(1.5, drive_fps + 100.0))
+            time.sleep(0.5)
+            print(
+                f"# cangen -g {background.gap_ms:g} -c {background.burst} on "
+                f"0x{BACKGROUND_ID:03X}; warm-up rates {', '.join(f'{r:,.0f}' for r in rates)}"
+                " frames/s",
+                flush=True,
+            )
+            assert daemon.proc is not None and background.proc is not None
+            procs = [Proc("gradientd", daemon.proc.pid)]
+            if echo is not None:
+                procs.append(Proc("echo baseline", echo.pid))
+            procs += [
+                Proc("cangen", background.proc.pid),
+                Proc("candump (latency IDs)", lat_candump),
+            ]
+            metrics0 = daemon.metrics()
+            tx0 = hilkit.tx_packets(channel)
+            wall, busy, t_a, t_b = _window(procs, log, channel)
+            tx1 = hilkit.tx_packets(channel)
             time.sleep(0.5)  # the last frames through
             daemon.check_alive()
-            metrics = daemon.metrics()
+            metrics1 = daemon.metrics()
+            if echo is not None:
+                echo.terminate()
+                echo.wait(5)
+                echo = None
+        rc = daemon.stop()
+        metrics = {k: v - metrics0.get(k, 0.0) for k, v in metrics1.items()}
+        lat_frames, _ = read_capture(lat_capture)
+        lat_frames = [f for f in lat_frames if t_a <= f[0] <= t_b + 0.5]
+        others = len(played_frames) + hilkit.metric_sum(metrics, "gradientd_frames_sent_total")
+        others += sum(1 for _, i in lat_frames if i == ECHO_ID)
+        phase1 = Phase(procs, wall, busy, (tx1 - tx0 - others) / wall)
+
+        # the baseline: candump receiving the same traffic (every frame, to a file)
+        with hilkit.candump(all_capture, channel):
+            dump = Proc("candump (all frames)", _pid_of("candump"))
+            procs2 = [dump, Proc("cangen", background.proc.pid)]
+            wall2, busy2, t_a2, t_b2 = _window(procs2, log, channel)
+        all_frames, candump_dropped = read_capture(all_capture)
+        in_window = [f for f in all_frames if t_a2 <= f[0] <= t_b2]
+        bg2 = sum(1 for _, i in in_window if i == BACKGROUND_ID)
+        phase2 = Phase(procs2, wall2, busy2, bg2 / wall2)
+        captured = {}
+        for _, can_id in in_window:
+            captured[can_id] = captured.get(can_id, 0) + 1
     finally:
+        background.stop()
         if echo is not None:
             echo.terminate()
             echo.wait(5)
-        rc = daemon.stop()
-    frames, candump_dropped = read_capture(capture)
+        daemon.stop()
     return analyse(
-        args, where, log, played, frames, candump_dropped, metrics, procs, wall,
-        (busy1 - busy0) / max(all1 - all0, 1), rc, daemon,
-    )  # fmt: skip
+        where, log, played, metrics, lat_frames, phase1, phase2, captured, candump_dropped, rc
+    )
 
 
 def _pid_of(name: str) -> int:
@@ -283,21 +383,26 @@ def _pid_of(name: str) -> int:
     return best
 
 
+MAPPED = {0x0A0: "ENGINE_DATA", 0x0B0: "WHEEL_SPEEDS", 0x0C0: "TRANSMISSION_DATA",
+          0x0D0: "BRAKE_DATA", 0x0E0: "INCLINOMETER"}  # fmt: skip
+
+
 def analyse(
-    args, where, log, played, frames, candump_dropped, metrics, procs, wall, machine_busy, rc,
-    daemon,
-) -> int:  # fmt: skip
-    m = metrics
-    name_of = {0x0A0: "ENGINE_DATA", 0x0B0: "WHEEL_SPEEDS", 0x0C0: "TRANSMISSION_DATA",
-               0x0D0: "BRAKE_DATA", 0x0E0: "INCLINOMETER"}  # fmt: skip
-    captured: dict[int, int] = {}
-    for _, can_id in frames:
-        captured[can_id] = captured.get(can_id, 0) + 1
-    bg = captured.get(BACKGROUND_ID, 0)
+    where: str,
+    log: Path,
+    played: dict[int, int],
+    m: dict,
+    lat_frames: list[tuple[float, int]],
+    phase1: Phase,
+    phase2: Phase,
+    captured: dict[int, int],
+    candump_dropped: int,
+    rc: int,
+) -> int:
     n_played = sum(played.values())
     received = {
         name: hilkit.metric_sum(m, "gradientd_frames_received_total", message=name)
-        for name in name_of.values()
+        for name in MAPPED.values()
     }
     n_received = sum(received.values())
     kernel_drops = hilkit.metric_sum(m, "gradientd_kernel_dropped_frames_total")
@@ -309,8 +414,8 @@ def analyse(
     ]
     h_count = hilkit.metric_sum(m, "gradientd_rx_to_tx_latency_seconds_count")
     h_sum = hilkit.metric_sum(m, "gradientd_rx_to_tx_latency_seconds_sum")
-    ext, ext_missed = answer_latencies(frames, OUTPUT_ID)
-    echo_lat, echo_missed = answer_latencies(frames, ECHO_ID)
+    ext, ext_missed = answer_latencies(lat_frames, OUTPUT_ID)
+    echo_lat, echo_missed = answer_latencies(lat_frames, ECHO_ID)
 
     def lat(values: list[float]) -> str:
         if not values:
@@ -320,52 +425,61 @@ def analyse(
             f" max {values[-1] * 1e3:.3f} ms ({len(values):,} frames)"
         )
 
+    def cpu_rows(phase: Phase, title: str) -> list[tuple[str, str]]:
+        rows = [
+            (
+                title,
+                f"{n_played:,} mapped-ID frames in {phase.wall_s:.1f} s + background "
+                f"{phase.background_fps:,.0f} frames/s; machine {100 * phase.busy:.0f} % busy",
+            )
+        ]
+        for p in phase.procs:
+            rows.append((f"  CPU {p.name}", f"{100 * p.share(phase.wall_s):5.1f} % of one core"))
+        return rows
+
     h50, h99 = histogram_quantile(buckets, 0.5), histogram_quantile(buckets, 0.99)
-    rows = [
-        ("drive played", f"{log.name}: {n_played:,} mapped-ID frames in {wall:.1f} s"),
-        (
-            "background (cangen)",
-            f"{bg:,} frames on 0x{BACKGROUND_ID:03X} captured = {bg / wall:,.0f} frames/s; "
-            f"bus total {len(frames) / wall:,.0f} frames/s",
-        ),
-    ]
-    for p in procs:
-        rows.append((f"CPU {p.name}", f"{100 * p.share(wall):5.1f} % of one core"))
-    rows.append(("CPU whole machine", f"{100 * machine_busy:5.1f} % busy"))
+    rows = [("drive", f"{log.name}: {n_played:,} frames on the mapped IDs")]
+    rows += cpu_rows(phase1, "run 1: gradientd")
     rows += [
         (
-            "latency gradientd (metric)",
+            "  latency (daemon metric)",
             f"p50 {h50 * 1e3:.3f} ms, p99 {h99 * 1e3:.3f} ms (histogram, interpolated), "
             f"mean {h_sum / max(h_count, 1) * 1e3:.3f} ms ({h_count:,.0f} frames)",
         ),
-        ("latency gradientd (candump)", f"{lat(ext)}; speed frames unanswered: {ext_missed}"),
+        ("  latency (candump)", f"{lat(ext)}; speed frames unanswered: {ext_missed}"),
     ]
     if echo_lat or echo_missed:
-        rows.append(("latency echo baseline", f"{lat(echo_lat)}; unanswered: {echo_missed}"))
-    rows += [
+        rows.append(("  latency echo baseline", f"{lat(echo_lat)}; unanswered: {echo_missed}"))
+    rows.append(
         (
-            "mapped frames",
-            f"played {n_played:,}, received by gradientd {n_received:,.0f}, "
-            f"captured by candump {sum(captured.get(i, 0) for i in name_of):,}",
-        ),
-    ]
-    for can_id, name in name_of.items():
-        rows.append(
-            (
-                f"  {name}",
-                f"played {played.get(can_id, 0):,}, received {received[name]:,.0f}",
-            )
+            "  mapped frames",
+            f"played {n_played:,}, received by gradientd {n_received:,.0f} "
+            + " ".join(
+                f"{name}={received[name]:,.0f}/{played.get(i, 0):,}" for i, name in MAPPED.items()
+            ),
         )
-    rows += [
+    )
+    rows.append(
         (
-            "kernel drops",
-            f"gradientd socket (SO_RXQ_OVFL) {kernel_drops:,.0f}, gradientd queue "
-            f"{queue_drops:,.0f}, candump socket {candump_dropped:,}",
-        ),
-        ("daemon exit", f"{rc} after SIGTERM"),
-    ]
+            "  drops",
+            f"kernel, gradientd socket (SO_RXQ_OVFL): {kernel_drops:,.0f}; gradientd queue: "
+            f"{queue_drops:,.0f}; daemon exit {rc} after SIGTERM",
+        )
+    )
+    rows += cpu_rows(phase2, "run 2: candump baseline")
+    n_dump = sum(captured.values())
+    n_mapped = sum(captured.get(i, 0) for i in MAPPED)
+    rows.append(
+        (
+            "  frames",
+            f"candump received {n_dump:,} ({n_dump / phase2.wall_s:,.0f}/s), of them mapped "
+            f"{n_mapped:,}; kernel drops on "
+            f"candump's socket {candump_dropped:,}",
+        )
+    )
     report(rows)
-    daemon_cpu = procs[0].share(wall)
+    daemon_cpu = phase1.procs[0].share(phase1.wall_s)
+    dump_cpu = phase2.procs[0].share(phase2.wall_s)
     p99 = max(h99, quantile(ext, 0.99) if ext else 0.0)
     lost = n_played - n_received
     print(
@@ -374,7 +488,9 @@ def analyse(
     )
     print(
         f"target daemon < {TARGET_CPU:.0%} of one core: "
-        f"{'PASS' if daemon_cpu < TARGET_CPU else 'FAIL'} ({100 * daemon_cpu:.1f} %)"
+        f"{'PASS' if daemon_cpu < TARGET_CPU else 'FAIL'} ({100 * daemon_cpu:.1f} %; candump "
+        f"receiving the same traffic {100 * dump_cpu:.1f} %, ratio "
+        f"{daemon_cpu / max(dump_cpu, 1e-9):.2f})"
     )
     print(
         f"target no mapped frame dropped: {'PASS' if lost == 0 and kernel_drops == 0 else 'FAIL'}"
@@ -382,8 +498,6 @@ def analyse(
     )
     if where == "uml":
         print("(measured inside user-mode-linux; a real kernel is faster)")
-    if args.keep_logs:
-        print(f"# daemon log {daemon.log_path}")
     return 0
 
 
@@ -396,10 +510,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=60.0, help="drive seconds played (60)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--background-fps", type=float, default=4000.0, help="cangen frames/s")
+    p.add_argument("--warmup", type=float, default=8.0, help="warm-up seconds (8)")
     p.add_argument("--no-echo", action="store_true", help="no echo baseline process")
     p.add_argument("--log", help="play this candump -L log instead of simulating one")
     p.add_argument("--mem", default="384M", help="UML memory (vcan-run --mem)")
-    p.add_argument("--keep-logs", action="store_true", help="print where the logs are")
     p.add_argument("--profile", metavar="FILE", help="run the daemon under cProfile into FILE")
     p.add_argument("--echo-child", metavar="CHANNEL", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -419,7 +533,14 @@ def main(argv: list[str] | None = None) -> int:
     argv2 += [a for a in (argv if argv is not None else sys.argv[1:])]
     if "--log" not in argv2:
         argv2 += ["--log", args.log]
-    return subprocess.call(argv2, cwd=REPO)
+    load0 = Path("/proc/loadavg").read_text().split()[:3]
+    rc = subprocess.call(argv2, cwd=REPO)
+    load1 = Path("/proc/loadavg").read_text().split()[:3]
+    print(
+        f"# host load average (1/5/15 min) before {' '.join(load0)}, after {' '.join(load1)} "
+        f"on {os.cpu_count()} CPUs: other work on the host slows the UML guest"
+    )
+    return rc
 
 
 if __name__ == "__main__":
