@@ -56,7 +56,15 @@ class _LineList(list):
     line: int
 
 
+_COLLECTION_TAGS = ("tag:yaml.org,2002:map", "tag:yaml.org,2002:seq")
+
+
 def _from_node(node: yaml.Node, constructor: yaml.constructor.SafeConstructor, file: str) -> Any:
+    if isinstance(node, yaml.MappingNode | yaml.SequenceNode) and node.tag not in _COLLECTION_TAGS:
+        # e.g. !!python/object/apply: refused, not silently read as a plain list or mapping
+        raise ConfigError(
+            f"invalid YAML: unsupported tag {node.tag!r}", file=file, line=node.start_mark.line + 1
+        )
     if isinstance(node, yaml.MappingNode):
         out = _LineMap()
         out.lines = {}
