@@ -1,0 +1,185 @@
+"""Tests for gradientd.calibrate: parameters are recovered from data generated with them."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from est_synth import synth_drive, truth_at
+
+from gradientd.calibrate import (
+    eta_residuals,
+    fit_brake,
+    fit_coastdown,
+    fit_eta,
+    fit_eta_ga,
+    replace_vehicle_section,
+    series_from_samples,
+    split_runs,
+    update_vehicle,
+    vehicle_yaml,
+)
+from gradientd.estimator import estimate_batch
+from gradientd.params import parse_estimator, parse_vehicle
+from gradientd.samples import Signal
+from gradientd.validate import parse_yaml
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "jaguar-xkr.yaml"
+_root = parse_yaml(CONFIG.read_text(), CONFIG)
+VEHICLE = parse_vehicle(_root.section("vehicle"))
+SETTINGS = dataclasses.replace(
+    parse_estimator(_root.section("estimator", None), VEHICLE),
+    mapped_signals=frozenset(
+        {Signal.VEHICLE_SPEED, Signal.ENGINE_TORQUE, Signal.GEAR, Signal.BRAKE_PRESSURE}
+    ),
+)
+TRUE_ETA = (0.12, 0.09, 0.06, 0.045, 0.035, 0.1, 0.2)
+
+
+@pytest.fixture(scope="module")
+def coastdowns():
+    # two coastdowns in neutral on the level, from 38 and 30 m/s, quantised 0.01 km/h speed
+    out = []
+    for seed, v0, dur in ((1, 38.0, 200.0), (2, 30.0, 160.0)):
+        d = synth_drive(
+            VEHICLE,
+            duration_s=dur,
+            seed=seed,
+            v0_mps=v0,
+            neutral=True,
+            grade_deg=lambda s: 0.0,
+            dt_s=0.002,
+        )
+        out.append(series_from_samples(d.samples))
+    return out
+
+
+def test_coastdown_recovers_a_b_c(coastdowns) -> None:
+    runs = []
+    for s in coastdowns:
+        runs += split_runs(s, (s.gear == 0) & (s.speed_mps > 3.0), min_duration_s=20.0)
+    assert len(runs) == 2
+    fit = fit_coastdown(runs, VEHICLE.mass_kg)
+    assert fit.a_n == pytest.approx(207.2, rel=0.02)
+    assert fit.b_n_per_mps == pytest.approx(2.1085, rel=0.02)
+    assert fit.c_n_per_mps2 == pytest.approx(0.5809, rel=0.02)
+    assert fit.r2 > 0.99 and fit.residual_rms_n < 20.0
+    assert all(
+        0 < e < 0.02 * abs(x) for e, x in zip(fit.stderr, (207.2, 2.1085, 0.5809), strict=True)
+    )
+    assert "R^2" in fit.format()
+
+
+def test_coastdown_needs_data() -> None:
+    with pytest.raises(ValueError, match="coastdown"):
+        fit_coastdown([], 1950.0)
+
+
+def test_brake_coefficient_recovered() -> None:
+    def pressure(t: float) -> float:  # steps of 4, 8, 12 and 16 bar, released in between
+        k = int(t // 4.0)
+        return 0.0 if k % 2 == 0 else 4.0 * (1 + (k // 2) % 4)
+
+    d = synth_drive(
+        VEHICLE,
+        duration_s=40.0,
+        seed=3,
+        v0_mps=36.0,
+        neutral=True,
+        brake_bar=pressure,
+        grade_deg=lambda s: 0.0,
+    )
+    s = series_from_samples(d.samples)
+    runs = split_runs(s, s.speed_mps > 2.0, min_duration_s=5.0)
+    fit = fit_brake(runs, VEHICLE)
+    assert fit.kb_n_per_bar == pytest.approx(253.5, rel=0.03)
+    assert fit.decel_per_bar_mps2 == pytest.approx(0.13, rel=0.03)
+    assert fit.r2 > 0.95
+    # with a resistance that is 20 % off, the fit would be biased: the net-of-resistance
+    # form matters
+    wrong = dataclasses.replace(VEHICLE, coastdown_a_n=207.2 * 1.2)
+    assert abs(fit_brake(runs, wrong).kb_n_per_bar - 253.5) > abs(fit.kb_n_per_bar - 253.5)
+
+
+def test_brake_needs_pressure() -> None:
+    d = synth_drive(VEHICLE, duration_s=10.0, seed=4, v0_mps=20.0, neutral=True)
+    s = series_from_samples(d.samples)
+    with pytest.raises(ValueError, match="brake pressure"):
+        fit_brake(split_runs(s, s.speed_mps > 0), VEHICLE)
+
+
+@pytest.fixture(scope="module")
+def eta_data():
+    vehicle = dataclasses.replace(VEHICLE, eta_mps2=TRUE_ETA)
+    gear_sets = []
+    for seed in (5, 6):
+        d = synth_drive(
+            vehicle,
+            duration_s=240.0,
+            seed=seed,
+            v0_mps=8.0,
+            target=lambda t: 16.0 + 9.0 * math.sin(2 * math.pi * t / 60.0),
+            torque_noise_nm=3.0,
+            shift_s=0.4,
+            dt_s=0.002,
+        )
+        zero = dataclasses.replace(VEHICLE, eta_mps2=(0.0,) * 7)
+        window = 0.2
+        s = dataclasses.replace(
+            SETTINGS, filter=dataclasses.replace(SETTINGS.filter, window_s=window)
+        )
+        res = estimate_batch(d.samples, zero, s)
+        ref = truth_at(d.truth, res.t_s - window / 2, "grade_deg")
+        gear_sets.append(eta_residuals(res, ref, window_s=window))
+    gear = np.concatenate([g for g, _ in gear_sets])
+    resid = np.concatenate([r for _, r in gear_sets])
+    return gear, resid
+
+
+def test_exact_eta_recovers_truth_and_beats_ga(eta_data) -> None:
+    gear, resid = eta_data
+    exact = fit_eta(gear, resid)
+    seen = [g for g in range(1, 8) if np.sum(gear == g) > 20]
+    assert {2, 3, 4, 5, 7} <= set(seen)
+    for g in seen:
+        assert exact.eta_mps2[g - 1] == pytest.approx(TRUE_ETA[g - 1], abs=0.01), g
+    assert exact.ame_mps2 < exact.ame_before_mps2
+    ga = fit_eta_ga(gear, resid, seed=1)
+    assert exact.ame_mps2 < ga.ame_mps2  # the median is the exact minimiser
+    assert ga.ame_mps2 < ga.ame_before_mps2  # the GA does get somewhere
+    assert all(0.0 <= e <= 0.6 for e in ga.eta_mps2)
+    assert "gear 3" in exact.format() and "genetic" in ga.format()
+    again = fit_eta_ga(gear, resid, seed=1)
+    assert again.eta_mps2 == ga.eta_mps2  # seeded
+
+
+def test_vehicle_yaml_round_trips_and_replaces_section() -> None:
+    v = update_vehicle(
+        VEHICLE,
+        eta=fit_eta(np.array([1, 1, 2]), np.array([0.1, 0.2, 0.05]), VEHICLE.eta_mps2),
+    )
+    text = replace_vehicle_section(CONFIG.read_text(), v, note="calibrated in a test")
+    root = parse_yaml(text, "out.yaml")
+    back = parse_vehicle(root.section("vehicle"))
+    assert back.eta_mps2[0] == pytest.approx(0.15) and back.eta_mps2[1] == pytest.approx(0.05)
+    assert back.mass_kg == VEHICLE.mass_kg and back.gear_ratios == VEHICLE.gear_ratios
+    assert back.converter == VEHICLE.converter
+    # the other sections are untouched
+    assert text.split("\nestimator:", 1)[1] == CONFIG.read_text().split("\nestimator:", 1)[1]
+    assert "calibrated in a test" in text
+    alone = parse_yaml(vehicle_yaml(v), "v.yaml").section("vehicle")
+    assert parse_vehicle(alone) == dataclasses.replace(
+        back, rolling_resistance_f=back.rolling_resistance_f
+    )
+
+
+def test_update_vehicle_derives_f_and_cw_from_coastdown(coastdowns) -> None:
+    s = coastdowns[0]
+    fit = fit_coastdown(split_runs(s, s.speed_mps > 3.0, min_duration_s=20.0), 1950.0)
+    v = update_vehicle(VEHICLE, coastdown=fit)
+    assert v.coastdown_a_n == fit.a_n
+    assert v.rolling_resistance_f == pytest.approx(fit.a_n / (1950.0 * 9.80665))
+    assert v.drag_coefficient_cw == pytest.approx(2 * fit.c_n_per_mps2 / (1.202 * 2.2))
