@@ -655,7 +655,7 @@ class Daemon:
         estimates = self._estimates
         newest: Estimate | None = None
         newest_rx_t = 0.0
-        decoded_any = False
+        decoded_any = progressed = False
         budget = self.config.daemon.rx_batch_frames
         while q and budget:
             budget -= 1
@@ -682,11 +682,13 @@ class Daemon:
                 except Exception as exc:
                     self._pipeline_error("estimate", exc)
                     continue
+                progressed = True
                 if est is not None:
                     estimates[est.status].inc()
                     newest = est
                     newest_rx_t = t_s
-        self._progress_mono = time.monotonic()
+        if progressed:  # the estimator took a sample: the pipeline moves
+            self._progress_mono = time.monotonic()
         if decoded_any and not self._ready:
             self._become_ready()
         if newest is not None:

@@ -194,12 +194,10 @@ async def _demo(
     )
     player = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     out_id = config.can.db.get_message_by_name(config.can.output_message).frame_id
-    consumer = can.Bus(
-        interface=interface,
-        channel=channel,
-        can_filters=[{"can_id": out_id, "can_mask": 0x7FF, "extended": False}],
-        preserve_timestamps=True,
-    )
+    # A consumer of the output frame; kernel filter on vcan. (On the virtual bus filters
+    # are software and recv(0) gives up at the first frame that does not match.)
+    filters = [{"can_id": out_id, "can_mask": 0x7FF, "extended": False}] if use_vcan else None
+    consumer = can.Bus(interface=interface, channel=channel, can_filters=filters)
     task = asyncio.create_task(daemon.run())
     try:
         await asyncio.sleep(0.05)
