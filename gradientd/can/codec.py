@@ -53,6 +53,7 @@ REASONS = (
 CAN_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
 LEARN_FRAMES = 4  # auto integrity: consecutive good frames to trust, failures to give up
 RESYNC_FRAMES = 2  # in-sequence frames dropped after a bad counter (beats a 2x-rate spoofer)
+_STATUS_CODES = frozenset(int(s) for s in Status)
 MAX_UNKNOWN_KEYS = 256  # distinct unknown IDs counted separately; the rest as "other"
 EXTENDED_FLAG = 0x80000000  # key bit separating 29-bit IDs from 11-bit ones
 LEARNING, CHECKED, UNPROTECTED = "learning", "checked", "unprotected"  # integrity states
@@ -545,11 +546,17 @@ class OutputEncoder:
             status = int(estimate.status)
             std = float(estimate.grade_std_deg)
             mass = float(estimate.mass_kg)
-        except (TypeError, ValueError, AttributeError):
+        except (TypeError, ValueError, AttributeError, OverflowError):
             grade, status, std, mass = 0.0, int(Status.NOT_AVAILABLE), 0.0, 0.0
+            valid = False
+        # never VALID without a valid, finite gradient behind it (in range: clamped below)
+        if valid and not math.isfinite(grade):
+            valid, grade, status = False, 0.0, int(Status.NOT_AVAILABLE)
+        elif not valid and status == Status.VALID:
+            status = int(Status.NOT_AVAILABLE)
         values = {
             "RoadGradient": grade if math.isfinite(grade) else 0.0,
-            "GradientStatus": status if 0 <= status <= 15 else int(Status.NOT_AVAILABLE),
+            "GradientStatus": status if status in _STATUS_CODES else int(Status.NOT_AVAILABLE),
             "GradientStdDev": std if math.isfinite(std) else 0.0,
             "EstimatedMass": mass if math.isfinite(mass) else 0.0,
         }

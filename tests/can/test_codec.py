@@ -137,7 +137,10 @@ def test_output_frame_round_trips_through_cantools(jaguar, items) -> None:
         valid = est.valid and est.status == Status.VALID
         grade = est.grade_deg if valid and math.isfinite(est.grade_deg) else 0.0
         assert out["RoadGradient"] == pytest.approx(min(max(grade, -90.0), 90.0), abs=0.005 + 1e-9)
-        assert out["GradientStatus"] == int(est.status)
+        status = int(est.status)
+        if est.status == Status.VALID and not (valid and math.isfinite(est.grade_deg)):
+            status = int(Status.NOT_AVAILABLE)  # never VALID without a finite valid gradient
+        assert out["GradientStatus"] == status
         std = est.grade_std_deg if math.isfinite(est.grade_std_deg) else 0.0
         assert out["GradientStdDev"] == pytest.approx(min(max(std, 0), 5.1), abs=0.01 + 1e-9)
         mass = est.mass_kg if math.isfinite(est.mass_kg) else 0.0
