@@ -36,6 +36,7 @@ from gradientd.config import Config, default_config_path, load_config
 from gradientd.validate import ConfigError
 
 VIRTUAL_SPEED = 6.0  # default playback speed on the virtual bus
+DEFAULT_SCENARIO = "a_road"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="length of the simulated drive (default 150 s on the virtual bus, 45 s on vcan)",
+        help="length of the simulated drive (default 120 s on the virtual bus, 45 s on vcan)",
     )
     parser.add_argument("--seed", type=int, default=7, help="simulator seed (default 7)")
     parser.add_argument(
@@ -109,14 +110,12 @@ class _Outputs:
 
 
 def _make_drive(name: str | None, seed: int, duration_s: float) -> Any:
-    try:
-        from gradientd.sim import scenarios
-    except ImportError:
-        raise ConfigError(
-            "the simulator's scenarios (gradientd.sim.scenarios) are not installed; "
-            "play a recorded drive with --log FILE"
-        ) from None
-    return scenarios.demo_drive(name, seed=seed, duration_s=duration_s)
+    from gradientd.sim.scenarios import SCENARIOS, build_drive
+
+    name = name or DEFAULT_SCENARIO
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})")
+    return build_drive(name, seed=seed, duration_s=duration_s)
 
 
 def _frames(config: Config, drive: Any, log: Path | None) -> list[tuple[float, int, bool, bytes]]:
@@ -148,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.1 <= speed <= 50.0:
         print("gradientd demo: --speed must be between 0.1 and 50", file=sys.stderr)
         return 64
-    duration = args.duration_s or (45.0 if use_vcan else 150.0)
+    duration = args.duration_s or (45.0 if use_vcan else 120.0)
     drive = None
     if args.log is None:
         print(f"simulating {duration:.0f} s of driving (seed {args.seed}) ...", flush=True)
@@ -157,6 +156,10 @@ def run(args: argparse.Namespace) -> int:
     if not frames:
         print("gradientd demo: nothing to play", file=sys.stderr)
         return 65  # EX_DATAERR
+    if not use_vcan:
+        # The virtual bus has no file descriptor: the daemon reads it on a thread, and the
+        # default 5 ms GIL switch interval would add up to that to every hand-over.
+        sys.setswitchinterval(0.0005)
     return asyncio.run(_demo(config, drive, frames, use_vcan, args.channel, speed, args))
 
 
@@ -190,6 +193,7 @@ async def _demo(
             metrics_enabled=True,
         ),
         clock=clock,
+        bus_factory=None if use_vcan else _virtual_bus,
         install_signal_handlers=False,
     )
     player = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
@@ -205,7 +209,8 @@ async def _demo(
             return await task
         where = "vcan " + channel if use_vcan else "python-can's virtual bus"
         print(f"playing {len(frames)} frames onto {where} at {speed:g}x real time")
-        print(f"daemon metrics: {daemon.metrics_url}")
+        url = daemon.metrics_url
+        print(f"daemon metrics: {url} (try: curl -s {url} | grep ^gradientd_gradient)")
         print(f"{'t_s':>7} {'speed':>6} {'gear':>4} {'truth':>8} {'gradientd':>9}  status")
         outputs = _Outputs()
         played, send_errors = await _play(
@@ -219,8 +224,19 @@ async def _demo(
         await task
         player.shutdown()
         consumer.shutdown()
-    _summary(drive, outputs, played, send_errors, metrics_text)
+    _summary(drive, outputs, played, send_errors, metrics_text, use_vcan)
     return 0
+
+
+def _virtual_bus(config: Config) -> can.BusABC:
+    """The daemon's bus on the virtual interface: the frames it sends keep the timestamps
+    it gives them (simulated time), as the kernel would stamp them on vcan."""
+    return can.Bus(
+        interface="virtual",
+        channel=config.can.channel,
+        can_filters=config.signals.receive_filters(),
+        preserve_timestamps=True,
+    )
 
 
 async def _play(
@@ -292,19 +308,12 @@ def _print_line(outputs: _Outputs, drive: Any) -> None:
     t = outputs.t_sim[-1]
     status = Status(outputs.status[-1]) if outputs.status[-1] in Status._value2member_map_ else None
     shown = f"{outputs.grade_deg[-1]:+8.2f}" if status is Status.VALID else f"{'-':>9}"
+    name = status.name if status is not None else str(outputs.status[-1])
     if drive is not None:
         truth, v, gear = _truth_at(drive, t)
-        print(
-            f"{t:7.1f} {v:6.1f} {gear:4d} {truth:+8.2f} {shown:>9}  "
-            f"{status.name if status else outputs.status[-1]}",
-            flush=True,
-        )
+        print(f"{t:7.1f} {v:6.1f} {gear:4d} {truth:+8.2f} {shown:>9}  {name}", flush=True)
     else:
-        print(
-            f"{t:7.1f} {'':6} {'':4} {'':8} {shown:>9}  "
-            f"{status.name if status else outputs.status[-1]}",
-            flush=True,
-        )
+        print(f"{t:7.1f} {'':6} {'':4} {'':8} {shown:>9}  {name}", flush=True)
 
 
 def _scrape(url: str | None) -> str:
@@ -325,30 +334,44 @@ def _metric(text: str, name: str) -> float:
     return total
 
 
-def _latency_share(text: str, le: str) -> float:
-    """Share of rx-to-tx latencies at or below the bucket `le` (seconds, as exported)."""
-    below = _metric(text, f'gradientd_rx_to_tx_latency_seconds_bucket{{le="{le}"}}')
-    count = _metric(text, "gradientd_rx_to_tx_latency_seconds_count")
-    return below / count if count else math.nan
+def _latency_quantile(text: str, q: float) -> str:
+    """The histogram bucket holding quantile q of the rx-to-tx latency, as '<= X ms'."""
+    name = "gradientd_rx_to_tx_latency_seconds_bucket"
+    buckets = []
+    for line in text.splitlines():
+        if line.startswith(name + '{le="'):
+            le = line.split('"')[1]
+            buckets.append((math.inf if le == "+Inf" else float(le), float(line.split()[-1])))
+    if not buckets or max(c for _, c in buckets) == 0:
+        return "n/a"
+    buckets.sort()
+    for le, count in buckets:
+        if count >= q * buckets[-1][1]:
+            return f"<= {le * 1e3:g} ms" if math.isfinite(le) else "> 500 ms"
+    return "n/a"
 
 
 def _summary(
-    drive: Any, outputs: _Outputs, played: int, send_errors: int, metrics_text: str
+    drive: Any,
+    outputs: _Outputs,
+    played: int,
+    send_errors: int,
+    metrics_text: str,
+    use_vcan: bool,
 ) -> None:
     from gradientd.samples import Status
 
     print()
-    print(
-        f"frames played {played} ({send_errors} send errors); output frames seen "
-        f"{len(outputs.t_sim)}"
-    )
+    print(f"frames played {played} ({send_errors} send errors)")
     if metrics_text:
+        received = _metric(metrics_text, "gradientd_frames_received_total")
+        sent = _metric(metrics_text, "gradientd_frames_sent_total")
+        rejected = _metric(metrics_text, "gradientd_frames_rejected_total")
+        print(f"daemon: {received:.0f} frames received, {rejected:.0f} rejected, {sent:.0f} sent")
         print(
-            f"daemon: {_metric(metrics_text, 'gradientd_frames_received_total'):.0f} frames "
-            f"received, {_metric(metrics_text, 'gradientd_frames_sent_total'):.0f} sent, "
-            f"{_metric(metrics_text, 'gradientd_frames_rejected_total'):.0f} rejected; "
-            f"rx-to-tx latency <= 1 ms for {100 * _latency_share(metrics_text, '0.001'):.1f} %, "
-            f"<= 2 ms for {100 * _latency_share(metrics_text, '0.002'):.1f} % of estimates"
+            f"rx-to-tx latency: median {_latency_quantile(metrics_text, 0.5)}, "
+            f"p99 {_latency_quantile(metrics_text, 0.99)}"
+            + ("" if use_vcan else " (virtual bus: the player's scheduling lag counts too)")
         )
     if drive is None or not outputs.t_sim:
         return
