@@ -1,6 +1,3 @@
-# Calibrated from the simulator's calibration drives (scripts/sim-calibrate.sh):
-# coastdown A/B/C, kb and eta fitted from the CAN logs only; mass, ratios, tyre and
-# the converter chart are datasheet values. Generated - do not edit by hand.
 # gradientd config for the paper's test car, a Jaguar XKR (Mangan & Wang 2007),
 # on the example powertrain database dbc/gradientd.dbc.
 #
@@ -8,29 +5,24 @@
 # daemon, metrics (gradientd.settings). Units are in the key names.
 
 vehicle:
-  # Paper values (Mangan & Wang 2007, Jaguar XKR): mass, coastdown A/B/C, kb, air density,
-  # frontal area. f and cw are derived from them: f = A/(m g), cw = 2 C/(rho A_front).
+  # calibrated with gradientd calibrate: coastdown, braking, eta_exact
   mass_kg: 1950.0
-  coastdown_a_n: 199.44
-  coastdown_b_n_per_mps: 3.4318
-  coastdown_c_n_per_mps2: 0.5401
-  rolling_resistance_f: 0.01043
-  drag_coefficient_cw: 0.4085
+  coastdown_a_n: 200.46
+  coastdown_b_n_per_mps: 3.3436
+  coastdown_c_n_per_mps2: 0.532
+  rolling_resistance_f: 0.01048  # A / (m g)
+  drag_coefficient_cw: 0.4024  # 2 C / (rho A_front)
   frontal_area_m2: 2.2
-  air_density_kg_per_m3: 1.202       # 200 m altitude
-  brake_coefficient_n_per_bar: 258.3
-  # Not printed in the paper, representative: the XKR's 5-speed automatic
-  # (Mercedes W5A580 type), final drive and 255/35 R20-class tyre radius.
-  gear_ratios: {1: 3.59, 2: 2.19, 3: 1.41, 4: 1.00, 5: 0.83, reverse: 3.16}
+  air_density_kg_per_m3: 1.202
+  brake_coefficient_n_per_bar: 254.1
+  gear_ratios: {1: 3.59, 2: 2.19, 3: 1.41, 4: 1.0, 5: 0.83, reverse: 3.16}
   final_drive_ratio: 3.06
   tyre_radius_m: 0.335
-  torque_converter:  # the converter manufacturer's chart
-    speed_ratio:  [0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.86]
-    torque_ratio: [1.95, 1.824, 1.701, 1.58, 1.463, 1.349, 1.24, 1.137, 1.044, 1]
+  torque_converter:
+    speed_ratio: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.86]
+    torque_ratio: [1.95, 1.824, 1.701, 1.58, 1.463, 1.349, 1.24, 1.137, 1.044, 1.0]
     coupling_speed_ratio: 0.86
-  # Per-gear offset of eq. (3), m/s^2, positions 1..7 (6 reverse, 7 shifting).
-  # Fitted per gear from the calibration drives (gears without data: representative).
-  eta_mps2: {1: 0.1000, 2: 0.2259, 3: 0.1661, 4: 0.1167, 5: 0.1093, 6: 0.1000, 7: 0.0500}
+  eta_mps2: {1: 0.1, 2: 0.2452, 3: 0.17, 4: 0.1279, 5: 0.1235, 6: 0.1, 7: 0.123}
 
 estimator:
   method: mangan2007        # the paper's method
