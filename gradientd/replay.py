@@ -108,6 +108,8 @@ class Progress:
         self.interval_s = interval_s
         self._next = time.monotonic() + interval_s
         self._start = time.monotonic()
+        isatty = getattr(stream, "isatty", None)
+        self._end = "\r" if isatty is not None and isatty() else "\n"  # no \r in log files
 
     def update(self, path: str, log_t_s: float, lines: int, force: bool = False) -> None:
         now = time.monotonic()
@@ -116,12 +118,14 @@ class Progress:
         self._next = now + self.interval_s
         rate = lines / max(now - self._start, 1e-9)
         self.stream.write(
-            f"\rreplay: {Path(path).name} t={log_t_s:.1f} s, {lines:,} lines ({rate:,.0f}/s)"
+            f"replay: {Path(path).name} t={log_t_s:.1f} s, {lines:,} lines ({rate:,.0f}/s)"
+            + self._end
         )
         self.stream.flush()
 
     def done(self) -> None:
-        self.stream.write("\n")
+        if self._end == "\r":
+            self.stream.write("\n")
         self.stream.flush()
 
 

@@ -252,3 +252,21 @@ def test_samples_from_drive_is_time_ordered(tmp_path: Path) -> None:
         (0.02, Signal.ENGINE_TORQUE, 30.0),
         (0.02, Signal.VEHICLE_SPEED, pytest.approx(20.0)),
     ]
+
+
+def test_single_speed_signal_and_tc_slip(tmp_path: Path) -> None:
+    text = BASE.replace(
+        "    signal: [WheelSpeedFL, WheelSpeedFR, WheelSpeedRL, WheelSpeedRR]\n",
+        "    signal: WheelSpeedRL\n    unit: kph\n",
+    )
+    text += "  tc_slip:\n    message: TRANSMISSION_DATA\n    signal: TcSlip\n"
+    _, smap = parse(text, tmp_path)
+    (speed,) = smap.samples_from_message("WHEEL_SPEEDS", 0.0, {"WheelSpeedRL": 90.0})
+    assert speed.value == pytest.approx(25.0)
+    samples = smap.samples_from_message(
+        "TRANSMISSION_DATA", 0.0, {"GearPosition": 2, "TcSlip": -120.5}
+    )
+    assert {s.signal: s.value for s in samples} == {Signal.TC_SLIP: -120.5, Signal.GEAR: 2.0}
+    both = text + "  turbine_speed:\n    message: TRANSMISSION_DATA\n    signal: TurbineSpeed\n"
+    with pytest.raises(ConfigError, match="either turbine_speed or tc_slip"):
+        parse(both, tmp_path)
