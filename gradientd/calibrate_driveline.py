@@ -117,7 +117,11 @@ class DrivelineFit:
 PRIOR_EFF = (0.95, 0.05)
 PRIOR_LOSS_N = (0.0, 150.0)
 PRIOR_POWER_W = (0.0, 1500.0)
-PRIOR_INERTIA_KG = (0.0, 300.0)
+# Typical rotating inertias of a large car with a 5-speed automatic (the prior for dM_g):
+# four wheels with discs ~4 kg m^2, engine + converter + gearbox input ~0.25 kg m^2.
+TYPICAL_WHEEL_INERTIA_KGM2 = 4.0
+TYPICAL_INPUT_INERTIA_KGM2 = 0.25
+PRIOR_INERTIA_SHARE = 0.5  # one-sigma of the prior, as a share of the typical value
 ROW_FORCE_NOISE_N = 150.0  # one-sigma force error of one row ...
 ROWS_PER_INDEPENDENT = 25  # ... correlated over the differentiator's window (0.5 s at 50 Hz)
 
@@ -150,13 +154,22 @@ def _design(rows: DrivelineRows, vehicle: VehicleParams, eff0: np.ndarray, gears
     return np.column_stack(cols), y
 
 
-def _solve_with_priors(x: np.ndarray, y: np.ndarray, n_gears: int) -> np.ndarray:
+def typical_inertia_kg(vehicle: VehicleParams, gear: int) -> float:
+    """The prior's equivalent mass of the rotating parts in `gear` (typical inertias)."""
+    r = vehicle.tyre_radius_m
+    k = vehicle.gear_ratio(gear) * vehicle.final_drive_ratio / r
+    return TYPICAL_WHEEL_INERTIA_KGM2 / r**2 + TYPICAL_INPUT_INERTIA_KGM2 * k * k
+
+
+def _solve_with_priors(
+    x: np.ndarray, y: np.ndarray, inertia_prior_kg: Sequence[float]
+) -> np.ndarray:
     """Weighted least squares with the priors above as extra rows (ridge regression)."""
     w_row = 1.0 / (ROW_FORCE_NOISE_N * np.sqrt(ROWS_PER_INDEPENDENT))
     prior_mean, prior_std = [], []
-    for _ in range(n_gears):
-        prior_mean += [PRIOR_EFF[0], PRIOR_INERTIA_KG[0]]
-        prior_std += [PRIOR_EFF[1], PRIOR_INERTIA_KG[1]]
+    for dm in inertia_prior_kg:
+        prior_mean += [PRIOR_EFF[0], dm]
+        prior_std += [PRIOR_EFF[1], PRIOR_INERTIA_SHARE * dm + 10.0]
     prior_mean += [PRIOR_LOSS_N[0], PRIOR_POWER_W[0]]
     prior_std += [PRIOR_LOSS_N[1], PRIOR_POWER_W[1]]
     k = x.shape[1]
@@ -186,7 +199,7 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
     if len(r):
         for _ in range(3):
             x, y = _design(r, vehicle, eff, gears)
-            coef = _solve_with_priors(x, y, len(gears))
+            coef = _solve_with_priors(x, y, [typical_inertia_kg(vehicle, g) for g in gears])
             for k, g in enumerate(gears):
                 eff[g - 1] = float(np.clip(coef[2 * k], 0.6, 1.0))
     dm = {g: float(coef[2 * k + 1]) for k, g in enumerate(gears)}
@@ -303,6 +316,25 @@ def insert_driveline(config_text: str, block: str) -> str:
 
 
 CALIBRATION_DRIVES = ("cal_level_mixed",)
+BENCHMARK_DRIVES: tuple[str, ...] = ()  # e.g. cal_mixed_hilly; see benchmark_reference
+
+
+def benchmark_reference(samples, level_samples, estimator_lag_s: float) -> np.ndarray:
+    """Reference gradient per speed row of `samples` from the inclinometer benchmark.
+
+    The benchmark's gain and zero are fitted on `level_samples` (a level road); its
+    filter lags more than the estimator's, so it is read `lag difference` later.
+    """
+    from gradientd.benchmark import BenchmarkParams, benchmark_batch, calibrate_benchmark
+
+    params = BenchmarkParams()
+    level = benchmark_batch(level_samples, params)
+    params = calibrate_benchmark(level, np.ones(len(level.t_s), bool), params)
+    res = benchmark_batch(samples, params)
+    shift = params.window_s / 2.0 - estimator_lag_s
+    ok = res.ok
+    ref = np.interp(res.t_s + shift, res.t_s[ok], res.grade_deg[ok]) if ok.any() else res.t_s * 0
+    return np.where(ok, ref, np.nan)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -321,14 +353,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", required=True, help="config to start from (coastdown, eta fitted)")
     p.add_argument("--out", required=True, help="config file to write")
     p.add_argument("--drives", default=",".join(CALIBRATION_DRIVES), help="level drives to use")
+    p.add_argument(
+        "--benchmark-drives",
+        default=",".join(BENCHMARK_DRIVES),
+        help="hilly drives with the inclinometer benchmark as reference ('' for none)",
+    )
     p.add_argument("--seed", type=int, default=0, help="simulator seed of the drives")
     args = p.parse_args(argv)
     cfg = load_config(args.config)
     parts = []
+    level_samples = []
     for name in args.drives.split(","):
         drive = build_drive(name, args.seed)
         samples = cfg.signals.samples_from_drive(drive)
+        level_samples += samples
         parts.append(driveline_rows(samples, cfg.vehicle, cfg.estimator, 0.0))
+    lag = cfg.estimator.filter.window_s / 2.0
+    for name in filter(None, args.benchmark_drives.split(",")):
+        samples = cfg.signals.samples_from_drive(build_drive(name, args.seed))
+        ref = benchmark_reference(samples, level_samples, lag)
+        parts.append(driveline_rows(samples, cfg.vehicle, cfg.estimator, ref))
     fit = fit_driveline(DrivelineRows.concat(parts), cfg.vehicle)
     block = driveline_yaml(fit.params)
     text = insert_driveline(Path(args.config).read_text(encoding="utf-8"), block)
