@@ -9,6 +9,7 @@ accuracy, and coverage says how much of the time at or above the speed gate had 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -44,6 +45,7 @@ class Score:
     recovery_s: float  # longest stretch of valid estimates with |error| > 1 deg
     flat_accel_mae_mps2: float  # |a_flat - (a_true + g sin theta_true)| on valid rows
     runtime_s: float
+    bench_mae_deg: float = math.nan  # the inclinometer benchmark vs truth, at >= gate speed
 
     def meets_paper(self) -> bool:
         return (
@@ -141,20 +143,33 @@ def score_estimates(
     return score_result(name, drive, res, gate_mps)[0]
 
 
-def _benchmark(drive: Any, config: Any, samples: Sequence[Any]) -> np.ndarray | None:
-    """The paper's inclinometer benchmark on this drive, if the estimator side provides it."""
-    try:
-        from gradientd import benchmark  # type: ignore[attr-defined]
-    except ImportError:
+_BENCH_CACHE: dict[tuple[int, int], Any] = {}
+
+
+def benchmark_params(config: Any, seed: int = 0) -> Any:
+    """The paper's benchmark calibrated as a user would: gain and zero on the level
+    calibration drive (known to be level; never the truth of the scored drive)."""
+    from gradientd.benchmark import benchmark_batch, calibrate_benchmark
+    from gradientd.sim import build_drive
+
+    key = (id(config), seed)
+    if key not in _BENCH_CACHE:
+        drive = build_drive(LEVEL_CALIBRATION_DRIVES[0], seed)
+        res = benchmark_batch(config.signals.samples_from_drive(drive))
+        _BENCH_CACHE[key] = calibrate_benchmark(res, np.ones(len(res.t_s), bool))
+    return _BENCH_CACHE[key]
+
+
+def _benchmark(samples: Sequence[Any], params: Any, t_s: np.ndarray) -> np.ndarray | None:
+    """The benchmark gradient on the estimate times (NaN where it has none)."""
+    from gradientd.benchmark import benchmark_batch
+
+    b = benchmark_batch(samples, params)
+    if not b.ok.any():
         return None
-    fn = getattr(benchmark, "benchmark_batch", None)
-    if fn is None:
-        return None
-    try:
-        out = fn(samples, config.vehicle, config.estimator)
-    except Exception:  # the benchmark is an optional extra line on the plot
-        return None
-    return getattr(out, "grade_deg", None)
+    out = np.interp(t_s, b.t_s[b.ok], b.grade_deg[b.ok])
+    have = np.interp(t_s, b.t_s, b.ok.astype(float)) > 0.999
+    return np.where(have, out, np.nan)
 
 
 def run_streaming(samples: Sequence[Any], config: Any) -> Any:
@@ -190,6 +205,7 @@ def run_scenario(
     seed: int = 0,
     duration_s: float | None = None,
     batch: bool = False,
+    with_benchmark: bool = True,
 ) -> Run:
     """Simulate one scenario and run the configured estimator over it (streaming, as the
     daemon does; `batch` uses the numpy twin, which agrees with it to 1e-9 deg)."""
@@ -206,8 +222,17 @@ def run_scenario(
         result = run_streaming(samples, config)
     runtime = time.perf_counter() - t0
     gate = float(getattr(config.estimator, "speed_gate_mps", 8.0))
+    t = np.asarray(result.t_s, dtype=float)
+    bench = _benchmark(samples, benchmark_params(config, seed), t) if with_benchmark else None
     score, grade_true = score_result(name, drive, result, gate, runtime)
-    return Run(score, drive, result, grade_true, _benchmark(drive, config, samples))
+    if bench is not None:
+        ok = np.isfinite(bench) & (np.abs(np.interp(t, drive.truth.t_s, drive.truth.speed_mps))
+                                   >= gate)  # fmt: skip
+        if ok.any():
+            score = dataclasses.replace(
+                score, bench_mae_deg=float(np.mean(np.abs(bench[ok] - grade_true[ok])))
+            )
+    return Run(score, drive, result, grade_true, bench)
 
 
 def default_scenarios() -> list[str]:
@@ -220,9 +245,9 @@ def format_table(scores: Sequence[Score]) -> str:
     """A plain-text table, one row per scenario (Markdown-compatible)."""
     head = (
         "| scenario | MAE deg | RMSE deg | max deg | std deg | bias deg | within 1 deg % | "
-        "within 0.5 deg % | coverage % | recovery s | flat accel MAE m/s^2 |"
+        "within 0.5 deg % | coverage % | recovery s | flat accel MAE m/s^2 | benchmark MAE deg |"
     )
-    rule = "|" + "|".join(["---"] * 11) + "|"
+    rule = "|" + "|".join(["---"] * 12) + "|"
     rows = [head, rule]
 
     def f(x: float, nd: int = 2) -> str:
@@ -233,7 +258,7 @@ def format_table(scores: Sequence[Score]) -> str:
             f"| {s.scenario} | {f(s.mae_deg)} | {f(s.rmse_deg)} | {f(s.max_err_deg)} | "
             f"{f(s.std_err_deg)} | {f(s.bias_deg)} | {f(s.within_1deg_pct, 1)} | "
             f"{f(s.within_05deg_pct, 1)} | {f(s.coverage_pct, 1)} | {f(s.recovery_s, 1)} | "
-            f"{f(s.flat_accel_mae_mps2, 3)} |"
+            f"{f(s.flat_accel_mae_mps2, 3)} | {f(s.bench_mae_deg)} |"
         )
     return "\n".join(rows)
 
