@@ -49,6 +49,8 @@ class ReplaySummary:
     output_frames: int = 0
     estimator_resets: int = 0
     has_inclinometer: bool = False
+    reference_n: int = 0  # valid estimates with a benchmark reference
+    reference_mae_deg: float = math.nan  # their mean |estimate - benchmark|
     elapsed_s: float = 0.0
     log_span_s: float = 0.0
 
@@ -84,6 +86,12 @@ class ReplaySummary:
         lines.append(f"estimates: {self.estimates} (valid: {self.valid_estimates}, {share:.1f} %)")
         for status, n in self.status_counts.most_common():
             lines.append(f"  {status}: {n}")
+        if self.reference_n:
+            lines.append(
+                f"valid estimates vs the inclinometer benchmark: mean |error| "
+                f"{self.reference_mae_deg:.3f} deg over {self.reference_n} (benchmark with "
+                "default gain/zero, not calibrated)"
+            )
         if self.output_frames:
             lines.append(f"output frames: {self.output_frames}")
         if st.reordered:
@@ -135,19 +143,29 @@ def _make_estimator(config: Any) -> Any:
     return make_estimator(config.vehicle, config.estimator)
 
 
+def _make_benchmark() -> Any:
+    try:
+        from gradientd.benchmark import GradientBenchmark
+    except ImportError:  # pragma: no cover - the module is part of the package
+        return None
+    return GradientBenchmark()
+
+
 def replay(
     paths: Sequence[str | Path],
     config: Any,
     *,
-    on_estimate: Callable[[Estimate, float, float], None] | None = None,
+    on_estimate: Callable[[Estimate, float, float, float], None] | None = None,
     on_output_frame: Callable[[float, bytes], None] | None = None,
     progress: Progress | None = None,
     reorder_s: float = 0.25,
 ) -> ReplaySummary:
     """Run the streaming estimator over the logs, in order, as one recording.
 
-    `on_estimate(estimate, inclinometer_deg, gear)` gets each estimate with the latest
-    inclinometer reading and gear code (NaN while there is none); `on_output_frame(t_s,
+    `on_estimate(estimate, inclinometer_deg, gear, reference_deg)` gets each estimate with
+    the latest inclinometer reading, the gear code and the paper's benchmark gradient
+    (gradientd.benchmark: inclinometer with acceleration correction) at that speed sample
+    (each NaN while there is none); `on_output_frame(t_s,
     payload)` each output frame on the output-period grid. Frames out of time order by
     up to `reorder_s` are put back in order (`time_ordered`); if time goes back by more
     than a second (e.g. between logs) the estimator starts afresh.
@@ -162,8 +180,11 @@ def replay(
     push = estimator.push
     decode = decoder.decode
     incl = math.nan
-    INCL, GEAR = Signal.INCLINOMETER, Signal.GEAR
-    gear = math.nan
+    INCL, GEAR, SPEED = Signal.INCLINOMETER, Signal.GEAR, Signal.VEHICLE_SPEED
+    gear = ref = math.nan
+    bench = _make_benchmark() if INCL in config.signals.mapped else None
+    ref_err_sum = 0.0
+    ref_n = 0
     t_first = math.nan
     t_last = -math.inf
     n_samples = 0
@@ -179,6 +200,8 @@ def replay(
                 ignored.update(estimator.counts())
                 estimator = _make_estimator(config)
                 push = estimator.push
+                if bench is not None:
+                    bench.reset()
                 summary.estimator_resets += 1
                 tick = math.nan
                 incl = gear = math.nan
@@ -197,21 +220,30 @@ def replay(
                     tick += 1
             for sample in decode(frame_id, data, t_s, ext):
                 n_samples += 1
-                if sample.signal is GEAR:
+                signal = sample.signal
+                if signal is GEAR:
                     gear = sample.value
-                elif sample.signal is INCL:
+                elif signal is INCL:
                     incl = sample.value
                     summary.has_inclinometer = True
                     push(sample)
+                    if bench is not None:
+                        bench.push(sample)
                     continue
+                if bench is not None and signal is SPEED:
+                    value = bench.push(sample)
+                    ref = math.nan if value is None else value
                 est = push(sample)
                 if est is not None:
                     n_estimates += 1
                     status_counts[est.status] += 1
                     if est.valid:
                         n_valid += 1
+                        if ref == ref:
+                            ref_err_sum += abs(est.grade_deg - ref)
+                            ref_n += 1
                     if on_estimate is not None:
-                        on_estimate(est, incl, gear)
+                        on_estimate(est, incl, gear, ref)
             if progress is not None and not k & 0x3FFF:
                 progress.update(str(path), t_s, summary.log_stats.lines + stats.lines)
         summary.log_stats.merge(stats)
@@ -228,6 +260,8 @@ def replay(
     summary.estimates = n_estimates
     summary.valid_estimates = n_valid
     summary.status_counts = Counter({s.name: n for s, n in status_counts.items()})
+    summary.reference_n = ref_n
+    summary.reference_mae_deg = ref_err_sum / ref_n if ref_n else math.nan
     summary.log_span_s = (t_last - t_first) if t_first == t_first else 0.0  # last segment
     return summary
 

@@ -50,7 +50,7 @@ def run_cli(*argv: str) -> int:
 
 def test_log_replay_equals_the_estimator_on_the_drives_arrays(drive, drive_log, config) -> None:
     from_log = []
-    summary = replay([drive_log], config, on_estimate=lambda e, i, g: from_log.append(e))
+    summary = replay([drive_log], config, on_estimate=lambda e, *_: from_log.append(e))
     samples = config.signals.samples_from_drive(drive)
     # candump -L keeps time stamps to the microsecond; with the arrays' times rounded the
     # same way the estimates are identical, bit for bit
@@ -77,12 +77,19 @@ def test_cli_writes_csv_frames_summary_and_plot(drive_log, tmp_path: Path, capsy
     assert run_cli(*args, "--frames-out", str(frames), "--plot", str(png), "--summary") == 0
     rows = list(csv.DictReader(out.open()))
     assert list(rows[0])[:4] == ["t_s", "grade_deg", "valid", "status"]
-    assert "inclinometer_deg" in rows[0]
+    assert "inclinometer_deg" in rows[0] and "reference_deg" in rows[0]
+    errors = [
+        abs(float(r["grade_deg"]) - float(r["reference_deg"]))
+        for r in rows
+        if r["valid"] == "1" and r["reference_deg"]
+    ]
+    assert len(errors) > 500 and sum(errors) / len(errors) < 2.0
     assert {r["status"] for r in rows} <= {s.name for s in Status}
     assert any(r["valid"] == "1" for r in rows)
     assert all(float(r["grade_deg"]) == 0.0 for r in rows if r["valid"] == "0")
     err = capsys.readouterr().err
     assert "frames read:" in err and "frames rejected: 0" in err and "estimates:" in err
+    assert "vs the inclinometer benchmark" in err
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
 
     # output frames: on the 20 ms grid in log time, decodable through the DBC
@@ -148,8 +155,8 @@ def test_lines_out_of_order_are_put_back_in_order(config, tmp_path: Path, drive_
     shuffled = tmp_path / "can_shuffled.log"
     shuffled.write_text("\n".join(lines) + "\n")
     a, b = [], []
-    replay([drive_log], config, on_estimate=lambda e, i, g: a.append(e))
-    summary = replay([shuffled], config, on_estimate=lambda e, i, g: b.append(e))
+    replay([drive_log], config, on_estimate=lambda e, *_: a.append(e))
+    summary = replay([shuffled], config, on_estimate=lambda e, *_: b.append(e))
     assert summary.log_stats.reordered > 1000
     assert sum(summary.samples_ignored.values()) == 0
     assert a == b

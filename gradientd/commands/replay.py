@@ -9,8 +9,10 @@ more than a second between them the estimator starts afresh.
 Bad content never stops a replay: garbage lines, truncated files and malformed frames
 are counted by reason (see --summary) and skipped.
 
-Output: CSV with t_s,grade_deg,valid,status,speed_mps,accel_measured_mps2,accel_flat_mps2
-(plus inclinometer_deg when the config maps an inclinometer), one row per estimate.
+Output: CSV with t_s,grade_deg,valid,status,speed_mps,accel_measured_mps2,accel_flat_mps2,
+one row per estimate; when the config maps an inclinometer also inclinometer_deg (raw)
+and reference_deg, the paper's benchmark (inclinometer corrected by the acceleration,
+gradientd.benchmark with its default gain and zero).
 Exit status: 0 done, 66 a log cannot be read, 78 config or DBC error.
 
 Example:
@@ -61,8 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--plot",
         metavar="PNG",
         type=Path,
-        help="draw the estimate (and the inclinometer, if the log has one) with speed and "
-        "gear underneath, like the paper's figures (needs matplotlib)",
+        help="draw the estimate (and the inclinometer and its benchmark, if the log has "
+        "one) with speed and gear underneath, like the paper's figures (needs matplotlib)",
     )
     parser.add_argument(
         "--summary",
@@ -84,16 +86,18 @@ class _CsvSink:
         self.stream = stream
         self.with_inclinometer = with_inclinometer
         header = "t_s,grade_deg,valid,status,speed_mps,accel_measured_mps2,accel_flat_mps2"
-        stream.write(header + (",inclinometer_deg\n" if with_inclinometer else "\n"))
+        extra = ",inclinometer_deg,reference_deg\n" if with_inclinometer else "\n"
+        stream.write(header + extra)
         self.rows = 0
 
-    def __call__(self, est: Estimate, incl: float, gear: float) -> None:
+    def __call__(self, est: Estimate, incl: float, gear: float, ref: float) -> None:
         row = (
             f"{est.t_s:.6f},{est.grade_deg:.4f},{int(est.valid)},{est.status.name},"
             f"{est.speed_mps:.4f},{est.accel_measured_mps2:.5f},{est.accel_flat_mps2:.5f}"
         )
         if self.with_inclinometer:
-            row += f",{incl:.3f}\n" if incl == incl else ",\n"
+            row += f",{incl:.3f}" if incl == incl else ","
+            row += f",{ref:.4f}\n" if ref == ref else ",\n"
         else:
             row += "\n"
         self.stream.write(row)
@@ -109,14 +113,16 @@ class _Keep:
         self.valid: list[bool] = []
         self.speed: list[float] = []
         self.incl: list[float] = []
+        self.ref: list[float] = []
         self.gear: list[float] = []
 
-    def __call__(self, est: Estimate, incl: float, gear: float) -> None:
+    def __call__(self, est: Estimate, incl: float, gear: float, ref: float) -> None:
         self.t.append(est.t_s)
         self.grade.append(est.grade_deg if est.valid else math.nan)
         self.valid.append(est.valid)
         self.speed.append(est.speed_mps)
         self.incl.append(incl)
+        self.ref.append(ref)
         self.gear.append(gear)
 
 
@@ -135,8 +141,16 @@ def plot(keep: _Keep, path: Path, title: str) -> None:
     )
     incl = np.asarray(keep.incl)
     if np.isfinite(incl).any():
-        ax1.plot(t, incl, lw=0.6, color="0.6", label="inclinometer (raw)")
+        ax1.plot(t, incl, lw=0.6, color="0.75", label="inclinometer (raw)")
+    ref = np.asarray(keep.ref, dtype=float)
+    if np.isfinite(ref).any():
+        ax1.plot(t, ref, lw=0.9, color="tab:orange", label="benchmark (corrected inclinometer)")
     ax1.plot(t, keep.grade, lw=1.0, color="tab:blue", label="gradientd estimate (valid)")
+    core = np.concatenate([np.asarray(keep.grade, dtype=float), ref])
+    core = core[np.isfinite(core)]
+    if core.size:  # scale to the estimate and benchmark, not the raw inclinometer's spikes
+        lo, hi = np.percentile(core, [0.5, 99.5])
+        ax1.set_ylim(lo - 1.5, hi + 1.5)
     ax1.set_ylabel("gradient (deg)")
     ax1.grid(True, alpha=0.3)
     ax1.legend(loc="upper right")
@@ -192,9 +206,9 @@ def run(args: argparse.Namespace) -> int:
             def on_frame(t_s: float, payload: bytes) -> None:
                 frames.write(candump_line(t_s, channel, frame_id, payload, ext))
 
-        def on_estimate(est: Estimate, incl: float, gear: float) -> None:
+        def on_estimate(est: Estimate, incl: float, gear: float, ref: float) -> None:
             for sink in sinks:
-                sink(est, incl, gear)
+                sink(est, incl, gear, ref)
 
         progress = Progress(sys.stderr) if (args.progress or sys.stderr.isatty()) else None
         try:
