@@ -113,3 +113,29 @@ def test_a_short_scenario_end_to_end(tmp_path):
     assert run.true_grade_deg.shape == np.asarray(run.result.t_s).shape
     plot_run(run, tmp_path / "m.png")
     assert (tmp_path / "m.png").stat().st_size > 10000
+
+
+def test_evaluate_command_json(capsys):
+    import json
+
+    from gradientd.cli import main
+
+    cfg = str(ROOT / "configs" / "jaguar-xkr.yaml")
+    argv = ["evaluate", "--config", cfg, "--scenario", "dual_carriageway_acc"]
+    rc = main([*argv, "--duration", "20", "--json", "--batch"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    row = out["scenarios"][0]
+    assert row["scenario"] == "dual_carriageway_acc" and out["path"] == "batch"
+    assert row["n_valid"] > 500 and row["meets_paper"] in (True, False)
+    assert row["bench_mae_deg"] is not None
+
+
+def test_default_config_is_the_calibrated_one_and_loads():
+    from gradientd.commands.evaluate import CALIBRATED
+    from gradientd.config import load_config
+
+    cfg = load_config(CALIBRATED)
+    base = load_config(ROOT / "configs" / "jaguar-xkr.yaml")
+    assert cfg.vehicle.eta_mps2 != base.vehicle.eta_mps2  # fitted, not the representative
+    assert "calibrated with gradientd calibrate" in CALIBRATED.read_text()
