@@ -162,6 +162,20 @@ def test_lines_out_of_order_are_put_back_in_order(config, tmp_path: Path, drive_
     assert a == b
 
 
+def test_through_the_gradientd_command(drive_log, tmp_path: Path, capsys) -> None:
+    from gradientd.cli import main
+
+    assert main(["replay", str(drive_log), "--out", str(tmp_path / "a.csv")]) == 0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(CONFIG.read_text().replace("signal: EngineTorque", "signal: EngineTorq"))
+    (tmp_path / "gradientd.dbc").write_bytes((REPO / "dbc" / "gradientd.dbc").read_bytes())
+    bad.write_text(bad.read_text().replace("../dbc/gradientd.dbc", "gradientd.dbc"))
+    assert main(["replay", str(drive_log), "--config", str(bad)]) == 78
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"gradientd: error: {bad}:")
+    assert "did you mean EngineTorque" in err[0]
+
+
 def test_missing_log_is_ex_noinput(tmp_path: Path, capsys) -> None:
     assert run_cli(str(tmp_path / "nope.log")) == 66
     assert "no such log file" in capsys.readouterr().err

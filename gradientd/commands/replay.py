@@ -4,7 +4,8 @@ Reads candump logs (`candump -L`, and the default format with timestamps, -ta/-t
 ASC, BLF and TRC (through python-can), .gz-compressed candump text too, decodes the
 signals the config maps through its DBC, and runs the very streaming estimator the
 daemon runs. Logs given together are one recording, in order; when time goes back by
-more than a second between them the estimator starts afresh.
+more than a second between them the estimator starts afresh. Frames out of time order
+by up to 0.25 s (merged captures, jittered time stamps) are put back in order.
 
 Bad content never stops a replay: garbage lines, truncated files and malformed frames
 are counted by reason (see --summary) and skipped.
