@@ -16,7 +16,7 @@ import numpy as np
 
 from gradientd.params import GRAVITY_MPS2, VehicleParams
 from gradientd.samples import Sample, Signal
-from gradientd.vehicle import resistance_coefficients, road_load_n
+from gradientd.vehicle import resistance_coefficients
 
 KMH = 1 / 3.6
 
@@ -80,6 +80,7 @@ def synth_drive(
     pitch_deg_per_mps2: float = 0.3,
     vibration_deg: float = 0.5,
     gear_fn: Callable[[float, int], int] = default_gear,
+    turbine: bool = False,
 ) -> SynthDrive:
     """Drive the model with a P speed controller (or coast in neutral / brake on command)."""
     rng = np.random.default_rng(seed)
@@ -89,16 +90,22 @@ def synth_drive(
     m = vehicle.mass_kg
     fd, r = vehicle.final_drive_ratio, vehicle.tyre_radius_m
     n = int(duration_s / dt_s) + 1
-    t = np.arange(n) * dt_s
-    v_arr, a_arr, th_arr, gear_sig, bp_arr, te_arr = (np.zeros(n) for _ in range(6))
+    rec: list[tuple[float, float, float, int, float, float]] = []
+    ratios = [vehicle.gear_ratio(g) for g in range(8)]
+    etas = [vehicle.eta(g) for g in range(8)]
+    c0, c1, c2 = coeffs
+    kb = vehicle.brake_coefficient_n_per_bar
+    mg = m * GRAVITY_MPS2
+    sin, radians = math.sin, math.radians
     v, s, te = v0_mps, 0.0, 0.0
     gear = 0 if neutral else max(1, default_gear(v0_mps, 1))
     for _ in range(4):
         gear = 0 if neutral else gear_fn(v0_mps, gear)
     shifting_until, from_gear = -1.0, gear
+    controlled = not neutral and brake_bar is None
     for i in range(n):
-        ti = t[i]
-        theta = math.radians(grade_deg(s))
+        ti = i * dt_s
+        grade = grade_deg(s)
         # gear: schedule, shift in progress = 7 for shift_s with the old ratio and eta(7)
         code = gear
         if not neutral:
@@ -110,39 +117,30 @@ def synth_drive(
                     from_gear, gear = gear, new
                     shifting_until = ti + shift_s
                     code = 7
-        ratio_gear = from_gear if code == 7 else gear
-        ratio = vehicle.gear_ratio(ratio_gear) if code != 0 else 0.0
-        eta = vehicle.eta(code) if code != 0 else 0.0
-        f_r = road_load_n(v, coeffs)
-        grav = m * GRAVITY_MPS2 * math.sin(theta)
+        ratio = (ratios[from_gear] if code == 7 else ratios[gear]) if code != 0 else 0.0
+        eta = etas[code]
+        f_r = c0 + c1 * v + c2 * v * v
+        grav = mg * sin(radians(grade))
         bp = brake_bar(ti) if brake_bar else 0.0
-        if not neutral and brake_bar is None:
-            a_cmd = 0.6 * (target(ti) - v)
-            need = m * (a_cmd + eta) + f_r + grav
+        if controlled:
+            need = m * (0.6 * (target(ti) - v) + eta) + f_r + grav
             if need >= 0 and ratio > 0:
                 te_cmd = need * r / (ratio * fd)
             else:
                 te_cmd = -20.0
-                bp = max(0.0, -need) / vehicle.brake_coefficient_n_per_bar
+                bp = max(0.0, -need) / kb
             if code == 7:
                 te_cmd *= 0.6  # torque dip during the shift
             te += (te_cmd - te) * dt_s / 0.1  # engine response
-        elif not neutral:
-            te = 0.0
         else:
             te = 0.0
-        drive = te * ratio * fd / r
-        acc = (drive - bp * vehicle.brake_coefficient_n_per_bar - f_r - grav) / m - eta
-        v_arr[i], a_arr[i], th_arr[i], gear_sig[i], bp_arr[i], te_arr[i] = (
-            v,
-            acc,
-            math.degrees(theta),
-            code,
-            bp,
-            te,
-        )
+        acc = (te * ratio * fd / r - bp * kb - f_r - grav) / m - eta
+        rec.append((v, acc, grade, code, bp, te))
         v = max(0.0, v + acc * dt_s)
         s += v * dt_s
+    t = np.arange(n) * dt_s
+    cols = np.array(rec).T
+    v_arr, a_arr, th_arr, gear_sig, bp_arr, te_arr = cols
     truth = Truth(t, v_arr, a_arr, th_arr, gear_sig.astype(int), bp_arr, te_arr)
 
     def at(ts: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -161,6 +159,8 @@ def synth_drive(
     out += [(a, Signal.ENGINE_TORQUE, b) for a, b in zip(ts, tq, strict=True)]
     eng = np.maximum(800.0, at(ts, v_arr) / r * fd * 2.0 * 60 / (2 * math.pi))
     out += [(a, Signal.ENGINE_SPEED, b) for a, b in zip(ts, eng, strict=True)]
+    if turbine:  # converter locked up: turbine speed = engine speed, mu = 1 as in the model
+        out += [(a, Signal.TURBINE_SPEED, b) for a, b in zip(ts, eng, strict=True)]
     ts = _stamps(rng, 0.0, end, 0.02, jitter_s)
     out += [(a, Signal.GEAR, float(b)) for a, b in zip(ts, at(ts, gear_sig), strict=True)]
     br = at(ts + 0.003, bp_arr)

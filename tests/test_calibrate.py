@@ -183,3 +183,104 @@ def test_update_vehicle_derives_f_and_cw_from_coastdown(coastdowns) -> None:
     assert v.coastdown_a_n == fit.a_n
     assert v.rolling_resistance_f == pytest.approx(fit.a_n / (1950.0 * 9.80665))
     assert v.drag_coefficient_cw == pytest.approx(2 * fit.c_n_per_mps2 / (1.202 * 2.2))
+
+
+# -- gradientd calibrate -----------------------------------------------------------
+
+
+def _write_samples(path: Path, samples) -> None:
+    with path.open("w") as fh:
+        fh.write("t_s,signal,value\n")
+        for s in samples:
+            fh.write(f"{s.t_s!r},{s.signal.value},{s.value!r}\n")
+
+
+def _cli(*argv: str) -> int:
+    from gradientd.cli import main
+
+    return main(list(argv))
+
+
+def test_cli_fits_and_writes_config(tmp_path, capsys) -> None:
+    truth_vehicle = dataclasses.replace(
+        VEHICLE,
+        coastdown_a_n=180.0,
+        coastdown_b_n_per_mps=3.0,
+        coastdown_c_n_per_mps2=0.55,
+        brake_coefficient_n_per_bar=240.0,
+        eta_mps2=TRUE_ETA,
+    )
+    cd = synth_drive(
+        truth_vehicle,
+        duration_s=100.0,
+        seed=7,
+        v0_mps=33.0,
+        neutral=True,
+        dt_s=0.002,
+        grade_deg=lambda s: 0.0,
+    )
+    br = synth_drive(
+        truth_vehicle,
+        duration_s=30.0,
+        seed=8,
+        v0_mps=30.0,
+        neutral=True,
+        dt_s=0.002,
+        brake_bar=lambda t: 0.0 if int(t // 3) % 2 == 0 else 10.0,
+        grade_deg=lambda s: 0.0,
+    )
+    dr = synth_drive(
+        truth_vehicle,
+        duration_s=90.0,
+        seed=9,
+        v0_mps=10.0,
+        dt_s=0.002,
+        target=lambda t: 17.0 + 8.0 * math.sin(2 * math.pi * t / 50.0),
+        turbine=True,
+    )
+    for name, d in (("cd", cd), ("br", br), ("dr", dr)):
+        _write_samples(tmp_path / f"{name}.csv", d.samples)
+    ref = tmp_path / "ref.csv"
+    with ref.open("w") as fh:
+        fh.write("t_s,grade_deg\n")
+        for t, g in zip(dr.truth.t_s[::10], dr.truth.grade_deg[::10], strict=True):
+            fh.write(f"{t},{g}\n")
+    out = tmp_path / "car.yaml"
+    code = _cli(
+        "calibrate", "--config", str(CONFIG),
+        "--coastdown", str(tmp_path / "cd.csv"),
+        "--braking", str(tmp_path / "br.csv"),
+        "--drive", str(tmp_path / "dr.csv"), "--reference", str(ref),
+        "--eta-method", "both", "--out", str(out),
+    )  # fmt: skip
+    captured = capsys.readouterr()
+    text = captured.out
+    assert code == 0, captured.err
+    assert "coastdown: A =" in text and "kb =" in text and "exact AME" in text
+    v = parse_vehicle(parse_yaml(out.read_text(), out).section("vehicle"))
+    assert v.coastdown_a_n == pytest.approx(180.0, rel=0.02)
+    assert v.coastdown_b_n_per_mps == pytest.approx(3.0, rel=0.02)
+    assert v.coastdown_c_n_per_mps2 == pytest.approx(0.55, rel=0.02)
+    assert v.brake_coefficient_n_per_bar == pytest.approx(240.0, rel=0.03)
+    for g in (3, 4, 5):
+        assert v.eta_mps2[g - 1] == pytest.approx(TRUE_ETA[g - 1], abs=0.01)
+    assert "calibrated with gradientd calibrate" in out.read_text()
+
+
+def test_cli_errors(tmp_path, capsys) -> None:
+    assert _cli("calibrate", "--config", str(CONFIG)) == 64
+    assert _cli("calibrate", "--config", str(CONFIG), "--coastdown", str(tmp_path / "x")) == 66
+    empty = tmp_path / "e.csv"
+    empty.write_text("t_s,signal,value\n")
+    assert _cli("calibrate", "--config", str(CONFIG), "--coastdown", str(empty)) == 65
+    err = capsys.readouterr().err
+    assert "no coastdown run" in err and "no such file" in err
+
+
+def test_cli_help_explains_every_flag(capsys) -> None:
+    with pytest.raises(SystemExit):
+        _cli("calibrate", "--help")
+    text = capsys.readouterr().out
+    flags = "--coastdown --braking --level --drive --reference --eta-method --ga-seed "
+    for flag in (flags + "--window-s --min-speed --out --json").split():
+        assert flag in text
