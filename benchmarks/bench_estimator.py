@@ -5,7 +5,7 @@ seeded simulated drives (default: the A-road, urban and country scenarios, 5 min
 each), in time order, straight from the simulator's arrays through the config's signal
 map (`SignalMap.samples_from_drive`, the same Samples the CAN codec makes). For each
 method a fresh estimator takes the whole stream; the best of --repeat runs is kept
-(CPU time of this process, so other load on the machine does not count).
+(wall time; the best run is the one least disturbed by other load).
 
   baseline   a loop calling a no-op method per sample: the floor of any Python push()
   mangan2007 gradientd.estimator.StreamingEstimator.push (paper method)
@@ -37,18 +37,18 @@ class _Null:
 
 
 def _time_push(make, samples, repeat: int) -> tuple[float, int]:
-    """Best CPU seconds over `repeat` fresh estimators, and the estimates of the last."""
+    """Best wall seconds over `repeat` fresh estimators, and the estimates of the last."""
     best = float("inf")
     n_est = 0
     for _ in range(repeat):
         est = make()
         push = est.push
         n_est = 0
-        t0 = time.process_time()
+        t0 = time.perf_counter()
         for s in samples:
             if push(s) is not None:
                 n_est += 1
-        best = min(best, time.process_time() - t0)
+        best = min(best, time.perf_counter() - t0)
     return best, n_est
 
 
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# bench_estimator: {machine()}")
     print(
         f"# stream: {args.scenarios} x {args.duration:g} s, seed {args.seed}: {n:,} samples, "
-        f"best of {args.repeat}, CPU time"
+        f"best of {args.repeat}, wall time"
     )
 
     vehicle, settings = config.vehicle, config.estimator
@@ -106,9 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     t_batch = float("inf")
     paper = dataclasses.replace(settings, method="mangan2007")
     for _ in range(args.repeat):
-        t0 = time.process_time()
+        t0 = time.perf_counter()
         result = estimate_batch(samples, vehicle, paper)
-        t_batch = min(t_batch, time.process_time() - t0)
+        t_batch = min(t_batch, time.perf_counter() - t0)
     rows.append(
         (
             "batch (numpy, mangan2007)",

@@ -284,7 +284,7 @@ def run_live(args: argparse.Namespace) -> int:
             "a real kernel is faster"
         )
     work = Path(tempfile.mkdtemp(prefix="bench-live-"))
-    cmd = gradientd_command()
+    cmd = args.gradientd_cmd.split() if args.gradientd_cmd else gradientd_command()
     if args.profile:  # cProfile writes its file when the daemon exits on SIGTERM
         script = cmd[1:] if cmd[1] != "-m" else [str(REPO / "benchmarks" / "_gradientd.py")]
         cmd = [sys.executable, "-m", "cProfile", "-o", str(Path(args.profile).resolve()), *script]
@@ -514,6 +514,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-echo", action="store_true", help="no echo baseline process")
     p.add_argument("--log", help="play this candump -L log instead of simulating one")
     p.add_argument("--mem", default="384M", help="UML memory (vcan-run --mem)")
+    p.add_argument(
+        "--gradientd-cmd",
+        metavar="CMD",
+        help="command prefix that starts gradientd (default: python -m gradientd), e.g. to "
+        "measure a modified copy",
+    )
     p.add_argument("--profile", metavar="FILE", help="run the daemon under cProfile into FILE")
     p.add_argument("--echo-child", metavar="CHANNEL", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
