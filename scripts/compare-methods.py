@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Compare the paper's method (mangan2007) and the robust method (issue #6) on every scenario.
 
-    .venv/bin/python scripts/compare-methods.py [--config configs/sim-xkr-calibrated.yaml]
-        [--seed 0] [--scenarios a_road,heavy_300kg] [--json out.json]
+    .venv/bin/python scripts/compare-methods.py [--run LABEL=METHOD@CONFIG ...]
+        [--seed 0] [--scenarios a_road,heavy_300kg] [--jobs 2] [--json out.json]
 
 Prints a markdown table: one row per scenario and method with the columns of issue #3's
 table (MAE, RMSE, max error, std, % of valid estimates within +/-1 and +/-0.5 deg,
@@ -31,7 +31,6 @@ sys.path.insert(0, str(ROOT))
 from gradientd.config import load_config  # noqa: E402
 from gradientd.estimator import make_estimator  # noqa: E402
 
-DEFAULT_CONFIGS = ("configs/sim-xkr-calibrated.yaml", "configs/jaguar-xkr.yaml")
 MASS_SETTLE_S = 120.0  # "mass within 5 % after two minutes of mixed driving"
 
 
@@ -182,46 +181,88 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+DEFAULT_RUNS = (
+    ("mangan2007", "mangan2007", "configs/sim-xkr-calibrated.yaml"),
+    ("robust", "robust", "configs/sim-xkr-calibrated.yaml"),
+    ("robust+driveline", "robust", "configs/sim-xkr-driveline.yaml"),
+)
+
+
+def _settings(cfg, method: str):
+    settings = cfg.estimator
+    if settings.method == method:
+        return settings
+    options = None
+    if method == "robust":
+        from gradientd.robust import RobustOptions
+
+        options = RobustOptions()
+    return dataclasses.replace(settings, method=method, options=options)
+
+
+def run_scenario(job: tuple) -> list[dict]:
+    """Every run (label, method, config) on one scenario."""
+    from gradientd.sim.scenarios import build_drive
+
+    name, seed, runs = job
+    drive = build_drive(name, seed)
+    rows = []
+    for label, method, cfg_path in runs:
+        cfg = load_config(ROOT / cfg_path if not Path(cfg_path).is_absolute() else cfg_path)
+        samples = cfg.signals.samples_from_drive(drive)
+        settings = _settings(cfg, method)
+        out = run_method(samples, cfg.vehicle, settings)
+        sc = score(name, out, drive, settings.speed_gate_mps)
+        if method == "robust":
+            sc |= mass_scores(out, drive.truth)
+        rows.append({"scenario": name, "method": label, "config": cfg_path, "scores": sc})
+        print(f"{name:22s} {label:16s} " + " ".join(
+            f"{k}={fmt(v)}" for k, v in sc.items()), file=sys.stderr, flush=True)  # fmt: skip
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
-    from gradientd.sim.scenarios import SCENARIOS, build_drive
+    from gradientd.sim.scenarios import SCENARIOS
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--config", help="vehicle config (default: the calibrated sim config)")
+    p.add_argument(
+        "--run",
+        action="append",
+        metavar="LABEL=METHOD@CONFIG",
+        help="a column group to compare (repeatable); default: "
+        + ", ".join(f"{a}={b}@{c}" for a, b, c in DEFAULT_RUNS),
+    )
     p.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
     p.add_argument("--scenarios", help="comma-separated names (default: all but calibration)")
-    p.add_argument("--methods", default="mangan2007,robust", help="comma-separated methods")
+    p.add_argument("--jobs", type=int, default=1, help="scenarios simulated in parallel")
     p.add_argument("--json", type=Path, help="also write the scores as JSON here")
     args = p.parse_args(argv)
 
-    cfg_path = args.config or next(c for c in DEFAULT_CONFIGS if (ROOT / c).exists())
-    cfg = load_config(ROOT / cfg_path if not Path(cfg_path).is_absolute() else cfg_path)
+    runs = DEFAULT_RUNS
+    if args.run:
+        runs = []
+        for spec in args.run:
+            label, _, rest = spec.partition("=")
+            method, _, cfg_path = rest.partition("@")
+            runs.append((label, method, cfg_path))
     names = (
         args.scenarios.split(",")
         if args.scenarios
         else [n for n, s in SCENARIOS.items() if s.kind != "calibration"]
     )
-    methods = args.methods.split(",")
-    results = []
-    for name in names:
-        drive = build_drive(name, args.seed)
-        samples = cfg.signals.samples_from_drive(drive)
-        for method in methods:
-            settings = cfg.estimator
-            if settings.method != method:
-                options = settings.options if method == settings.method else None
-                if method == "robust" and options is None:
-                    from gradientd.robust import RobustOptions
+    jobs = [(n, args.seed, tuple(runs)) for n in names]
+    if args.jobs > 1:
+        from multiprocessing import Pool
 
-                    options = RobustOptions()
-                settings = dataclasses.replace(settings, method=method, options=options)
-            out = run_method(samples, cfg.vehicle, settings)
-            sc = score(name, out, drive, settings.speed_gate_mps)
-            if method == "robust":
-                sc |= mass_scores(out, drive.truth)
-            results.append({"scenario": name, "method": method, "scores": sc})
-            print(f"{name:22s} {method:10s} " + " ".join(
-                f"{k}={fmt(v)}" for k, v in sc.items()), file=sys.stderr, flush=True)  # fmt: skip
-    print(f"Config: `{cfg_path}`, seed {args.seed}. Scoring: scripts/compare-methods.py.\n")
+        with Pool(args.jobs) as pool:
+            parts = pool.map(run_scenario, jobs, chunksize=1)
+    else:
+        parts = [run_scenario(j) for j in jobs]
+    results = [r for part in parts for r in part]
+    print(
+        "Runs: " + "; ".join(f"{a} = `{b}` on `{c}`" for a, b, c in runs)
+        + f". Seed {args.seed}. Command: `.venv/bin/python scripts/compare-methods.py`.\n"
+    )  # fmt: skip
     print(table(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
