@@ -641,22 +641,24 @@ def play_drive(
     capture_path: Path,
     capture_ids: Sequence[int],
     channel: str = "vcan0",
-    background: dict[str, Any] | None = None,
+    background: dict[str, Any] | Sequence[dict[str, Any]] | None = None,
 ) -> LiveRun:
     """Play `log` onto the bus at real speed while `daemon` runs and candump captures.
 
     candump starts first, then the daemon (unless it runs already), so every frame it
-    sends is captured. `background` (cangen keyword arguments) adds unrelated traffic
-    while the drive plays. The daemon is scraped once the drive is over, then stopped
-    with SIGTERM.
+    sends is captured. `background` (cangen keyword arguments, or a list of them for
+    several cangen processes) adds unrelated traffic while the drive plays. The daemon
+    is scraped once the drive is over, then stopped with SIGTERM.
     """
     filters = [f"{i:03X}:7FF" for i in capture_ids]
     with candump(capture_path, channel, filters, rcvbuf=8 << 20):
         if daemon.proc is None:
             daemon.start()
         daemon.wait_metrics(timeout_s=60)
-        bg_cm = cangen(channel, **background) if background else contextlib.nullcontext()
-        with bg_cm:
+        specs = [background] if isinstance(background, dict) else list(background or [])
+        with contextlib.ExitStack() as bg:
+            for spec in specs:
+                bg.enter_context(cangen(channel, **spec))
             tx0 = tx_packets(channel)
             w0 = time.time()
             t0 = time.monotonic()

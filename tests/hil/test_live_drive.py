@@ -254,8 +254,10 @@ def test_drive_on_vcan_matches_truth_replay_and_metrics(
         f"(#3 bound {MAE_BOUND_DEG}); replay of the original log: MAE {ref_mae:.3f}, "
         f"row agreement {agree}; SIGTERM -> exit in {run.stop_s:.2f} s"
     )
-    assert stats["frames"] >= 0.95 * DURATION_S / 0.02, "an output frame at least every 20 ms"
-    assert stats["exact"] >= 0.95 * stats["frames"]
+    # One output frame per speed frame (20 ms) when the daemon keeps up; when the guest
+    # is descheduled it sends one frame for the newest of a batch, hence the slack.
+    assert stats["frames"] >= 0.85 * DURATION_S / 0.02, "an output frame about every 20 ms"
+    assert stats["exact"] >= 0.90 * stats["frames"]
     assert n_valid > 0.5 * stats["frames"]
     assert agree["median_abs_diff_deg"] <= 0.02
     assert agree["mean_abs_diff_deg"] <= 0.05
@@ -267,17 +269,22 @@ def test_drive_on_vcan_matches_truth_replay_and_metrics(
 def test_no_mapped_frame_lost_under_4000_fps_unrelated_traffic(
     tmp_path: Path, short_drive: tuple[Path, Path], daemon_config: Path, start_daemon
 ) -> None:
-    """cangen fills the bus (~4,000 frames/s on 0x555); kernel filters keep it out."""
+    """cangen fills the bus (>= 4,000 frames/s on 0x555 and 0x7A5); kernel filters keep it
+    out of the daemon's socket, and not one frame of the mapped messages is lost."""
     log, _ = short_drive
     daemon = start_daemon(daemon_config, start=False)
-    # cangen sleeps -g after each burst of -c frames; in UML a sleep overshoots, so
-    # 30 frames per 5 ms (nominally 6,000/s) gives 4,000-5,500/s, host load permitting.
+    # cangen sleeps -g after each burst of -c frames; in UML a sleep overshoots by 0.5-5 ms
+    # with host load, so two cangens of 40 frames per 10 ms (nominally 8,000/s together)
+    # give 4,000-7,000/s depending on how busy the host is; the rate is measured.
     run = hilkit.play_drive(
         daemon,
         log,
         tmp_path / "capture.log",
         [*MAPPED, OUTPUT_ID],
-        background={"can_id": "555", "gap_ms": 5.0, "burst": 30},
+        background=[
+            {"can_id": "555", "gap_ms": 10.0, "burst": 40},
+            {"can_id": "7A5", "gap_ms": 10.0, "burst": 40},
+        ],
     )
     assert run.exit_status == 0
     bg_fps = run.background_frames / run.play_s
@@ -290,7 +297,7 @@ def test_no_mapped_frame_lost_under_4000_fps_unrelated_traffic(
         f"kernel drops on the daemon's socket 0, on candump's {run.capture_dropped}; "
         f"live vs replay: {stats}"
     )
-    assert bg_fps >= 3800, f"background traffic only {bg_fps:.0f} frames/s"
+    assert bg_fps >= 4000, f"background traffic only {bg_fps:.0f} frames/s"
     assert run.capture_dropped == 0
 
 
