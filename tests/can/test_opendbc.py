@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import importlib.util
+import math
 from pathlib import Path
 
 import cantools
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from gradientd.can.codec import FrameDecoder, OutputEncoder
 from gradientd.can.logs import LogStats, read_frames
@@ -137,3 +140,34 @@ def test_output_id_collision_with_the_cars_dbc_is_refused(tmp_path: Path) -> Non
     root = parse_yaml(text, tmp_path / "c.yaml")
     with pytest.raises(ConfigError, match="ABS_WheelSpeed's in the car's DBC"):
         parse_can(root.section("can"), root.section("signals"), tmp_path)
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_mapped_signals_round_trip_through_cantools(opel, data) -> None:
+    can, smap = opel
+    db = can.db
+    decoder = FrameDecoder(db, smap, can_settings=can)
+    for mm in smap.messages.values():
+        message = db.get_message_by_name(mm.name)
+        values = {}
+        for sig in message.signals:
+            bits_lo, bits_hi = (
+                (-(2 ** (sig.length - 1)), 2 ** (sig.length - 1) - 1)
+                if sig.is_signed
+                else (0, 2**sig.length - 1)
+            )
+            lo, hi = bits_lo, bits_hi  # raw, within the DBC range where it gives one
+            if sig.minimum is not None:
+                lo = max(lo, math.ceil((sig.minimum - sig.offset) / sig.scale - 1e-9))
+            if sig.maximum is not None:
+                hi = min(hi, math.floor((sig.maximum - sig.offset) / sig.scale + 1e-9))
+            raw = data.draw(st.integers(lo, max(lo, hi)), label=sig.name)
+            values[sig.name] = raw * sig.scale + sig.offset
+        payload = message.encode(values, strict=False)
+        decoded = decoder.decode_physical(mm.frame_id, payload)
+        reference = message.decode(payload, decode_choices=False)
+        for name in mm.dbc_signals:
+            scale = message.get_signal_by_name(name).scale
+            assert decoded[name] == pytest.approx(reference[name], abs=1e-9)
+            assert abs(decoded[name] - values[name]) <= scale / 2 + 1e-9
