@@ -262,8 +262,14 @@ def _read_with_logreader(
 ) -> Iterator[Frame]:
     import can
 
-    reader: Any = can.LogReader(str(path))
-    iterator = iter(reader)
+    try:
+        reader: Any = can.LogReader(str(path))
+        iterator = iter(reader)
+    except OSError:
+        raise
+    except Exception as exc:  # e.g. .mf4 without asammdf, or a header python-can refuses
+        stats.skipped[f"unreadable:{type(exc).__name__}"] += 1
+        return
     restarts = 0
     try:
         while True:

@@ -294,3 +294,14 @@ def test_time_ordered_sorts_within_the_window_and_flushes_on_a_step_back() -> No
     assert stats.reordered == 3  # 1.05, 1.2 and 0.1
     nan = [(1.0, 1, False, b""), (math.nan, 2, False, b""), (0.9, 3, False, b"")]
     assert [f[1] for f in time_ordered(nan)] == [2, 3, 1]
+
+
+@pytest.mark.parametrize("name", ["junk.blf", "junk.mf4", "junk.asc", "junk.trc"])
+def test_files_python_can_cannot_open_are_counted(tmp_path: Path, name: str) -> None:
+    path = tmp_path / name
+    path.write_bytes(b"\x00\xffjunk" * 100)
+    stats = LogStats()
+    assert list(read_frames(path, None, stats)) == []
+    assert sum(stats.skipped.values()) <= 1  # counted when python-can raises, never raised
+    with pytest.raises(OSError):
+        list(read_frames(tmp_path / "missing.log"))
