@@ -71,6 +71,7 @@ CAN_ERR_CRTL_ACTIVE = 0x40  # back to error active
 # Socket errors that mean the interface went down or away: close and reopen.
 LINK_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF, errno.ENETUNREACH})
 
+_FRAME = struct.Struct("=IB3x8s")  # struct can_frame, the payload zero-padded to 8 bytes
 _HEADER = struct.Struct("=IB")  # struct can_frame: can_id, len (then pad, res, len8_dlc)
 _TIMESPEC = struct.Struct("@ll")
 _U32 = struct.Struct("=I")
@@ -149,6 +150,7 @@ class _Pipeline:
         self.names = {(m.frame_id, m.is_extended): m.name for m in config.signals.messages.values()}
         self.output_id = self.encoder.frame_id
         self.output_extended = self.encoder.is_extended
+        self.output_can_id = self.output_id | (CAN_EFF_FLAG if self.output_extended else 0)
 
     def bus_key(self) -> tuple:
         c = self.config
@@ -376,17 +378,12 @@ class Daemon:
         self.frames_in = 0
         self.frames_out = 0
         self.last_output: Estimate | None = None
-        self._rx_counters: dict[tuple[int, bool], Any] = {}
+        self._raw_tx: socket.socket | None = None
         self._bind_metric_children()
 
     def _bind_metric_children(self) -> None:
-        m = self.metrics
-        self._rx_counters = {
-            key: m.frames_received.labels(name) for key, name in self.pipe.names.items()
-        }
-        self._rx_other = m.frames_received.labels("unmapped")
-        self._estimates = {s: m.estimates.labels(s.name) for s in Status}
-        m.set_scrape_sources(self._input_ages, self._rejects, self._ignored)
+        self.metrics.hot.set_messages(self.pipe.names.values())
+        self.metrics.set_scrape_sources(self._input_ages, self._rejects, self._ignored)
 
     # -- lifecycle --------------------------------------------------------------------
     async def run(self) -> int:
@@ -404,7 +401,8 @@ class Daemon:
         try:
             self._start_metrics()
             self._try_open(first=True)
-            self._schedule_tick(0.0)
+            self._arm_tick(time.monotonic())
+            self._every(1.0, self._check_clock_step)
             self._start_watchdog()
             self._every(self.config.daemon.status_interval_s, self._report_status)
             await self._stop.wait()
@@ -533,6 +531,7 @@ class Daemon:
             reader = _SocketcanReader(bus, self.config.daemon.rcvbuf_bytes)
             log.debug("socket receive buffer %d bytes", reader.rcvbuf)
             self._reader = reader
+            self._raw_tx = reader.sock
         elif fd >= 0:
             self._reader = _Reader(bus)
         else:
@@ -550,6 +549,7 @@ class Daemon:
         if isinstance(self._reader, _ThreadReader):
             self._reader.stop()
         self._reader = None
+        self._raw_tx = None
         if self.bus is not None:
             with contextlib.suppress(Exception):
                 self.bus.shutdown()
@@ -650,9 +650,11 @@ class Daemon:
         pipe = self.pipe
         decode = pipe.decoder.decode
         push = pipe.estimator.push
-        names = self._rx_counters
+        names = pipe.names
+        hot = self.metrics.hot
+        received = hot.received
+        estimates = hot.estimates
         last_seen = self._last_sample_t
-        estimates = self._estimates
         newest: Estimate | None = None
         newest_rx_t = 0.0
         decoded_any = progressed = False
@@ -668,7 +670,7 @@ class Daemon:
             ext = bool(can_id & CAN_EFF_FLAG)
             fid = can_id & (CAN_EFF_MASK if ext else CAN_SFF_MASK)
             self.frames_in += 1
-            (names.get((fid, ext)) or self._rx_other).inc()
+            received[names.get((fid, ext), "unmapped")] += 1
             try:
                 samples = decode(fid, data, t_s, ext)
             except Exception as exc:
@@ -684,7 +686,7 @@ class Daemon:
                     continue
                 progressed = True
                 if est is not None:
-                    estimates[est.status].inc()
+                    estimates[est.status] += 1
                     newest = est
                     newest_rx_t = t_s
         if progressed:  # the estimator took a sample: the pipeline moves
@@ -739,42 +741,51 @@ class Daemon:
         self.notifier.ready(f"running on {c.can.channel}")
 
     # -- output path ----------------------------------------------------------------------
-    def _faulted(self, est: Estimate) -> Estimate:
-        if self._bus_state == "bus_off" or time.monotonic() < self._bus_fault_until:
-            return Estimate(est.t_s, 0.0, False, Status.BUS_FAULT, speed_mps=est.speed_mps)
-        return est
+    def _send(self, est: Estimate, rx_t_s: float | None, next_in: float = 1.5) -> None:
+        """Encode and send one output frame now; never blocks, never queues, never raises.
 
-    def _send(self, est: Estimate, rx_t_s: float | None) -> None:
+        rx_t_s: receive time of the speed frame this estimate answers (for the latency),
+        None for a cycle frame. The cycle timer is re-armed `next_in` periods from now.
+        """
         bus = self.bus
         if bus is None:
             return
         pipe = self.pipe
-        est = self._faulted(est)
+        mono = time.monotonic()
+        if self._bus_state == "bus_off" or mono < self._bus_fault_until:
+            est = Estimate(est.t_s, 0.0, False, Status.BUS_FAULT, speed_mps=est.speed_mps)
         try:
             payload = pipe.encoder.encode(est)
-            msg = _to_message(payload, pipe)
+            raw = self._raw_tx
+            if raw is not None and len(payload) <= 8:
+                # straight onto python-can's raw socket: one syscall, no select, no Message
+                raw.send(_FRAME.pack(pipe.output_can_id, len(payload), payload))
+            else:
+                msg = can.Message(
+                    timestamp=self.clock.now(),
+                    arbitration_id=pipe.output_id,
+                    is_extended_id=pipe.output_extended,
+                    data=payload,
+                )
+                bus.send(msg, timeout=0.0)
+        except (can.CanError, OSError) as exc:  # BlockingIOError/ENOBUFS: tx queue full
+            self._on_send_error(exc)
+            self._arm_tick(mono + next_in * self._period_wall)
+            return
         except Exception as exc:
             self._pipeline_error("output", exc)
+            self._arm_tick(mono + next_in * self._period_wall)
             return
-        msg.timestamp = self.clock.now()
-        try:
-            bus.send(msg, timeout=0.0)
-        except (can.CanError, OSError) as exc:
-            self._on_send_error(exc)
-            return
-        self._last_sent_mono = time.monotonic()
+        self._last_sent_mono = mono
+        self._arm_tick(mono + next_in * self._period_wall)
         self.frames_out += 1
-        m = self.metrics
-        m.frames_sent.inc()
+        hot = self.metrics.hot
+        hot.sent += 1
         if rx_t_s is not None:
-            m.latency.observe(max(0.0, (self.clock.now() - rx_t_s) / self.clock.scale))
+            hot.observe_latency(max(0.0, (self.clock.now() - rx_t_s) / self.clock.scale))
+        hot.grade_deg = est.grade_deg if est.valid else 0.0
+        hot.status = est.status
         self.last_output = est
-        m.gradient.set(est.grade_deg if est.valid else 0.0)
-        if est.status is not self._last_status:
-            self._last_status = est.status
-            m.status.state(est.status.name)
-            m.status_code.set(int(est.status))
-            m.valid.set(1 if est.valid else 0)
         if self.on_output is not None:
             try:
                 self.on_output(est, rx_t_s, payload)
@@ -796,26 +807,31 @@ class Daemon:
         if reason == "bus_down":
             self._bus_lost(exc)
 
-    def _schedule_tick(self, delay_s: float) -> None:
-        assert self._loop is not None
-        self._tick_handle = self._loop.call_later(delay_s, self._tick)
+    @property
+    def _period_wall(self) -> float:
+        return self.config.can.output_period_s / self.clock.scale
+
+    def _arm_tick(self, when_mono: float) -> None:
+        """(Re)arm the cycle timer: it fires only if no frame went out until then."""
+        if self._loop is None:
+            return
+        if self._tick_handle is not None:
+            self._tick_handle.cancel()
+        self._tick_handle = self._loop.call_at(when_mono, self._tick)
 
     def _tick(self) -> None:
-        """The output cycle: a frame with the current status if none went out for a while."""
-        period_wall = self.config.can.output_period_s / self.clock.scale
+        """The output cycle: a frame follows each estimate at once (which re-arms this
+        timer 1.5 periods ahead, so a jittery input never doubles frames up); when none
+        came, this sends the current status every period, valid or not."""
+        self._tick_handle = None
         try:
-            self._check_clock_step()
-            since = time.monotonic() - self._last_sent_mono
-            # A frame follows each estimate at once; this keeps frames coming (valid or
-            # not) when none did for 1.5 periods, without doubling up on a jittery input.
-            if since >= 1.5 * period_wall and self.bus is not None:
-                self._send(self.pipe.estimator.current(self.clock.now()), None)
+            if self.bus is not None:
+                self._send(self.pipe.estimator.current(self.clock.now()), None, next_in=1.0)
             self._progress_mono = time.monotonic()
         except Exception as exc:
             self._pipeline_error("output", exc)
-        since = time.monotonic() - self._last_sent_mono
-        delay = 1.5 * period_wall - since if since < 1.5 * period_wall else period_wall
-        self._schedule_tick(max(delay, 0.001))
+        if self._tick_handle is None:
+            self._arm_tick(time.monotonic() + self._period_wall)
 
     def _check_clock_step(self) -> None:
         """A stepped wall clock (NTP, RTC) would make new frames look out of order or stale
@@ -923,14 +939,6 @@ class Daemon:
 def decoder_rejects(decoder: FrameDecoder) -> list[tuple[str, str, int]]:
     """(message, reason, count) rows from the decoder's reject counters."""
     return [(str(k[0]), str(k[1]), int(v)) for k, v in list(decoder.rejects.items())]
-
-
-def _to_message(encoded: bytes, pipe: _Pipeline) -> can.Message:
-    return can.Message(
-        arbitration_id=pipe.output_id,
-        is_extended_id=pipe.output_extended,
-        data=bytes(encoded),
-    )
 
 
 def _errno(exc: BaseException) -> int | None:

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import math
 import socket
 import threading
+from bisect import bisect_left
 from collections.abc import Callable, Iterable, Mapping
 from wsgiref.simple_server import WSGIRequestHandler, WSGIServer, make_server
 
@@ -21,14 +23,18 @@ from prometheus_client import (
     Enum,
     Gauge,
     GCCollector,
-    Histogram,
     Info,
     PlatformCollector,
     ProcessCollector,
 )
-from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+from prometheus_client.core import (
+    CounterMetricFamily,
+    GaugeMetricFamily,
+    HistogramMetricFamily,
+)
 from prometheus_client.exposition import ThreadingWSGIServer, make_wsgi_app
 from prometheus_client.registry import Collector
+from prometheus_client.utils import floatToGoString
 
 from gradientd import __version__
 from gradientd.samples import Status
@@ -66,15 +72,6 @@ class DaemonMetrics:
         PlatformCollector(registry=r)
         GCCollector(registry=r)
         Info("gradientd_build", "gradientd version", registry=r).info({"version": __version__})
-        self.frames_received = Counter(
-            "gradientd_frames_received_total",
-            "CAN frames of mapped messages received (before validation), by message",
-            ["message"],
-            registry=r,
-        )
-        self.frames_sent = Counter(
-            "gradientd_frames_sent_total", "Output frames sent on the bus", registry=r
-        )
         self.send_errors = Counter(
             "gradientd_send_errors_total",
             "Output frames that could not be sent and were dropped, by reason "
@@ -82,38 +79,7 @@ class DaemonMetrics:
             ["reason"],
             registry=r,
         )
-        self.estimates = Counter(
-            "gradientd_estimates_total",
-            "Estimates made by the streaming estimator (one per speed sample), by status",
-            ["status"],
-            registry=r,
-        )
-        self.gradient = Gauge(
-            "gradientd_gradient_degrees",
-            "Road gradient in the last output frame, degrees, positive uphill (0 unless valid)",
-            registry=r,
-        )
-        self.valid = Gauge(
-            "gradientd_gradient_valid", "1 if the last output frame was VALID, else 0", registry=r
-        )
-        self.status = Enum(
-            "gradientd_status",
-            "Status carried by the last output frame",
-            states=STATUS_NAMES,
-            registry=r,
-        )
-        self.status_code = Gauge(
-            "gradientd_status_code",
-            "Status code of the last output frame (GradientStatus in the DBC; 0 = VALID)",
-            registry=r,
-        )
-        self.latency = Histogram(
-            "gradientd_rx_to_tx_latency_seconds",
-            "Kernel receive timestamp of a speed frame to the send of the frame carrying "
-            "its estimate",
-            buckets=LATENCY_BUCKETS_S,
-            registry=r,
-        )
+        self.hot = HotCounts()
         self.reconnects = Counter(
             "gradientd_reconnects_total",
             "Times the bus was reopened after it was lost (interface down or gone)",
@@ -157,8 +123,6 @@ class DaemonMetrics:
         )
         for reason in ("tx_queue_full", "bus_down", "other"):
             self.send_errors.labels(reason)
-        for status in STATUS_NAMES:
-            self.estimates.labels(status)
         self.bus_state = Enum(
             "gradientd_bus_state",
             "CAN controller state from error frames (error_active until told otherwise)",
@@ -169,9 +133,7 @@ class DaemonMetrics:
             self.pipeline_errors.labels(stage)
         for result in ("applied", "refused"):
             self.reloads.labels(result)
-        self.status.state(Status.NOT_AVAILABLE.name)
-        self.status_code.set(int(Status.NOT_AVAILABLE))
-        self._scrape = _ScrapeCollector()
+        self._scrape = _ScrapeCollector(self.hot)
         r.register(self._scrape)
 
     def set_scrape_sources(
@@ -187,22 +149,67 @@ class DaemonMetrics:
         self._scrape.ignored = ignored
 
 
+class HotCounts:
+    """Per-frame counts of the hot path: plain numbers, updated by the daemon's one thread
+    without locks, turned into Prometheus metrics only when scraped."""
+
+    __slots__ = (
+        "estimates",
+        "grade_deg",
+        "latency_counts",
+        "latency_sum",
+        "received",
+        "sent",
+        "status",
+    )
+
+    def __init__(self) -> None:
+        self.received: dict[str, int] = {"unmapped": 0}  # message -> frames received
+        self.estimates = [0] * 16  # by Status value
+        self.sent = 0  # output frames sent
+        self.grade_deg = 0.0  # in the last output frame
+        self.status = Status.NOT_AVAILABLE  # of the last output frame
+        self.latency_counts = [0] * (len(LATENCY_BUCKETS_S) + 1)  # per bucket, last = +Inf
+        self.latency_sum = 0.0
+
+    def set_messages(self, names: Iterable[str]) -> None:
+        """Make every mapped message appear (at 0) and keep the counts of known ones."""
+        old = self.received
+        self.received = {n: old.get(n, 0) for n in [*names, "unmapped"]} | {
+            n: c for n, c in old.items() if c
+        }
+
+    def observe_latency(self, seconds: float) -> None:
+        self.latency_counts[bisect_left(LATENCY_BUCKETS_S, seconds)] += 1
+        self.latency_sum += seconds
+
+
 class _ScrapeCollector(Collector):
     """Metrics computed from the daemon's state when Prometheus asks, not per frame."""
 
-    def __init__(self) -> None:
+    def __init__(self, hot: HotCounts) -> None:
+        self.hot = hot
         self.input_ages: Callable[[], Mapping[str, float]] | None = None
         self.rejects: Callable[[], Iterable[tuple[str, str, int]]] | None = None
         self.ignored: Callable[[], Mapping[str, int]] | None = None
 
     def describe(self):
         return [
+            CounterMetricFamily("gradientd_frames_received", "", labels=["message"]),
+            CounterMetricFamily("gradientd_frames_sent", ""),
+            CounterMetricFamily("gradientd_estimates", "", labels=["status"]),
+            GaugeMetricFamily("gradientd_gradient_degrees", ""),
+            GaugeMetricFamily("gradientd_gradient_valid", ""),
+            GaugeMetricFamily("gradientd_status", "", labels=["gradientd_status"]),
+            GaugeMetricFamily("gradientd_status_code", ""),
+            HistogramMetricFamily("gradientd_rx_to_tx_latency_seconds", ""),
             GaugeMetricFamily("gradientd_input_age_seconds", "", labels=["signal"]),
             CounterMetricFamily("gradientd_frames_rejected", "", labels=["message", "reason"]),
             CounterMetricFamily("gradientd_samples_ignored", "", labels=["reason"]),
         ]
 
     def collect(self):
+        yield from self._hot()
         ages = GaugeMetricFamily(
             "gradientd_input_age_seconds",
             "Seconds since the last accepted sample of each mapped input signal (+Inf if none yet)",
@@ -233,6 +240,65 @@ class _ScrapeCollector(Collector):
         yield ages
         yield rejected
         yield ignored
+
+    def _hot(self):
+        h = self.hot
+        received = CounterMetricFamily(
+            "gradientd_frames_received",
+            "CAN frames of mapped messages received (before validation), by message",
+            labels=["message"],
+        )
+        for name, count in list(h.received.items()):
+            received.add_metric([name], count)
+        yield received
+        yield CounterMetricFamily(
+            "gradientd_frames_sent", "Output frames sent on the bus", value=h.sent
+        )
+        estimates = CounterMetricFamily(
+            "gradientd_estimates",
+            "Estimates made by the streaming estimator (one per speed sample), by status",
+            labels=["status"],
+        )
+        counts = list(h.estimates)
+        for status in Status:
+            estimates.add_metric([status.name], counts[status.value])
+        yield estimates
+        status = h.status
+        yield GaugeMetricFamily(
+            "gradientd_gradient_degrees",
+            "Road gradient in the last output frame, degrees, positive uphill (0 unless valid)",
+            value=h.grade_deg,
+        )
+        yield GaugeMetricFamily(
+            "gradientd_gradient_valid",
+            "1 if the last output frame was VALID, else 0",
+            value=1.0 if status is Status.VALID else 0.0,
+        )
+        states = GaugeMetricFamily(
+            "gradientd_status",
+            "Status carried by the last output frame (1 for the current one)",
+            labels=["gradientd_status"],
+        )
+        for s in Status:
+            states.add_metric([s.name], 1.0 if s is status else 0.0)
+        yield states
+        yield GaugeMetricFamily(
+            "gradientd_status_code",
+            "Status code of the last output frame (GradientStatus in the DBC; 0 = VALID)",
+            value=int(status),
+        )
+        buckets, cumulative = [], 0
+        bins = list(h.latency_counts)
+        for le, n in zip((*LATENCY_BUCKETS_S, math.inf), bins, strict=True):
+            cumulative += n
+            buckets.append((floatToGoString(le), cumulative))
+        yield HistogramMetricFamily(
+            "gradientd_rx_to_tx_latency_seconds",
+            "Kernel receive timestamp of a speed frame to the send of the frame carrying "
+            "its estimate",
+            buckets=buckets,
+            sum_value=h.latency_sum,
+        )
 
 
 class _QuietHandler(WSGIRequestHandler):

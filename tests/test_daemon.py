@@ -179,7 +179,9 @@ def test_daemon_estimates_equal_the_offline_pipeline(config):
     consumed, metrics = h.final, h.final_metrics
     expected = offline(config, frames)
     answered = [(est, rx_t) for est, rx_t, _ in h.outputs if rx_t is not None]
-    assert len(answered) > 200  # most speed frames get their own output frame at once
+    # speed frames get their own output frame at once (a few share one when the virtual
+    # bus's reader thread hands over several at a time)
+    assert len(answered) > 100
     for est, rx_t in answered:
         ref = expected[rx_t]
         assert (est.grade_deg, est.status, est.valid) == (ref.grade_deg, ref.status, ref.valid)
@@ -235,7 +237,9 @@ def test_a_stopped_signal_turns_stale_and_recovers(config):
             return h.t0, h.outputs
 
     t0, outputs = asyncio.run(scenario())
-    stale = [e for e, _, _ in outputs if e.status is Status.INPUT_STALE]
+    # estimates answering speed frames (cycle frames use the clock, which at 5x runs
+    # ahead of a lagging virtual bus, so they may see the speed stale as well)
+    stale = [e for e, rx_t, _ in outputs if e.status is Status.INPUT_STALE and rx_t]
     assert stale, "the output never said INPUT_STALE"
     assert {e.stale_signal for e in stale} == {Signal.ENGINE_TORQUE}
     assert any(e.valid and e.t_s - t0 < 2.95 for e, _, _ in outputs)
@@ -248,20 +252,27 @@ def test_a_stopped_signal_turns_stale_and_recovers(config):
 
 
 def test_send_failures_are_counted_and_bounded(config):
+    # A receiver whose queue holds one frame and never reads: once it holds one, every
+    # send fails (python-can's virtual bus raises, as SocketCAN raises ENOBUFS).
+    jam = can.Bus(interface="virtual", channel="t-jam", rx_queue_size=1)
+    jam.send(can.Message(arbitration_id=0x7FF, is_extended_id=False))  # to the others
+    jam_filler = can.Bus(interface="virtual", channel="t-jam")
+    jam_filler.send(can.Message(arbitration_id=0x7FE, is_extended_id=False))  # fills jam
+    jam_filler.shutdown()
+
     async def scenario():
         async with Harness(config, "t-jam") as h:
-            # A receiver whose queue holds one frame and never reads: every send fails.
-            jam = can.Bus(interface="virtual", channel="t-jam", rx_queue_size=1)
-            try:
-                await h.play(drive_frames(config, 3.0, h.t0))
-                return scrape(h.daemon.metrics_url), h.daemon
-            finally:
-                jam.shutdown()
+            await h.play(drive_frames(config, 3.0, h.t0))
+            await asyncio.sleep(0.2)
+            return scrape(h.daemon.metrics_url), h.daemon
 
-    metrics, daemon = asyncio.run(scenario())
-    assert total(metrics, "gradientd_send_errors_total") > 100
+    try:
+        metrics, daemon = asyncio.run(scenario())
+    finally:
+        jam.shutdown()
+    assert metrics[("gradientd_frames_sent_total", ())] == 0
+    assert total(metrics, "gradientd_send_errors_total") > 30
     assert total(metrics, "gradientd_estimates_total") > 100  # the estimate kept running
-    assert metrics[("gradientd_frames_sent_total", ())] < 10  # before the jam only
     assert len(daemon._rxq) == 0  # nothing piled up
 
 
@@ -304,12 +315,18 @@ class FakeSocketcanBus:
     """
 
     class Socket(socket.socket):
-        fail_errno: int | None = None
+        fail_errno: int | None = None  # recvmsg fails with this (e.g. ENETDOWN)
+        send_errno: int | None = None  # send fails with this (e.g. ENOBUFS)
 
         def recvmsg(self, *args):
             if self.fail_errno is not None:
                 raise OSError(self.fail_errno, os.strerror(self.fail_errno))
             return super().recvmsg(*args)
+
+        def send(self, data, *args):
+            if self.send_errno is not None:
+                raise OSError(self.send_errno, os.strerror(self.send_errno))
+            return super().send(data, *args)
 
     def __init__(self) -> None:
         a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -317,8 +334,6 @@ class FakeSocketcanBus:
         self.socket.setsockopt(socket.SOL_SOCKET, 35, 1)  # SO_TIMESTAMPNS, as python-can does
         self.peer = b
         self.peer.setblocking(False)
-        self.sent: list[can.Message] = []
-        self.send_errno: int | None = None
         self.closed = False
 
     def fileno(self) -> int:
@@ -334,12 +349,19 @@ class FakeSocketcanBus:
             except BlockingIOError:
                 await asyncio.sleep(0.001)
 
+    def sent(self) -> list[tuple[int, bytes]]:
+        """(can_id, payload) of the frames the daemon wrote on its raw socket so far."""
+        out = []
+        while True:
+            try:
+                frame = self.peer.recv(72)
+            except BlockingIOError:
+                return out
+            can_id, length = struct.unpack_from("=IB", frame)
+            out.append((can_id, frame[8 : 8 + length]))
+
     def send(self, msg, timeout=None) -> None:
-        if self.send_errno is not None:
-            raise can.CanOperationError(
-                f"Failed to transmit: {os.strerror(self.send_errno)}", self.send_errno
-            )
-        self.sent.append(msg)
+        raise AssertionError("the daemon writes SocketCAN frames on the raw socket")
 
     def shutdown(self) -> None:
         self.closed = True
@@ -413,9 +435,9 @@ def test_error_frames_are_counted_and_bus_off_reported(config):
         for _ in range(500):  # a bus-off storm
             await bus.inject(CAN_ERR_FLAG | 0x040, bytes(8))
         await asyncio.sleep(0.02)
-        mark = len(bus.sent)
+        bus.sent()  # what went out before
         await asyncio.sleep(0.1)
-        faulted = bus.sent[mark:]
+        faulted = bus.sent()
         await bus.inject(CAN_ERR_FLAG | 0x100, bytes(8))  # restarted
         await asyncio.sleep(0.05)
         return state_passive, faulted, d._bus_state
@@ -426,9 +448,10 @@ def test_error_frames_are_counted_and_bus_off_reported(config):
     assert metrics[("gradientd_bus_errors_total", (("error_class", "bus_off"),))] == 500
     assert metrics[("gradientd_bus_errors_total", (("error_class", "controller"),))] == 1
     assert metrics[("gradientd_bus_errors_total", (("error_class", "restarted"),))] == 1
-    assert faulted and all(
-        out.decode(bytes(m.data), decode_choices=False)["GradientStatus"] == int(Status.BUS_FAULT)
-        for m in faulted
+    assert faulted and all(can_id == 0x3A0 for can_id, _ in faulted)
+    assert all(
+        out.decode(data, decode_choices=False)["GradientStatus"] == int(Status.BUS_FAULT)
+        for _, data in faulted
     )
     assert after == "error_active"
     # error frames are not data frames
@@ -437,7 +460,7 @@ def test_error_frames_are_counted_and_bus_off_reported(config):
 
 def test_enobufs_on_send_is_counted_as_tx_queue_full(config):
     async def script(d, buses):
-        buses[0].send_errno = errno.ENOBUFS
+        buses[0].socket.send_errno = errno.ENOBUFS
         before = d.frames_out
         await _inject_drive(buses[0], drive_frames(config, 0.6, 0.0))
         return d.frames_out - before

@@ -63,23 +63,36 @@ def test_bound_port_is_reported_and_names_follow_conventions(served):
 
 def test_values_and_scrape_callbacks_reach_the_scrape(served):
     metrics, server = served
-    metrics.frames_received.labels("WHEEL_SPEEDS").inc(3)
-    metrics.gradient.set(2.5)
-    metrics.status.state(Status.VALID.name)
-    metrics.latency.observe(0.0003)
-    metrics.latency.observe(0.0018)
+    hot = metrics.hot
+    hot.set_messages(["WHEEL_SPEEDS", "ENGINE_DATA"])
+    hot.received["WHEEL_SPEEDS"] += 3
+    hot.estimates[Status.VALID] += 2
+    hot.sent += 5
+    hot.grade_deg = 2.5
+    hot.status = Status.VALID
+    hot.observe_latency(0.0003)
+    hot.observe_latency(0.0018)
+    hot.observe_latency(7.0)
     metrics.set_scrape_sources(
         lambda: {"vehicle_speed": 0.02, "engine_torque": math.inf},
         lambda: [("ENGINE_DATA", "checksum", 4)],
     )
     v = scrape(server.url)
     assert v[("gradientd_frames_received_total", (("message", "WHEEL_SPEEDS"),))] == 3
+    assert v[("gradientd_frames_received_total", (("message", "ENGINE_DATA"),))] == 0
+    assert v[("gradientd_estimates_total", (("status", "VALID"),))] == 2
+    assert v[("gradientd_estimates_total", (("status", "INPUT_STALE"),))] == 0
+    assert v[("gradientd_frames_sent_total", ())] == 5
+    assert v[("gradientd_status_code", ())] == 0
     assert v[("gradientd_gradient_degrees", ())] == 2.5
     assert v[("gradientd_status", (("gradientd_status", "VALID"),))] == 1
     assert v[("gradientd_status", (("gradientd_status", "NOT_AVAILABLE"),))] == 0
     bucket = "gradientd_rx_to_tx_latency_seconds_bucket"
     assert v[(bucket, (("le", "0.0005"),))] == 1
     assert v[(bucket, (("le", "0.002"),))] == 2
+    assert v[(bucket, (("le", "+Inf"),))] == 3
+    assert v[("gradientd_rx_to_tx_latency_seconds_count", ())] == 3
+    assert v[("gradientd_rx_to_tx_latency_seconds_sum", ())] == pytest.approx(7.0021)
     assert v[("gradientd_input_age_seconds", (("signal", "vehicle_speed"),))] == 0.02
     assert v[("gradientd_input_age_seconds", (("signal", "engine_torque"),))] == math.inf
     key = ("gradientd_frames_rejected_total", (("message", "ENGINE_DATA"), ("reason", "checksum")))
@@ -90,7 +103,10 @@ def test_two_instances_do_not_share_values(served):
     _metrics, server = served
     other = DaemonMetrics()
     other.reconnects.inc()
-    assert scrape(server.url)[("gradientd_reconnects_total", ())] == 0
+    other.hot.sent += 1
+    values = scrape(server.url)
+    assert values[("gradientd_reconnects_total", ())] == 0
+    assert values[("gradientd_frames_sent_total", ())] == 0
 
 
 def test_a_failing_callback_does_not_break_the_scrape(served):
