@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import time
@@ -70,18 +71,37 @@ def test_status_output_cwd_env_and_interfaces(tmp_path: Path) -> None:
     print(f"vcan-run round trip {elapsed:.2f} s")
 
 
-def test_timeout_forwards_sigterm_and_returns_124(tmp_path: Path) -> None:
-    proc = subprocess.run(
+def test_sigterm_is_forwarded_to_the_command(tmp_path: Path) -> None:
+    """SIGTERM to vcan-run reaches the command inside (linux.uml setsid()s away from it)."""
+    proc = subprocess.Popen(
         [
             str(SCRIPT),
-            "--timeout",
-            "3",
-            "--grace",
-            "5",
             "sh",
             "-c",
             'trap "echo got-term; exit 9" TERM; echo started; while :; do sleep 0.1; done',
         ],
+        cwd=tmp_path,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "started"
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 9, err
+    assert out.split() == ["got-term"]
+
+
+def test_timeout_stops_the_command_and_returns_124(tmp_path: Path) -> None:
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        [str(SCRIPT), "--timeout", "2", "--grace", "3", "sleep", "60"],
         cwd=tmp_path,
         stdin=subprocess.DEVNULL,
         capture_output=True,
@@ -89,8 +109,8 @@ def test_timeout_forwards_sigterm_and_returns_124(tmp_path: Path) -> None:
         timeout=60,
     )
     assert proc.returncode == 124, proc.stderr
-    assert proc.stdout.split() == ["started", "got-term"]
-    assert "timeout after 3s" in proc.stderr
+    assert "timeout after 2s" in proc.stderr
+    assert time.monotonic() - t0 < 30
 
 
 def test_usage_errors() -> None:
