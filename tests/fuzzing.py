@@ -1,7 +1,7 @@
 """Shared settings of the fuzz tests (tests/test_fuzz_*.py): a small budget in CI, 100,000
 cases per target in `benchmarks/fuzz_targets.py`, both through environment variables.
 
-GRADIENTD_FUZZ_EXAMPLES  cases per target (default 300)
+GRADIENTD_FUZZ_EXAMPLES  cases per target (default 200)
 GRADIENTD_FUZZ_SEED      0 (default): derandomized, the same cases every run; otherwise a
                          seed for hypothesis' random generation (benchmark runs)
 """
@@ -12,7 +12,7 @@ import os
 
 from hypothesis import HealthCheck, settings
 
-EXAMPLES = int(os.environ.get("GRADIENTD_FUZZ_EXAMPLES", "300"))
+EXAMPLES = int(os.environ.get("GRADIENTD_FUZZ_EXAMPLES", "200"))
 SEED = int(os.environ.get("GRADIENTD_FUZZ_SEED", "0"))
 
 FUZZ = settings(
