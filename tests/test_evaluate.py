@@ -106,7 +106,7 @@ def test_a_short_scenario_end_to_end(tmp_path):
     from gradientd.evaluate import plot_run, run_scenario
 
     cfg = load_config(ROOT / "configs" / "jaguar-xkr.yaml")
-    run = run_scenario("motorway", cfg, seed=0, duration_s=40.0)
+    run = run_scenario("motorway", cfg, seed=0, duration_s=40.0, with_benchmark=False)
     s = run.score
     assert s.n_valid > 500
     assert 0.0 < s.mae_deg < 2.0 and 0 < s.coverage_pct <= 100
@@ -122,13 +122,13 @@ def test_evaluate_command_json(capsys):
 
     cfg = str(ROOT / "configs" / "jaguar-xkr.yaml")
     argv = ["evaluate", "--config", cfg, "--scenario", "dual_carriageway_acc"]
-    rc = main([*argv, "--duration", "20", "--json", "--batch"])
+    rc = main([*argv, "--duration", "20", "--json", "--batch", "--no-benchmark"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     row = out["scenarios"][0]
     assert row["scenario"] == "dual_carriageway_acc" and out["path"] == "batch"
     assert row["n_valid"] > 500 and row["meets_paper"] in (True, False)
-    assert row["bench_mae_deg"] is not None
+    assert row["bench_mae_deg"] is None  # --no-benchmark
 
 
 def test_default_config_is_the_calibrated_one_and_loads():

@@ -57,6 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "daemon runs (faster; the paper's method only)",
     )
     parser.add_argument(
+        "--no-benchmark",
+        action="store_true",
+        help="skip the inclinometer benchmark column and plot line (it needs the level "
+        "calibration drive simulated once to calibrate its gain and zero)",
+    )
+    parser.add_argument(
         "--plot",
         metavar="DIR",
         type=Path,
@@ -92,7 +98,14 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     scores = []
     for name in names:
-        result = run_scenario(name, config, args.seed, args.duration, batch=args.batch)
+        result = run_scenario(
+            name,
+            config,
+            args.seed,
+            args.duration,
+            batch=args.batch,
+            with_benchmark=not args.no_benchmark,
+        )
         scores.append(result.score)
         if args.plot:
             plot_run(result, args.plot / f"{name}.png")

@@ -139,7 +139,7 @@ def test_accessories_load_the_engine_but_not_the_ecu_torque(launch):
 def test_coastdown_of_the_simulated_car_gives_about_the_papers_coefficients():
     from gradientd.sim import build_drive
 
-    tr = build_drive("cal_coastdown", 0).truth
+    tr = build_drive("cal_coastdown", 0, 380.0).truth  # one run each way
     coasting = (tr.gear == 0) & (tr.speed_mps > 6.0) & (tr.brake_force_n == 0)
     v, a = tr.speed_mps[coasting], tr.accel_mps2[coasting]
     # F = m a as a coastdown fit sees it (m = 1950 kg, rotating parts lumped in)

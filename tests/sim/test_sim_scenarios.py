@@ -55,7 +55,7 @@ def test_headwind_and_rolling_resistance():
 
 
 def test_mass_change_happens_at_a_stop():
-    d = build_drive("mass_change", 0)
+    d = build_drive("mass_change", 0, 400.0)
     m, v = d.truth.mass_kg, d.truth.speed_mps
     steps = np.flatnonzero(np.diff(m) != 0)
     assert steps.size == 1
