@@ -84,6 +84,7 @@ class SensorSpec:
     torque_rpm_error: float = 0.015  # operating-point dependent error, share of torque
     torque_noise_nm: float = 1.2
     torque_noise_share: float = 0.006
+    torque_lead_s: float = 0.03  # the ECU's torque model runs ahead of the real torque
     wheel_noise_kph: float = 0.025
     wheel_runout: float = 0.0008  # tone-wheel runout, once per revolution
     wheel_zero_below_kph: float = 1.2
@@ -170,7 +171,10 @@ def make_messages(
         m = idx.size
         sig: dict[str, np.ndarray] = {}
         if name == "ENGINE_DATA":
-            te = a["te_gross_nm"][idx]
+            # the ECU computes torque from air charge and spark before the cylinders
+            # deliver it: its estimate leads the real torque through transients
+            lead = round(spec.torque_lead_s / dt_s)
+            te = a["te_gross_nm"][np.clip(idx + lead, 0, n - 1)]
             rpm = a["we_rads"][idx] * RPM
             model_err = spec.torque_rpm_error * np.sin(rpm / 900.0) * np.abs(te)
             noise = _ar1(rng, m, 1.0, 0.6) * (
