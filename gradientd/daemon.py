@@ -90,12 +90,28 @@ def default_estimator(vehicle: Any, settings: Any) -> Any:
 
 
 class Clock:
-    """The estimator's time base: CLOCK_REALTIME, like the kernel's frame timestamps."""
+    """The estimator's time base: CLOCK_REALTIME, like the kernel's frame timestamps.
+
+    `at(mono)` turns a time.monotonic() reading into it without another clock read (the
+    offset is re-read once a second by `resync`, which also reports clock steps).
+    """
 
     scale = 1.0  # clock seconds per wall second
 
+    def __init__(self) -> None:
+        self.offset_s = time.time() - time.monotonic()
+
     def now(self) -> float:
         return time.time()
+
+    def at(self, mono: float) -> float:
+        return mono + self.offset_s
+
+    def resync(self) -> float:
+        """Re-read the offset to the monotonic clock; returns how far it moved (s)."""
+        offset = time.time() - time.monotonic()
+        step, self.offset_s = offset - self.offset_s, offset
+        return step
 
 
 class ScaledClock(Clock):
@@ -107,7 +123,13 @@ class ScaledClock(Clock):
         self._m0 = time.monotonic()
 
     def now(self) -> float:
-        return self._start_s + (time.monotonic() - self._m0) * self.scale
+        return self.at(time.monotonic())
+
+    def at(self, mono: float) -> float:
+        return self._start_s + (mono - self._m0) * self.scale
+
+    def resync(self) -> float:
+        return 0.0
 
 
 @dataclass(frozen=True)
@@ -366,13 +388,14 @@ class Daemon:
         self._timers: list[asyncio.TimerHandle] = []
         self._ready = False
         self._last_sent_mono = -math.inf
-        self._progress_mono = time.monotonic()
+        self._progress_mono = time.monotonic()  # when the watchdog last saw progress
+        self._progress_seq = 0  # +1 whenever the estimator took a sample or a cycle ran
+        self._seen_seq = 0
         self._last_status: Status | None = None
         self._last_sample_t: dict[Signal, float] = {}
         self._bus_state = "error_active"
         self._bus_fault_until = -math.inf
         self._kernel_drops_seen = 0
-        self._clock_offset = time.time() - time.monotonic()
         self._limit = _Limiter(d.send_error_log_interval_s)
         self._reloading = False
         self.frames_in = 0
@@ -690,7 +713,7 @@ class Daemon:
                     newest = est
                     newest_rx_t = t_s
         if progressed:  # the estimator took a sample: the pipeline moves
-            self._progress_mono = time.monotonic()
+            self._progress_seq += 1
         if decoded_any and not self._ready:
             self._become_ready()
         if newest is not None:
@@ -762,7 +785,7 @@ class Daemon:
                 raw.send(_FRAME.pack(pipe.output_can_id, len(payload), payload))
             else:
                 msg = can.Message(
-                    timestamp=self.clock.now(),
+                    timestamp=self.clock.at(mono),
                     arbitration_id=pipe.output_id,
                     is_extended_id=pipe.output_extended,
                     data=payload,
@@ -782,7 +805,7 @@ class Daemon:
         hot = self.metrics.hot
         hot.sent += 1
         if rx_t_s is not None:
-            hot.observe_latency(max(0.0, (self.clock.now() - rx_t_s) / self.clock.scale))
+            hot.observe_latency(max(0.0, (self.clock.at(mono) - rx_t_s) / self.clock.scale))
         hot.grade_deg = est.grade_deg if est.valid else 0.0
         hot.status = est.status
         self.last_output = est
@@ -824,23 +847,21 @@ class Daemon:
         timer 1.5 periods ahead, so a jittery input never doubles frames up); when none
         came, this sends the current status every period, valid or not."""
         self._tick_handle = None
+        mono = time.monotonic()
         try:
             if self.bus is not None:
-                self._send(self.pipe.estimator.current(self.clock.now()), None, next_in=1.0)
-            self._progress_mono = time.monotonic()
+                estimate = self.pipe.estimator.current(self.clock.at(mono))
+                self._send(estimate, None, next_in=1.0)
+            self._progress_seq += 1
         except Exception as exc:
             self._pipeline_error("output", exc)
         if self._tick_handle is None:
-            self._arm_tick(time.monotonic() + self._period_wall)
+            self._arm_tick(mono + self._period_wall)
 
     def _check_clock_step(self) -> None:
         """A stepped wall clock (NTP, RTC) would make new frames look out of order or stale
         for as long as the step: restart the estimator instead."""
-        if type(self.clock) is not Clock:
-            return
-        offset = time.time() - time.monotonic()
-        step = offset - self._clock_offset
-        self._clock_offset = offset
+        step = self.clock.resync()
         if abs(step) > 1.0:
             log.warning("wall clock stepped by %+.1f s; estimator restarted", step)
             self.pipe.estimator = self._estimator_factory(
@@ -857,7 +878,11 @@ class Daemon:
         log.info("watchdog: ping every %.2f s while the pipeline makes progress", period)
 
         def ping() -> None:
-            idle = time.monotonic() - self._progress_mono
+            now = time.monotonic()
+            if self._progress_seq != self._seen_seq:
+                self._seen_seq = self._progress_seq
+                self._progress_mono = now
+            idle = now - self._progress_mono
             if idle <= stall:
                 self.notifier.watchdog()
             else:
