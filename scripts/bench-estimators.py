@@ -5,7 +5,8 @@
 
 Streams the same simulated drive's samples through each method's StreamingEstimator
 (exactly what the daemon runs per received signal) and prints the best of --repeat runs
-in microseconds per sample and per speed sample, and the ratio robust / paper.
+in microseconds per sample and per speed sample, and the ratio robust / paper (runs
+interleaved, so a loaded machine slows both alike; run it on a quiet machine).
 """
 
 from __future__ import annotations
@@ -25,15 +26,21 @@ from gradientd.robust import RobustOptions  # noqa: E402
 from gradientd.samples import Signal  # noqa: E402
 
 
-def bench(samples, vehicle, settings, repeat: int) -> float:
-    best = float("inf")
+def run_once(samples, vehicle, settings) -> float:
+    est = make_estimator(vehicle, settings)
+    push = est.push
+    t0 = time.perf_counter()
+    for s in samples:
+        push(s)
+    return time.perf_counter() - t0
+
+
+def bench(samples, vehicle, runs: list, repeat: int) -> list[float]:
+    """Best time of each setting; runs are interleaved so machine load hits both alike."""
+    best = [float("inf")] * len(runs)
     for _ in range(repeat):
-        est = make_estimator(vehicle, settings)
-        push = est.push
-        t0 = time.perf_counter()
-        for s in samples:
-            push(s)
-        best = min(best, time.perf_counter() - t0)
+        for i, settings in enumerate(runs):
+            best[i] = min(best[i], run_once(samples, vehicle, settings))
     return best
 
 
@@ -52,8 +59,7 @@ def main() -> int:
     paper = dataclasses.replace(cfg.estimator, method="mangan2007", options=None)
     opts = cfg.estimator.options if cfg.estimator.method == "robust" else RobustOptions()
     robust = dataclasses.replace(cfg.estimator, method="robust", options=opts)
-    t_paper = bench(samples, cfg.vehicle, paper, args.repeat)
-    t_robust = bench(samples, cfg.vehicle, robust, args.repeat)
+    t_paper, t_robust = bench(samples, cfg.vehicle, [paper, robust], args.repeat)
     print(f"{args.scenario}: {n} samples ({n_speed} vehicle_speed), best of {args.repeat}")
     for name, t in (("mangan2007", t_paper), ("robust", t_robust)):
         print(
