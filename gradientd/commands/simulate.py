@@ -29,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--scenario",
         metavar="NAME",
         action="append",
-        help="scenario to simulate (repeat for several; see --list); 'calibration' or "
-        "'evaluation' selects every scenario of that kind",
+        help="scenario to simulate (repeat for several; see --list); a kind "
+        "('calibration', 'evaluation', 'robustness') selects every scenario of that kind",
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="random seed of road, driver and sensors (default 0)"
@@ -39,8 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--duration",
         type=float,
         metavar="S",
-        help="simulated seconds (default: the scenario's own length); the drive stops early "
-        "when its route is done",
+        help="simulated seconds (default: the scenario's own length); a car whose route is "
+        "done before then waits on the brake",
     )
     parser.add_argument("--out", metavar="DIR", type=Path, help="output directory (created)")
     parser.add_argument(
