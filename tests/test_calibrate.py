@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -284,3 +285,38 @@ def test_cli_help_explains_every_flag(capsys) -> None:
     flags = "--coastdown --braking --level --drive --reference --eta-method --ga-seed "
     for flag in (flags + "--window-s --min-speed --out --json").split():
         assert flag in text
+
+
+def test_cli_eta_against_the_inclinometer_benchmark(tmp_path, capsys) -> None:
+    truth_vehicle = dataclasses.replace(VEHICLE, eta_mps2=TRUE_ETA)
+    common = dict(dt_s=0.002, inclinometer=True, turbine=True, vibration_deg=0.5)
+    level = synth_drive(
+        truth_vehicle,
+        duration_s=60.0,
+        seed=12,
+        v0_mps=15.0,
+        grade_deg=lambda s: 0.0,
+        target=lambda t: 17.0 + 5.0 * math.sin(2 * math.pi * t / 15.0),
+        **common,
+    )
+    hills = synth_drive(
+        truth_vehicle, duration_s=90.0, seed=13, v0_mps=15.0,
+        target=lambda t: 18.0 + 6.0 * math.sin(2 * math.pi * t / 45.0), **common,
+    )  # fmt: skip
+    _write_samples(tmp_path / "level.csv", level.samples)
+    _write_samples(tmp_path / "hills.csv", hills.samples)
+    code = _cli(
+        "calibrate", "--config", str(CONFIG), "--level", str(tmp_path / "level.csv"),
+        "--drive", str(tmp_path / "hills.csv"), "--json",
+    )  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    report = json.loads(captured.out[: captured.out.index("\nvehicle:")])
+    # the synthetic inclinometer pitches 0.3 deg per m/s^2: gain 1 + g * 0.3 deg
+    assert report["benchmark"]["gain"] == pytest.approx(1.0513, abs=0.02)
+    eta = report["eta_exact"]["eta_mps2"]
+    per_gear = report["eta_exact"]["per_gear"]
+    checked = [g for g in (3, 4, 5) if per_gear.get(str(g), {}).get("samples", 0) > 200]
+    assert len(checked) >= 2
+    for g in checked:  # the benchmark's own noise: 0.02 rather than the truth's 0.01
+        assert eta[g - 1] == pytest.approx(TRUE_ETA[g - 1], abs=0.02), g
