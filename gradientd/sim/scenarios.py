@@ -513,7 +513,7 @@ def build_drive(
     driver = Driver(plan.legs, rng_drv, plan.style, initial_speed_mps=plan.initial_speed_mps)
     rec = simulate(car, plan.road, driver, env, duration, rng_car, DT_S, plan.initial_speed_mps)
     messages = make_messages(rec, car, sens, rng_sens, DT_S)
-    truth = _truth(rec, plan.road)
+    truth = _truth(rec, plan.road, car.rolling_radius_m)
     params = {
         "mass_offset_kg": v.mass_offset_kg,
         "headwind_mps": v.headwind_mps,
@@ -525,12 +525,11 @@ def build_drive(
     return Drive(sc.name, seed, messages, truth, sc.description, params)
 
 
-def _truth(rec, road: Road) -> Truth:
+def _truth(rec, road: Road, r: float) -> Truth:
     a = rec.arrays
     stride = max(1, round(TRUTH_DT_S / DT_S))
     sl = slice(0, None, stride)
     s = a["s_m"][sl]
-    r = 0.3318
     return Truth(
         t_s=a["t_s"][sl].copy(),
         speed_mps=a["v_mps"][sl].copy(),
