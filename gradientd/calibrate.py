@@ -572,10 +572,29 @@ def vehicle_yaml(vehicle: VehicleParams, note: str = "") -> str:
 
 
 _TOP_KEY = re.compile(r"^[A-Za-z_][\w-]*\s*:")
+_SUB_KEY = re.compile(r"^  ([A-Za-z_][\w-]*)\s*:")
+
+
+def _other_keys(block: list[str], written: set[str]) -> str:
+    """Sub-sections of the old vehicle block that vehicle_yaml does not write (e.g. a
+    `driveline:` of another module), copied verbatim with their nested lines."""
+    out: list[str] = []
+    keep = False
+    for line in block[1:]:
+        m = _SUB_KEY.match(line)
+        if m:
+            keep = m.group(1) not in written
+        elif line.strip() and not line.startswith("   ") and not line.lstrip().startswith("#"):
+            keep = False
+        if keep:
+            out.append(line)
+    text = "".join(out)
+    return text if not text or text.endswith("\n") else text + "\n"
 
 
 def replace_vehicle_section(config_text: str, vehicle: VehicleParams, note: str = "") -> str:
-    """Config text with its top-level ``vehicle:`` block replaced (other sections untouched)."""
+    """Config text with its top-level ``vehicle:`` block replaced (other sections untouched;
+    vehicle sub-sections this module does not write, such as ``driveline:``, kept)."""
     lines = config_text.splitlines(keepends=True)
     start = next((i for i, ln in enumerate(lines) if re.match(r"^vehicle\s*:", ln)), None)
     block = vehicle_yaml(vehicle, note)
@@ -587,4 +606,6 @@ def replace_vehicle_section(config_text: str, vehicle: VehicleParams, note: str 
     # keep blank lines / comments that introduce the next section
     while end - 1 > start and (not lines[end - 1].strip() or lines[end - 1].startswith("#")):
         end -= 1
+    written = {m.group(1) for ln in block.splitlines() if (m := _SUB_KEY.match(ln))}
+    block += _other_keys(lines[start:end], written)
     return "".join(lines[:start]) + block + "".join(lines[end:])

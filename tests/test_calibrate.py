@@ -320,3 +320,15 @@ def test_cli_eta_against_the_inclinometer_benchmark(tmp_path, capsys) -> None:
     assert len(checked) >= 2
     for g in checked:  # the benchmark's own noise: 0.02 rather than the truth's 0.01
         assert eta[g - 1] == pytest.approx(TRUE_ETA[g - 1], abs=0.02), g
+
+
+def test_replace_vehicle_section_keeps_other_modules_subsections() -> None:
+    extra = (
+        "  driveline:  # written by another module\n"
+        "    engine_inertia_kgm2: 0.28\n"
+        "    efficiency: {1: 0.95, 2: 0.91}\n"
+    )
+    text = CONFIG.read_text().replace("\nestimator:", extra + "\nestimator:", 1)
+    out = replace_vehicle_section(text, VEHICLE, note="n")
+    assert extra in out
+    assert out.count("driveline:") == 1 and out.count("eta_mps2:") == 1
