@@ -141,3 +141,25 @@ def test_ipv6_loopback_if_available():
         assert ("gradientd_frames_sent_total", ()) in scrape(server.url)
     finally:
         server.stop()
+
+
+def test_dashboard_queries_only_exported_metrics(served):
+    """dashboards/gradientd.json must not chart a metric the daemon does not export."""
+    import json
+    import re
+    from pathlib import Path
+
+    metrics, server = served
+    metrics.hot.set_messages(["WHEEL_SPEEDS"])
+    metrics.bus_errors.labels("bus_off").inc()
+    metrics.set_scrape_sources(
+        lambda: {"vehicle_speed": 0.1},
+        lambda: [("ENGINE_DATA", "bad_checksum", 1)],
+        lambda: {"out_of_order": 0},
+    )
+    exported = {name for name, _ in scrape(server.url)}
+    board = json.loads((Path(__file__).parents[1] / "dashboards" / "gradientd.json").read_text())
+    exprs = [t["expr"] for p in board["panels"] for t in p["targets"]]
+    used = {m for e in exprs for m in re.findall(r"\b((?:gradientd|process)_[a-z_]+)\b", e)}
+    assert used, "no metric found in the dashboard"
+    assert used <= exported, sorted(used - exported)
