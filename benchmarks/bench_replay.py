@@ -142,7 +142,10 @@ def main(argv: list[str] | None = None) -> int:
             + ratio(n_rp, t_rp),
         ),
     ]
-    figures = [(n_rp / t_rp.wall, base_wall), (n_rp / t_rp.cpu, base_cpu)]
+    # (frames/s, baseline frames/s, CPU share the process got) per gradientd path and clock
+    cpu_figs = [(n_rp / t_rp.cpu, base_cpu)]
+    wall_figs = [(n_rp / t_rp.wall, base_wall)]
+    shares = [t_lr.cpu / t_lr.wall, t_rp.cpu / t_rp.wall]
     if not args.no_cli:
         wall, cpu, csv_rows = bench_cli(path, args.out_dir)
         t_cli = Timer()
@@ -154,15 +157,23 @@ def main(argv: list[str] | None = None) -> int:
                 + ratio(n_frames, t_cli),
             )
         )
-        figures += [(n_frames / wall, base_wall), (n_frames / cpu, base_cpu)]
+        cpu_figs.append((n_frames / cpu, base_cpu))
+        wall_figs.append((n_frames / wall, base_wall))
+        shares.append(cpu / wall)
     report(rows)
-    worst = min(f for f, _ in figures)
-    worst_ratio = min(f / b for f, b in figures)
-    ok = worst >= TARGET_FPS and worst_ratio >= TARGET_RATIO
+    for label, figs in (("per CPU-second (one core)", cpu_figs), ("wall clock", wall_figs)):
+        worst = min(f for f, _ in figs)
+        worst_ratio = min(f / b for f, b in figs)
+        ok = worst >= TARGET_FPS and worst_ratio >= TARGET_RATIO
+        print(
+            f"target >= {TARGET_FPS:,.0f} frames/s and >= {TARGET_RATIO:.1f}x LogReader, "
+            f"{label}: {'PASS' if ok else 'FAIL'} (slowest gradientd path {worst:,.0f} "
+            f"frames/s, lowest ratio {worst_ratio:.2f}x)"
+        )
     print(
-        f"target: >= {TARGET_FPS:,.0f} frames/s and >= {TARGET_RATIO:.1f}x LogReader: "
-        f"{'PASS' if ok else 'FAIL'} (slowest gradientd figure {worst:,.0f} frames/s, "
-        f"lowest ratio {worst_ratio:.2f}x)"
+        f"(the timed processes got {min(shares):.0%}-{max(shares):.0%} of a core on average: "
+        "below 100 % other load on this machine took the rest, and the wall figures are low "
+        "by that much)"
     )
     return 0
 
