@@ -288,6 +288,9 @@ def run_live(args: argparse.Namespace) -> int:
     if args.profile:  # cProfile writes its file when the daemon exits on SIGTERM
         script = cmd[1:] if cmd[1] != "-m" else [str(REPO / "benchmarks" / "_gradientd.py")]
         cmd = [sys.executable, "-m", "cProfile", "-o", str(Path(args.profile).resolve()), *script]
+    if args.fifo:  # as systemd's CPUSchedulingPolicy=fifo CPUSchedulingPriority=N would
+        cmd = ["chrt", "-f", str(args.fifo), *cmd]
+        print(f"# gradientd runs with SCHED_FIFO priority {args.fifo} (chrt)")
     os.environ["GRADIENTD_HIL_CMD"] = " ".join(cmd)
     port = hilkit.free_tcp_port()
     config = hilkit.write_config(work / "gradientd.yaml", channel=channel, metrics_port=port)
@@ -519,6 +522,14 @@ def main(argv: list[str] | None = None) -> int:
         metavar="CMD",
         help="command prefix that starts gradientd (default: python -m gradientd), e.g. to "
         "measure a modified copy",
+    )
+    p.add_argument(
+        "--fifo",
+        type=int,
+        default=0,
+        metavar="PRIO",
+        help="run gradientd with SCHED_FIFO at this priority (chrt -f), as a real-time "
+        "deployment would (systemd CPUSchedulingPolicy=fifo); default: normal scheduling",
     )
     p.add_argument("--profile", metavar="FILE", help="run the daemon under cProfile into FILE")
     p.add_argument("--echo-child", metavar="CHANNEL", help=argparse.SUPPRESS)
