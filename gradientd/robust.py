@@ -84,6 +84,7 @@ class RobustOptions:
     excitation_time_constant_s: float = 1.0  # the running means (the high-pass)
     max_slip_change_rpm: float = 100.0  # converter slip moving more (engine inertia): no learning
     gap_reset_s: float = 2.0  # a longer gap in valid estimates restarts the running means
+    min_learning_gear: int = 1  # gears below this do not teach the mass (large, uncertain dM)
     max_brake_for_learning_bar: float = 0.3  # brake applied: no learning (kb, pushout, lag)
     brake_holdoff_s: float = 2.0  # ... nor this long after (the high-pass remembers it)
     bias_time_constant_s: float = 0.0  # 0: off (b = 0); else the slow running mean of b
@@ -108,6 +109,7 @@ def parse_robust(section: Section, vehicle: VehicleParams) -> RobustOptions:
         ),
         max_slip_change_rpm=n("max_slip_change_rpm", d.max_slip_change_rpm, gt=0.0, le=1e4),
         gap_reset_s=n("gap_reset_s", d.gap_reset_s, gt=0.0, le=600.0),
+        min_learning_gear=section.integer("min_learning_gear", d.min_learning_gear, ge=1, le=5),
         max_brake_for_learning_bar=n(
             "max_brake_for_learning_bar", d.max_brake_for_learning_bar, ge=0.0
         ),
@@ -323,7 +325,9 @@ class RobustEstimator(StreamingEstimator):
             coupled = self._mode == 0 or self._mu(v, self._ratios[gear]) <= 1.0
             extra = 0.0
         # 2. learn
-        may_learn = coupled and t - self._t_brake >= opt.brake_holdoff_s
+        may_learn = (
+            coupled and t - self._t_brake >= opt.brake_holdoff_s and gear >= opt.min_learning_gear
+        )
         lrn.step(t, am, force, extra, may_learn, self._slip_rpm(v, gear))
         m = lrn.m
         resid = force - ca * m / m0 - (m + extra) * am  # = m g sin(theta) + b
