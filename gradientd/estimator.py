@@ -70,6 +70,14 @@ _LIMITS = (
 # Converter modes: how the speed ratio nu = turbine / engine speed is obtained.
 _LOCKUP, _TURBINE, _SLIP, _WHEEL = range(4)
 _NEG_INF = -math.inf
+_VALID = Status.VALID
+_INPUT_MISSING = Status.INPUT_MISSING
+_INPUT_STALE = Status.INPUT_STALE
+_BELOW_SPEED_GATE = Status.BELOW_SPEED_GATE
+_REVERSE_OR_NEUTRAL = Status.REVERSE_OR_NEUTRAL
+_SHIFT_IN_PROGRESS = Status.SHIFT_IN_PROGRESS
+_WARMING_UP = Status.WARMING_UP
+_OUTSIDE_ENVELOPE = Status.OUTSIDE_ENVELOPE
 
 
 def _converter_mode(mapped: frozenset[Signal]) -> int:
@@ -256,15 +264,15 @@ class StreamingEstimator:
         times = self._time
         stale = self._stale
         # 1. every input the model uses must be present and fresh
-        status = Status.VALID
+        status = _VALID
         bad_signal: Signal | None = None
         for slot in self._checked:
             tr = times[slot]
             if tr == _NEG_INF:
-                status, bad_signal = Status.INPUT_MISSING, _SIGNALS[slot]
+                status, bad_signal = _INPUT_MISSING, _SIGNALS[slot]
                 break
             if t - tr > stale[slot]:
-                status, bad_signal = Status.INPUT_STALE, _SIGNALS[slot]
+                status, bad_signal = _INPUT_STALE, _SIGNALS[slot]
                 break
 
         # 2. flat-road prediction, eq. (3) with (2) or (1); during a shift the ratio of
@@ -328,16 +336,17 @@ class StreamingEstimator:
         # 5. the reason, first match wins
         if bad_signal is None:
             if v < self._gate:
-                status = Status.BELOW_SPEED_GATE
+                status = _BELOW_SPEED_GATE
             elif gear == 0 or gear == 6:
-                status = Status.REVERSE_OR_NEUTRAL
+                status = _REVERSE_OR_NEUTRAL
             elif gear == 7 or t - self._t_gear7 < self._shift_hold:
-                status = Status.SHIFT_IN_PROGRESS
+                status = _SHIFT_IN_PROGRESS
             elif not have or t - self._seg_start < self._warmup:
-                status = Status.WARMING_UP
+                status = _WARMING_UP
             elif violation or t - self._t_env < self._env_hold:
-                status = Status.OUTSIDE_ENVELOPE
-        valid = status == Status.VALID
+                status = _OUTSIDE_ENVELOPE
+        valid = status is _VALID
+        # positional: a frozen dataclass's keyword init is measurably slower per sample
         return Estimate(
             t,
             grade if valid else 0.0,
@@ -346,7 +355,9 @@ class StreamingEstimator:
             v,
             accel_meas,
             accel_flat,
-            stale_signal=bad_signal,
+            0.0,
+            0.0,
+            bad_signal,
         )
 
     # -- output -----------------------------------------------------------------
