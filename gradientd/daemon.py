@@ -398,6 +398,7 @@ class Daemon:
         self._kernel_drops_seen = 0
         self._limit = _Limiter(d.send_error_log_interval_s)
         self._reloading = False
+        self._reload_again = False
         self.frames_in = 0
         self.frames_out = 0
         self.last_output: Estimate | None = None
@@ -924,16 +925,43 @@ class Daemon:
 
     # -- reload ---------------------------------------------------------------------------
     def _reload(self) -> None:
-        path = self.config.path
-        self.notifier.reloading("reloading config")
-        try:
-            new = self.overrides.apply(load_config(path))
-            pipe = _Pipeline(new, self._estimator_factory)
-        except Exception as exc:  # ConfigError above all; anything else is refused too
-            self.metrics.reloads.labels("refused").inc()
-            log.error("reload refused, keeping the running config: %s", exc)
-            self.notifier.ready("reload refused; running the previous config")
+        """Load and validate the config on a worker thread (reading YAML and the DBC takes
+        a while), so frames keep flowing meanwhile; then swap the pipeline on the loop."""
+        assert self._loop is not None
+        if self._reloading:
+            self._reload_again = True  # a SIGHUP during a reload: load once more after it
             return
+        self._reloading = True
+        self.notifier.reloading("reloading config")
+        path = self.config.path
+
+        def load() -> tuple[Config, _Pipeline]:
+            new = self.overrides.apply(load_config(path))
+            return new, _Pipeline(new, self._estimator_factory)
+
+        future = self._loop.run_in_executor(None, load)
+        future.add_done_callback(self._reload_done)
+
+    def _reload_done(self, future: asyncio.Future) -> None:
+        self._reloading = False
+        try:
+            try:
+                new, pipe = future.result()
+            except asyncio.CancelledError:
+                return
+            except Exception as exc:  # ConfigError above all; anything else is refused too
+                self.metrics.reloads.labels("refused").inc()
+                log.error("reload refused, keeping the running config: %s", exc)
+                self.notifier.ready("reload refused; running the previous config")
+                return
+            self._apply(new, pipe)
+        finally:
+            if self._reload_again and self._stop is not None and not self._stop.is_set():
+                self._reload_again = False
+                self._reload()
+
+    def _apply(self, new: Config, pipe: _Pipeline) -> None:
+        path = new.path
         old = self.pipe
         if new.vehicle == old.config.vehicle and new.estimator == old.config.estimator:
             pipe.estimator = old.estimator  # same model: keep its filter state
