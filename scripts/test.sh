@@ -22,4 +22,4 @@ echo "== unit and integration tests"
 .venv/bin/python -m pytest -q -p no:cacheprovider --ignore=tests/hil tests
 
 echo "== hardware-in-the-loop tests on vcan"
-GRADIENTD_REQUIRE_VCAN=1 scripts/vcan-run -- .venv/bin/python -m pytest -q -p no:cacheprovider tests/hil
+GRADIENTD_REQUIRE_VCAN=1 scripts/vcan-run --timeout 2400 -- .venv/bin/python -m pytest -q -p no:cacheprovider tests/hil
