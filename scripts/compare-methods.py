@@ -11,7 +11,7 @@ the robust method's mass error (after two minutes of driving, and two minutes af
 mass change). Both methods run the same streaming code the daemon runs, on the
 simulator's arrays (the same samples `gradientd replay` gets from the CAN log).
 Scores come from gradientd.evaluate when it provides `score_estimates`; otherwise the
-minimal scoring below (same definitions) is used and the table says so.
+minimal local scoring below (same definitions) is used.
 """
 
 from __future__ import annotations
@@ -188,15 +188,13 @@ DEFAULT_RUNS = (
 )
 
 
-def _settings(cfg, method: str):
+def _settings(cfg, method: str, overrides: dict[str, float] | None = None):
     settings = cfg.estimator
-    if settings.method == method:
-        return settings
-    options = None
+    options = settings.options if settings.method == method else None
     if method == "robust":
         from gradientd.robust import RobustOptions
 
-        options = RobustOptions()
+        options = dataclasses.replace(options or RobustOptions(), **(overrides or {}))
     return dataclasses.replace(settings, method=method, options=options)
 
 
@@ -204,13 +202,13 @@ def run_scenario(job: tuple) -> list[dict]:
     """Every run (label, method, config) on one scenario."""
     from gradientd.sim.scenarios import build_drive
 
-    name, seed, runs = job
+    name, seed, runs, overrides = job
     drive = build_drive(name, seed)
     rows = []
     for label, method, cfg_path in runs:
         cfg = load_config(ROOT / cfg_path if not Path(cfg_path).is_absolute() else cfg_path)
         samples = cfg.signals.samples_from_drive(drive)
-        settings = _settings(cfg, method)
+        settings = _settings(cfg, method, overrides)
         out = run_method(samples, cfg.vehicle, settings)
         sc = score(name, out, drive, settings.speed_gate_mps)
         if method == "robust":
@@ -235,6 +233,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
     p.add_argument("--scenarios", help="comma-separated names (default: all but calibration)")
     p.add_argument("--jobs", type=int, default=1, help="scenarios simulated in parallel")
+    p.add_argument(
+        "--robust-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override an estimator.robust option for the robust runs, e.g. "
+        "bias_time_constant_s=300 (repeatable)",
+    )
     p.add_argument("--json", type=Path, help="also write the scores as JSON here")
     args = p.parse_args(argv)
 
@@ -250,7 +256,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.scenarios
         else [n for n, s in SCENARIOS.items() if s.kind != "calibration"]
     )
-    jobs = [(n, args.seed, tuple(runs)) for n in names]
+    overrides = {}
+    for item in args.robust_option:
+        key, _, value = item.partition("=")
+        overrides[key] = type(getattr(__import__("gradientd.robust").robust.RobustOptions(), key))(
+            float(value)
+        )
+    jobs = [(n, args.seed, tuple(runs), overrides) for n in names]
     if args.jobs > 1:
         from multiprocessing import Pool
 
@@ -261,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     results = [r for part in parts for r in part]
     print(
         "Runs: " + "; ".join(f"{a} = `{b}` on `{c}`" for a, b, c in runs)
+        + (f"; robust options {overrides}" if overrides else "")
         + f". Seed {args.seed}. Command: `.venv/bin/python scripts/compare-methods.py`.\n"
     )  # fmt: skip
     print(table(results))
