@@ -22,15 +22,15 @@ vehicle:
     speed_ratio: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.86]
     torque_ratio: [1.95, 1.824, 1.701, 1.58, 1.463, 1.349, 1.24, 1.137, 1.044, 1.0]
     coupling_speed_ratio: 0.86
-  eta_mps2: {1: 0.1, 2: 0.2452, 3: 0.17, 4: 0.1279, 5: 0.1235, 6: 0.1, 7: 0.123}
+  eta_mps2: {1: 0.1, 2: 0.2441, 3: 0.169, 4: 0.1286, 5: 0.1235, 6: 0.1, 7: 0.1043}
   driveline:  # fitted by gradientd.calibrate_driveline from the calibration drives
-    engine_inertia_kgm2: 0.2819  # engine + gear input
+    engine_inertia_kgm2: 0.2706  # engine + gear input
     turbine_inertia_kgm2: 0.0000
-    wheel_inertia_kgm2: 2.817
-    efficiency: {1: 0.9500, 2: 0.9112, 3: 0.9023, 4: 0.9235, 5: 0.8679}
-    loss_n: {1: 65.5, 2: 65.5, 3: 65.5, 4: 65.5, 5: 65.5}
+    wheel_inertia_kgm2: 3.132
+    efficiency: {1: 0.9500, 2: 0.9130, 3: 0.9041, 4: 0.9255, 5: 0.8730}
+    loss_n: {1: 70.0, 2: 70.0, 3: 70.0, 4: 70.0, 5: 70.0}
     loss_n_per_mps: 0.000
-    accessory_power_w: 2036.7
+    accessory_power_w: 2014.4
     calibrated: true
 
 estimator:
@@ -63,8 +63,11 @@ estimator:
   #   grade_noise_deg: 0.3          # floor of the reported one-sigma (GradientStdDev)
 
 can:
-  # The CAN database, relative to this file (the bundled copy of this config finds the
-  # bundled copy of the DBC). Loaded with cantools in strict mode.
+  # The CAN database: a path relative to this file (the bundled copy of this config finds
+  # the bundled copy of the DBC), gradientd:NAME.dbc for one bundled with gradientd, or
+  # opendbc:NAME.dbc for one of the opendbc package. Loaded with cantools in strict mode.
+  # With a car's own DBC, `output_dbc: gradientd:gradientd.dbc` takes the output frame
+  # from gradientd's DBC (see configs/opel-omega-2001.yaml).
   dbc: ../dbc/gradientd.dbc
   interface: socketcan            # any python-can interface name
   channel: can0
