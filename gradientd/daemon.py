@@ -54,17 +54,6 @@ SO_RCVBUFFORCE = 33
 SO_TIMESTAMPNS = 35
 SO_RXQ_OVFL = 40
 CANFD_MTU = 72
-ERROR_CLASSES = (
-    (0x001, "tx_timeout"),
-    (0x002, "lost_arbitration"),
-    (0x004, "controller"),
-    (0x008, "protocol"),
-    (0x010, "transceiver"),
-    (0x020, "no_ack"),
-    (0x040, "bus_off"),
-    (0x080, "bus_error"),
-    (0x100, "restarted"),
-)
 CAN_ERR_CRTL_WARNING = 0x04 | 0x08  # RX/TX error counter reached the warning level
 CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX/TX error passive
 CAN_ERR_CRTL_ACTIVE = 0x40  # back to error active
@@ -726,9 +715,7 @@ class Daemon:
     def _on_error_frame(self, can_id: int, data: bytes) -> None:
         """Count CAN error frames by class and follow the controller's bus state."""
         m = self.metrics
-        for bit, name in ERROR_CLASSES:
-            if can_id & bit:
-                m.bus_errors.labels(name).inc()
+        m.hot.count_error_frame(can_id)
         crtl = data[1] if len(data) > 1 else 0
         state = self._bus_state
         if can_id & 0x040:

@@ -61,6 +61,18 @@ LATENCY_BUCKETS_S = (
 
 STATUS_NAMES = [s.name for s in Status]
 BUS_STATES = ("error_active", "error_warning", "error_passive", "bus_off")
+# CAN error classes (<linux/can/error.h> CAN_ERR_* bits of the error frame's ID), as labelled
+ERROR_CLASSES = (
+    (0x001, "tx_timeout"),
+    (0x002, "lost_arbitration"),
+    (0x004, "controller"),
+    (0x008, "protocol"),
+    (0x010, "transceiver"),
+    (0x020, "no_ack"),
+    (0x040, "bus_off"),
+    (0x080, "bus_error"),
+    (0x100, "restarted"),
+)
 
 
 class DaemonMetrics:
@@ -87,12 +99,6 @@ class DaemonMetrics:
         )
         self.bus_up = Gauge(
             "gradientd_bus_up", "1 while the CAN socket is open and bound, else 0", registry=r
-        )
-        self.bus_errors = Counter(
-            "gradientd_bus_errors_total",
-            "CAN error frames by error class (bus_off, controller, protocol, ack, ...)",
-            ["error_class"],
-            registry=r,
         )
         self.queue_dropped = Counter(
             "gradientd_queue_dropped_frames_total",
@@ -154,6 +160,7 @@ class HotCounts:
     without locks, turned into Prometheus metrics only when scraped."""
 
     __slots__ = (
+        "bus_errors",
         "estimates",
         "grade_deg",
         "latency_counts",
@@ -171,6 +178,13 @@ class HotCounts:
         self.status = Status.NOT_AVAILABLE  # of the last output frame
         self.latency_counts = [0] * (len(LATENCY_BUCKETS_S) + 1)  # per bucket, last = +Inf
         self.latency_sum = 0.0
+        self.bus_errors = [0] * len(ERROR_CLASSES)  # error frames by class (ERROR_CLASSES)
+
+    def count_error_frame(self, can_id: int) -> None:
+        counts = self.bus_errors
+        for i, (bit, _) in enumerate(ERROR_CLASSES):
+            if can_id & bit:
+                counts[i] += 1
 
     def set_messages(self, names: Iterable[str]) -> None:
         """Make every mapped message appear (at 0) and keep the counts of known ones."""
@@ -198,6 +212,7 @@ class _ScrapeCollector(Collector):
             CounterMetricFamily("gradientd_frames_received", "", labels=["message"]),
             CounterMetricFamily("gradientd_frames_sent", ""),
             CounterMetricFamily("gradientd_estimates", "", labels=["status"]),
+            CounterMetricFamily("gradientd_bus_errors", "", labels=["error_class"]),
             GaugeMetricFamily("gradientd_gradient_degrees", ""),
             GaugeMetricFamily("gradientd_gradient_valid", ""),
             GaugeMetricFamily("gradientd_status", "", labels=["gradientd_status"]),
@@ -287,6 +302,14 @@ class _ScrapeCollector(Collector):
             "Status code of the last output frame (GradientStatus in the DBC; 0 = VALID)",
             value=int(status),
         )
+        errors = CounterMetricFamily(
+            "gradientd_bus_errors",
+            "CAN error frames by error class (bus_off, controller, protocol, no_ack, ...)",
+            labels=["error_class"],
+        )
+        for (_, name), count in zip(ERROR_CLASSES, list(h.bus_errors), strict=True):
+            errors.add_metric([name], count)
+        yield errors
         buckets, cumulative = [], 0
         bins = list(h.latency_counts)
         for le, n in zip((*LATENCY_BUCKETS_S, math.inf), bins, strict=True):

@@ -151,7 +151,7 @@ def test_dashboard_queries_only_exported_metrics(served):
 
     metrics, server = served
     metrics.hot.set_messages(["WHEEL_SPEEDS"])
-    metrics.bus_errors.labels("bus_off").inc()
+    metrics.hot.count_error_frame(0x040)
     metrics.set_scrape_sources(
         lambda: {"vehicle_speed": 0.1},
         lambda: [("ENGINE_DATA", "bad_checksum", 1)],
