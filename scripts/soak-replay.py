@@ -84,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenarios", default=",".join(SCENARIOS[:3]), help="chunks of the pool")
     p.add_argument("--config", type=Path, default=REPO / "configs" / "jaguar-xkr.yaml")
     p.add_argument("--top", type=int, default=10, help="tracemalloc lines to show")
+    p.add_argument(
+        "--report-every-h", type=int, default=1, help="tracemalloc top growth every N hours"
+    )
     args = p.parse_args(argv)
 
     config = load_config(args.config)
@@ -143,9 +146,13 @@ def main(argv: list[str] | None = None) -> int:
                 snap0 = tracemalloc.take_snapshot()
             print(
                 f"[{driven / 3600:5.1f} h driven, {time.monotonic() - wall0:6.0f} s] "
-                f"RSS {hourly[-1][1]:.1f} MiB, {frames_in} frames, {estimates} estimates",
+                f"RSS {hourly[-1][1]:.1f} MiB ({hourly[-1][1] - rss0:+.2f} since hour 1), "
+                f"traced {tracemalloc.get_traced_memory()[0] / 2**10:.0f} KiB, "
+                f"{frames_in} frames, {estimates} estimates",
                 flush=True,
             )
+            if args.report_every_h and len(hourly) > 1 and len(hourly) % args.report_every_h == 0:
+                _top(tracemalloc.take_snapshot(), snap0, min(args.top, 5))
             next_hour += 3600.0
     wall = time.monotonic() - wall0
     rss1 = rss_mib()
@@ -197,6 +204,17 @@ def main(argv: list[str] | None = None) -> int:
     for a in anomalies:
         print(f"ANOMALY: {a}")
     return 1 if anomalies else 0
+
+
+def _top(snap1, snap0, n: int) -> None:
+    """tracemalloc's top growth since the baseline, by source line (skipping itself)."""
+    filters = [tracemalloc.Filter(False, tracemalloc.__file__)]
+    diff = snap1.filter_traces(filters).compare_to(snap0.filter_traces(filters), "lineno")
+    for stat in diff[:n]:
+        print(
+            f"    {stat.size_diff / 2**10:+8.1f} KiB {stat.count_diff:+6d} blocks  "
+            f"{stat.traceback[0]}"
+        )
 
 
 def _slope(points: list[tuple[float, float]]) -> float:
