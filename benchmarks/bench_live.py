@@ -202,7 +202,9 @@ class Background:
         time.sleep(seconds)
         n1, t1 = hilkit.tx_packets(self.channel), time.monotonic()
         rate = max((n1 - n0) / (t1 - t0) - other_fps, 1.0)
-        burst = max(1, round(self.burst * self.target_fps / rate))
+        # damped: on a busy host one window can be far off either way
+        factor = min(2.0, max(0.5, (self.target_fps / rate) ** 0.5))
+        burst = max(1, round(self.burst * factor))
         if abs(rate - self.target_fps) > 0.03 * self.target_fps and burst != self.burst:
             self.stop()
             self.burst = burst
