@@ -737,3 +737,16 @@ def test_runs_without_writable_executable_memory():
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_demo_plays_a_drive_through_the_daemon_on_the_virtual_bus():
+    proc = _cli("demo", "--bus", "virtual", "--duration-s", "25", "--speed", "10")
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    played = int(out.split("frames played ")[1].split()[0])
+    received = int(out.split("daemon: ")[1].split()[0])
+    assert played == received > 5000
+    assert "http://127.0.0.1:" in out
+    summary = out.split("gradient vs truth over ")[1]
+    assert "MAE" in summary and "coverage" in summary
+    assert "Traceback" not in err
