@@ -290,9 +290,10 @@ def run_live(args: argparse.Namespace) -> int:
     if args.profile:  # cProfile writes its file when the daemon exits on SIGTERM
         script = cmd[1:] if cmd[1] != "-m" else [str(REPO / "benchmarks" / "_gradientd.py")]
         cmd = [sys.executable, "-m", "cProfile", "-o", str(Path(args.profile).resolve()), *script]
+    chrt = ["chrt", "-f", str(args.fifo)] if args.fifo else []
     if args.fifo:  # as systemd's CPUSchedulingPolicy=fifo CPUSchedulingPriority=N would
-        cmd = ["chrt", "-f", str(args.fifo), *cmd]
-        print(f"# gradientd runs with SCHED_FIFO priority {args.fifo} (chrt)")
+        cmd = [*chrt, *cmd]
+        print(f"# gradientd and the echo baseline run with SCHED_FIFO priority {args.fifo}")
     os.environ["GRADIENTD_HIL_CMD"] = " ".join(cmd)
     port = hilkit.free_tcp_port()
     config = hilkit.write_config(work / "gradientd.yaml", channel=channel, metrics_port=port)
@@ -311,7 +312,7 @@ def run_live(args: argparse.Namespace) -> int:
             lat_candump = _pid_of("candump")
             if not args.no_echo:
                 echo = subprocess.Popen(
-                    [sys.executable, __file__, "--echo-child", channel],
+                    [*chrt, sys.executable, __file__, "--echo-child", channel],
                     stdin=subprocess.DEVNULL,
                 )
                 time.sleep(1.0 if where == "uml" else 0.3)  # python start-up
