@@ -43,7 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario",
         default=None,
-        help="simulated drive to play (see `gradientd evaluate --help`); default: a hilly A-road",
+        help=f"simulated drive to play, one of gradientd.sim.scenarios (default "
+        f"{DEFAULT_SCENARIO}: a fast hilly A-road)",
     )
     parser.add_argument(
         "--duration-s",

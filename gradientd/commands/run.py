@@ -75,7 +75,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--output-period-s",
         type=_period,
         metavar="S",
-        help="longest gap between output frames (overrides can.output_period_s)",
+        help="output cycle: a frame follows each estimate at once, and with no new "
+        "estimate the current status goes out every S seconds (overrides can.output_period_s)",
     )
     parser.add_argument(
         "--metrics-address",
