@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
+import gc
 import logging
 import math
 import signal
@@ -418,6 +419,9 @@ class Daemon:
             self._every(1.0, self._check_clock_step)
             self._start_watchdog()
             self._every(self.config.daemon.status_interval_s, self._report_status)
+            # Everything built so far (DBC, config, code) lives as long as the daemon: take
+            # it out of the cyclic GC so full collections stay short (latency tail).
+            gc.freeze()
             await self._stop.wait()
         finally:
             self._shutdown()
@@ -971,6 +975,7 @@ class Daemon:
             except OSError as exc:
                 log.error("metrics server cannot start on the new address: %s", exc)
         logging.getLogger("gradientd").setLevel(new.daemon.log_level.upper())
+        gc.freeze()  # the new config and DBC stay, as the first ones did
         self.metrics.reloads.labels("applied").inc()
         log.info("config reloaded from %s%s", path, " (bus reopened)" if reopen else "")
         self.notifier.ready("config reloaded")
