@@ -17,7 +17,14 @@ from gradientd.params import EstimatorSettings, VehicleParams, parse_estimator, 
 from gradientd.settings import DaemonSettings, MetricsSettings, parse_daemon, parse_metrics
 from gradientd.validate import ConfigError, Section, load_yaml, parse_yaml
 
-__all__ = ["Config", "ConfigError", "default_config_path", "load_config", "parse_config"]
+__all__ = [
+    "Config",
+    "ConfigError",
+    "default_config_path",
+    "demo_config_path",
+    "load_config",
+    "parse_config",
+]
 
 
 @dataclass(frozen=True)
@@ -36,6 +43,14 @@ class Config:
 def default_config_path() -> Path:
     """The bundled example config (the paper's Jaguar XKR on dbc/gradientd.dbc)."""
     return Path(__file__).resolve().parent / "data" / "jaguar-xkr.yaml"
+
+
+def demo_config_path() -> Path:
+    """The bundled config calibrated on the simulated XKR's calibration drives (the demo's car).
+
+    A copy of configs/sim-xkr-calibrated.yaml, written by scripts/sim-calibrate.sh.
+    """
+    return Path(__file__).resolve().parent / "data" / "sim-xkr-calibrated.yaml"
 
 
 def _build(root: Section, path: Path) -> Config:

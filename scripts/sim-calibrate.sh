@@ -36,3 +36,6 @@ PYEOF
     --drive "$DIR/cal_mixed_hilly.log" "$DIR/cal_mixed_urban.log" \
     --eta-method both \
     --out "$OUT"
+
+# the demo runs on the bundled copy
+cp "$OUT" gradientd/data/

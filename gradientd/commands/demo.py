@@ -32,7 +32,7 @@ from typing import Any
 import can
 import numpy as np
 
-from gradientd.config import Config, default_config_path, load_config
+from gradientd.config import Config, demo_config_path, load_config
 from gradientd.validate import ConfigError
 
 VIRTUAL_SPEED = 6.0  # default playback speed on the virtual bus
@@ -78,7 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--config",
         type=Path,
         metavar="FILE",
-        help="gradientd config (default: the bundled Jaguar XKR example)",
+        help="gradientd config (default: the bundled config calibrated on the simulated XKR, "
+        "configs/sim-xkr-calibrated.yaml)",
     )
     parser.add_argument(
         "--metrics-port",
@@ -132,7 +133,7 @@ def _frames(config: Config, drive: Any, log: Path | None) -> list[tuple[float, i
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_config(args.config or default_config_path())
+    config = load_config(args.config or demo_config_path())
     use_vcan = args.bus == "vcan" or (args.bus == "auto" and vcan_available(args.channel))
     if args.bus == "vcan" and not vcan_available(args.channel):
         print(f"gradientd demo: {args.channel} is not available on this kernel", file=sys.stderr)

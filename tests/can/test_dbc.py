@@ -10,7 +10,7 @@ import pytest
 
 from gradientd.can.codec import OutputEncoder
 from gradientd.can.dbc import bundled_dbc_path, load_dbc, parse_dbc
-from gradientd.config import default_config_path
+from gradientd.config import default_config_path, demo_config_path
 from gradientd.samples import Estimate, Gear, Status
 from gradientd.validate import ConfigError
 
@@ -40,8 +40,9 @@ def test_gear_value_table_is_the_gear_enum() -> None:
 def test_bundled_copies_equal_the_repository_files() -> None:
     fix = "run: cp dbc/gradientd.dbc gradientd/data/ && cp configs/jaguar-xkr.yaml gradientd/data/"
     assert bundled_dbc_path().read_bytes() == DBC.read_bytes(), fix
-    bundled = default_config_path()
-    assert bundled.read_bytes() == (REPO / "configs" / bundled.name).read_bytes(), fix
+    for bundled in (default_config_path(), demo_config_path()):
+        fix_cfg = f"{fix} && cp configs/{bundled.name} gradientd/data/"
+        assert bundled.read_bytes() == (REPO / "configs" / bundled.name).read_bytes(), fix_cfg
 
 
 def test_errors_name_the_file_and_line(tmp_path: Path) -> None:
