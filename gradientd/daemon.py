@@ -799,6 +799,8 @@ class Daemon:
         if rx_t_s is not None:
             hot.observe_latency(max(0.0, (self.clock.at(mono) - rx_t_s) / self.clock.scale))
         hot.grade_deg = est.grade_deg if est.valid else 0.0
+        hot.grade_std_deg = est.grade_std_deg if est.valid else 0.0
+        hot.mass_kg = est.mass_kg
         hot.status = est.status
         self.last_output = est
         if self.on_output is not None:

@@ -163,8 +163,10 @@ class HotCounts:
         "bus_errors",
         "estimates",
         "grade_deg",
+        "grade_std_deg",
         "latency_counts",
         "latency_sum",
+        "mass_kg",
         "received",
         "sent",
         "status",
@@ -175,6 +177,8 @@ class HotCounts:
         self.estimates = [0] * 16  # by Status value
         self.sent = 0  # output frames sent
         self.grade_deg = 0.0  # in the last output frame
+        self.grade_std_deg = 0.0  # its one-sigma uncertainty (0 when the method gives none)
+        self.mass_kg = 0.0  # estimated mass (0 when the method does not estimate it)
         self.status = Status.NOT_AVAILABLE  # of the last output frame
         self.latency_counts = [0] * (len(LATENCY_BUCKETS_S) + 1)  # per bucket, last = +Inf
         self.latency_sum = 0.0
@@ -215,6 +219,8 @@ class _ScrapeCollector(Collector):
             CounterMetricFamily("gradientd_bus_errors", "", labels=["error_class"]),
             GaugeMetricFamily("gradientd_gradient_degrees", ""),
             GaugeMetricFamily("gradientd_gradient_valid", ""),
+            GaugeMetricFamily("gradientd_gradient_stddev_degrees", ""),
+            GaugeMetricFamily("gradientd_estimated_mass_kilograms", ""),
             GaugeMetricFamily("gradientd_status", "", labels=["gradientd_status"]),
             GaugeMetricFamily("gradientd_status_code", ""),
             HistogramMetricFamily("gradientd_rx_to_tx_latency_seconds", ""),
@@ -283,6 +289,16 @@ class _ScrapeCollector(Collector):
             "gradientd_gradient_degrees",
             "Road gradient in the last output frame, degrees, positive uphill (0 unless valid)",
             value=h.grade_deg,
+        )
+        yield GaugeMetricFamily(
+            "gradientd_gradient_stddev_degrees",
+            "One-sigma uncertainty of the gradient in the last output frame (0 when unknown)",
+            value=h.grade_std_deg,
+        )
+        yield GaugeMetricFamily(
+            "gradientd_estimated_mass_kilograms",
+            "Vehicle mass estimated online (method robust; 0 when not estimated)",
+            value=h.mass_kg,
         )
         yield GaugeMetricFamily(
             "gradientd_gradient_valid",

@@ -69,6 +69,8 @@ def test_values_and_scrape_callbacks_reach_the_scrape(served):
     hot.estimates[Status.VALID] += 2
     hot.sent += 5
     hot.grade_deg = 2.5
+    hot.grade_std_deg = 0.3
+    hot.mass_kg = 2150.0
     hot.status = Status.VALID
     hot.observe_latency(0.0003)
     hot.observe_latency(0.0018)
@@ -85,6 +87,8 @@ def test_values_and_scrape_callbacks_reach_the_scrape(served):
     assert v[("gradientd_frames_sent_total", ())] == 5
     assert v[("gradientd_status_code", ())] == 0
     assert v[("gradientd_gradient_degrees", ())] == 2.5
+    assert v[("gradientd_gradient_stddev_degrees", ())] == 0.3
+    assert v[("gradientd_estimated_mass_kilograms", ())] == 2150.0
     assert v[("gradientd_status", (("gradientd_status", "VALID"),))] == 1
     assert v[("gradientd_status", (("gradientd_status", "NOT_AVAILABLE"),))] == 0
     bucket = "gradientd_rx_to_tx_latency_seconds_bucket"
