@@ -343,6 +343,12 @@ def error_frame(class_bits: int, data: bytes = b"\0" * 8) -> bytes:
     return frame(CAN_ERR_FLAG | class_bits, data)
 
 
+def required() -> bool:
+    """True where a missing prerequisite must fail, not skip (CI; see conftest.py)."""
+    ci = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+    return ci or os.environ.get("GRADIENTD_REQUIRE_VCAN", "") == "1"
+
+
 def daemon_log_problems(text: str) -> list[str]:
     """Lines that must never appear in a daemon log: tracebacks and internal errors."""
     bad = ("Traceback", "internal error", "unexpected error")

@@ -102,7 +102,8 @@ def _listening(port: int) -> list[str]:
 
 def test_runs_as_a_dynamic_user_without_capabilities(vcan, metrics_port):
     if os.geteuid() != 0 or not (shutil.which("setpriv") and shutil.which("unshare")):
-        pytest.skip("needs root to drop privileges, and setpriv/unshare (util-linux)")
+        missing = "needs root to drop privileges, and setpriv/unshare (util-linux)"
+        (pytest.fail if faultkit.required() else pytest.skip)(missing)
     base = Path(os.environ.get("TMPDIR", tempfile.gettempdir()))
     work = Path(tempfile.mkdtemp(prefix="gradientd-nobody-", dir=base))
     work.chmod(0o755)  # the config must be readable by the dynamic user

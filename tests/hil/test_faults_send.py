@@ -35,7 +35,8 @@ def _unjam(channel: str) -> None:
 
 def test_enobufs_counted_bounded_and_estimate_keeps_running(vcan, daemon_config, start_daemon):
     if not (faultkit.modprobe("sch_prio") and faultkit.modprobe("sch_plug")):
-        pytest.skip("sch_prio/sch_plug kernel modules not available")  # pragma: no cover
+        missing = "sch_prio/sch_plug kernel modules not available"
+        (pytest.fail if faultkit.required() else pytest.skip)(missing)
     with OutputMonitor(vcan) as mon, Car(vcan):
         d = start_daemon(daemon_config)
         d.wait_ready()
