@@ -108,15 +108,26 @@ def equivalent_mass_kg(
     return mass_kg + p.wheel_inertia_kgm2 / tyre_radius_m**2 + efficiency * j_in * k2
 
 
-def wheel_force_n(ideal_n: Any, speed_mps: Any, efficiency: Any, loss_n: Any, p: DrivelineParams):
-    """Driving force at the wheels from the ideal Te mu i_g i_d / r, after the losses above."""
+def wheel_force_n(
+    ideal_n: Any,
+    speed_mps: Any,
+    efficiency: Any,
+    loss_n: Any,
+    p: DrivelineParams,
+    geared: Any = True,
+):
+    """Driving force at the wheels from the ideal Te mu i_g i_d / r, after the losses above.
+
+    geared (bool or bool array): False in neutral, where the accessories draw nothing
+    from the wheels (as `DrivelineModel.wheel_force` with a zero ratio).
+    """
     if isinstance(ideal_n, np.ndarray):
         meshed = np.where(ideal_n >= 0.0, efficiency * ideal_n, ideal_n / efficiency)
         v = np.maximum(np.abs(speed_mps), MIN_SPEED_FOR_POWER_LOSS_MPS)
     else:
         meshed = efficiency * ideal_n if ideal_n >= 0.0 else ideal_n / efficiency
         v = max(abs(speed_mps), MIN_SPEED_FOR_POWER_LOSS_MPS)
-    return meshed - loss_n - p.loss_n_per_mps * abs(speed_mps) - p.accessory_power_w / v
+    return meshed - loss_n - p.loss_n_per_mps * abs(speed_mps) - p.accessory_power_w * geared / v
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gradientd.driveline import DrivelineModel, wheel_force_n
 from gradientd.filters import SlopeWindow, slope_window_batch, window_starts
 from gradientd.params import (
     CONVERTER_SIGNALS,
@@ -32,6 +33,8 @@ from gradientd.params import (
 from gradientd.samples import Estimate, Sample, Signal, Status
 from gradientd.vehicle import (
     FlatRoadModel,
+    driveline_flat_road_accel_mps2,
+    driveline_force_n,
     flat_road_accel_mps2,
     speed_ratio,
     torque_multiplication,
@@ -115,6 +118,7 @@ class StreamingEstimator:
         "_checked",
         "_coeffs",
         "_conv",
+        "_drv",
         "_env_hold",
         "_etas",
         "_fwd_gear",
@@ -152,6 +156,8 @@ class StreamingEstimator:
         self._coeffs = model.coeffs
         self._ratios = model.ratios
         self._etas = model.etas
+        # the driveline model (issue #6): None for the paper's models (1) and (2)
+        self._drv = DrivelineModel.build(vehicle) if settings.model == "driveline" else None
         self._conv = vehicle.converter
         self._mode = _converter_mode(settings.mapped_signals)
         self._checked = _checked_slots(settings)
@@ -291,9 +297,22 @@ class StreamingEstimator:
                 ratio = self._ratios[ratio_gear]
                 mu = self._mu(v, ratio)
                 bp = brake if brake > 0.0 else 0.0
-                a = flat_road_accel_mps2(
-                    val[TORQUE], mu, ratio, bp, v, self._etas[eta_gear], self.vehicle, self._coeffs
-                )
+                drv = self._drv
+                if drv is None:
+                    a = flat_road_accel_mps2(
+                        val[TORQUE], mu, ratio, bp, v, self._etas[eta_gear], self.vehicle,
+                        self._coeffs,
+                    )  # fmt: skip
+                else:
+                    vh = self.vehicle
+                    ideal = driveline_force_n(
+                        val[TORQUE], mu, ratio, vh.final_drive_ratio, vh.tyre_radius_m
+                    )
+                    a = driveline_flat_road_accel_mps2(
+                        drv.wheel_force(ideal, v, ratio_gear), bp, v,
+                        drv.extra_mass_kg(ratio_gear, True), self._etas[eta_gear], vh,
+                        self._coeffs,
+                    )  # fmt: skip
 
         # 3. integrate a_flat to a flat-road speed u and filter u and v identically
         window = self._window
@@ -565,7 +584,27 @@ def _estimate_arrays(
         mu = torque_multiplication_array(sr, vehicle.converter)
     brake = vals[BRAKE]
     bp = np.where(brake > 0.0, brake, 0.0)
-    a = flat_road_accel_mps2(vals[TORQUE], mu, ratio, bp, v, etas[eta_gear], vehicle, model.coeffs)
+    if settings.model == "driveline":
+        drv = DrivelineModel.build(vehicle)
+        ideal = driveline_force_n(
+            vals[TORQUE], mu, ratio, vehicle.final_drive_ratio, vehicle.tyre_radius_m
+        )
+        wheel = wheel_force_n(
+            ideal,
+            v,
+            np.array(drv.efficiency)[ratio_gear],
+            np.array(drv.loss_n)[ratio_gear],
+            drv.params,
+            np.array(drv.ratio)[ratio_gear] != 0.0,
+        )
+        extra = np.array(drv.inertia_coupled_kg)[ratio_gear]
+        a = driveline_flat_road_accel_mps2(
+            wheel, bp, v, extra, etas[eta_gear], vehicle, model.coeffs
+        )
+    else:
+        a = flat_road_accel_mps2(
+            vals[TORQUE], mu, ratio, bp, v, etas[eta_gear], vehicle, model.coeffs
+        )
 
     # 3. segments of contiguous model rows; integrate a_flat to u
     row = np.arange(m)

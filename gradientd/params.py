@@ -146,7 +146,8 @@ class EstimatorSettings:
     """How the estimator runs; staleness_s and mapped_signals come from the signal map."""
 
     method: str = "mangan2007"
-    model: str = "coastdown"  # "coastdown" (eq. 2) or "standard" (eq. 1)
+    # "coastdown" (eq. 2), "standard" (eq. 1) or "driveline" (eq. 2 + vehicle.driveline)
+    model: str = "coastdown"
     speed_gate_mps: float = 8.0
     filter: FilterSettings = field(default_factory=FilterSettings)
     envelope: EnvelopeSettings = field(default_factory=EnvelopeSettings)
@@ -160,7 +161,7 @@ class EstimatorSettings:
         return self.staleness_s.get(signal, DEFAULT_STALENESS_S)
 
 
-MODELS = ("coastdown", "standard")
+MODELS = ("coastdown", "standard", "driveline")
 
 
 def _positive(section: Section, key: str, **kw: Any) -> float:
@@ -252,6 +253,17 @@ def parse_estimator(section: Section, vehicle: VehicleParams) -> EstimatorSettin
     d = EstimatorSettings()
     method = section.string("method", d.method, choices=tuple(METHODS))
     model = section.string("model", d.model, choices=MODELS)
+    if model == "driveline":
+        if vehicle.driveline is None:
+            raise section.error(
+                "model", "model 'driveline' needs a vehicle.driveline section, which is missing"
+            )
+        if method != "mangan2007":
+            raise section.error(
+                "model",
+                f"model 'driveline' is for method mangan2007; {method!r} takes the driveline "
+                "from vehicle.driveline itself (use model: coastdown)",
+            )
     gate = section.number("speed_gate_mps", d.speed_gate_mps, ge=0.0, le=100.0)
 
     fs = section.section("filter", None)

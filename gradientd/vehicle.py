@@ -21,6 +21,7 @@ __all__ = [
     "GRAVITY_MPS2",
     "MIN_ENGINE_RPM",
     "FlatRoadModel",
+    "driveline_flat_road_accel_mps2",
     "driveline_force_n",
     "eta_table",
     "flat_road_accel_mps2",
@@ -42,9 +43,10 @@ def resistance_coefficients(vehicle: VehicleParams, model: str) -> tuple[float, 
     """Road-load coefficients (N, N/(m/s), N/(m/s)^2) on the level for model (1) or (2).
 
     coastdown (2): A + B v + C v^2, as fitted from a coastdown in neutral.
+    driveline: the coastdown resistance; gradientd.driveline adds its losses on top.
     standard (1): f m g cos(0) + 0.5 sigma cw A_front v^2.
     """
-    if model == "coastdown":
+    if model == "coastdown" or model == "driveline":
         return (
             vehicle.coastdown_a_n,
             vehicle.coastdown_b_n_per_mps,
@@ -96,6 +98,27 @@ def flat_road_accel_mps2(
     return (drive - brake - road_load_n(speed_mps, coeffs)) / vehicle.mass_kg - eta_mps2
 
 
+def driveline_flat_road_accel_mps2(
+    wheel_force: Any,
+    brake_bar: Any,
+    speed_mps: Any,
+    extra_mass_kg: Any,
+    eta_mps2: Any,
+    vehicle: VehicleParams,
+    coeffs: tuple[float, float, float],
+) -> Any:
+    """The ``driveline`` model: a = (F_wheel - bp kb - F_R(v)) / (m + dM_gear) - eta.
+
+    wheel_force is the driving force after the driveline's losses and extra_mass_kg the
+    rotating parts' equivalent mass (gradientd.driveline.DrivelineModel.wheel_force and
+    .extra_mass_kg, or wheel_force_n / equivalent_mass_kg on arrays), the form
+    gradientd.calibrate_driveline fits; eta is 0 once the driveline is calibrated.
+    """
+    brake = brake_bar * vehicle.brake_coefficient_n_per_bar
+    resist = road_load_n(speed_mps, coeffs)
+    return (wheel_force - brake - resist) / (vehicle.mass_kg + extra_mass_kg) - eta_mps2
+
+
 def turbine_rpm_from_speed(speed_mps: Any, gear_ratio: Any, vehicle: VehicleParams) -> Any:
     """Turbine (gearbox input) speed implied by the wheel speed in a gear, rpm."""
     wheel_rad_s = abs(speed_mps) / vehicle.tyre_radius_m
@@ -140,8 +163,14 @@ def gear_ratio_table(vehicle: VehicleParams) -> tuple[float, ...]:
     return tuple(vehicle.gear_ratio(g) for g in range(8))
 
 
-def eta_table(vehicle: VehicleParams) -> tuple[float, ...]:
-    """eta by gear position code 0..7 (0 for neutral)."""
+def eta_table(vehicle: VehicleParams, model: str = "coastdown") -> tuple[float, ...]:
+    """eta by gear position code 0..7 (0 for neutral).
+
+    All 0 for the ``driveline`` model with a calibrated driveline (its losses replace eta).
+    """
+    dl = vehicle.driveline
+    if model == "driveline" and dl is not None and dl.calibrated:
+        return (0.0,) * 8
     return tuple(vehicle.eta(g) for g in range(8))
 
 
@@ -162,13 +191,13 @@ class FlatRoadModel:
             model,
             resistance_coefficients(vehicle, model),
             gear_ratio_table(vehicle),
-            eta_table(vehicle),
+            eta_table(vehicle, model),
         )
 
     def accel(
         self, torque_nm: float, mu: float, gear: int, brake_bar: float, speed_mps: float
     ) -> float:
-        """Flat-road acceleration in gear position `gear` (scalar)."""
+        """Flat-road acceleration in gear position `gear` (scalar; models (1) and (2))."""
         return flat_road_accel_mps2(
             torque_nm,
             mu,

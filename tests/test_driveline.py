@@ -106,3 +106,17 @@ def test_config_section_parses() -> None:
 def test_bad_driveline_is_refused_naming_the_key(block: str, key: str) -> None:
     with pytest.raises(ConfigError, match=key):
         with_driveline("  driveline:\n" + block)
+
+
+def test_array_form_in_neutral_matches_scalar() -> None:
+    model = DrivelineModel.build(VEHICLE, P)
+    v = np.array([0.5, 10.0, 25.0])
+    geared = np.array([model.ratio[g] != 0.0 for g in (0, 3, 0)])
+    eff = np.array([model.efficiency[g] for g in (0, 3, 0)])
+    loss = np.array([model.loss_n[g] for g in (0, 3, 0)])
+    arr = wheel_force_n(np.array([0.0, 800.0, -50.0]), v, eff, loss, P, geared)
+    scal = [
+        model.wheel_force(f, s, g)
+        for f, s, g in ((0.0, 0.5, 0), (800.0, 10.0, 3), (-50.0, 25.0, 0))
+    ]
+    np.testing.assert_allclose(arr, scal, rtol=1e-12)

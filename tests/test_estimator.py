@@ -15,10 +15,12 @@ from est_synth import synth_drive, truth_at
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from gradientd.config import parse_config
+from gradientd.driveline import DrivelineModel, DrivelineParams
 from gradientd.estimator import StreamingEstimator, estimate_batch, make_estimator
 from gradientd.params import METHODS, parse_estimator, parse_vehicle, register_method
 from gradientd.samples import Estimate, Sample, Signal, Status
-from gradientd.validate import parse_yaml
+from gradientd.validate import ConfigError, parse_yaml
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "jaguar-xkr.yaml"
 EXAMPLES = int(os.environ.get("GRADIENTD_HYPOTHESIS_EXAMPLES", "30"))
@@ -275,8 +277,8 @@ def sample_sequences(draw):
     return out
 
 
-def _check_stream(samples, s) -> list[Estimate]:
-    est = StreamingEstimator(VEHICLE, s)
+def _check_stream(samples, s, vehicle=VEHICLE) -> list[Estimate]:
+    est = StreamingEstimator(vehicle, s)
     out = []
     last_gear = None
     for x in samples:
@@ -320,3 +322,126 @@ def test_property_streaming_equals_batch(samples, model, converter) -> None:
     np.testing.assert_array_equal(b.status, [int(e.status) for e in out])
     for arr in (b.grade_deg, b.accel_measured_mps2, b.accel_flat_mps2):
         assert np.all(np.isfinite(arr))
+
+
+# -- the driveline model (issue #6): eq. (2) + gradientd.driveline ------------------
+
+DRIVELINE = DrivelineParams(
+    engine_inertia_kgm2=0.27,
+    turbine_inertia_kgm2=0.05,
+    wheel_inertia_kgm2=3.1,
+    efficiency=(0.95, 0.91, 0.90, 0.93, 0.87),
+    loss_n=(70.0, 60.0, 50.0, 40.0, 30.0),
+    loss_n_per_mps=1.5,
+    accessory_power_w=2000.0,
+    calibrated=True,
+)
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(sample_sequences(), st.booleans(), st.booleans())
+def test_property_driveline_streaming_equals_batch(samples, converter, calibrated) -> None:
+    vehicle = dataclasses.replace(
+        VEHICLE, driveline=dataclasses.replace(DRIVELINE, calibrated=calibrated)
+    )
+    mapped = BASIC | ({Signal.ENGINE_SPEED, Signal.TC_SLIP} if converter else set())
+    s = dataclasses.replace(SETTINGS, model="driveline", mapped_signals=frozenset(mapped))
+    out = _check_stream(samples, s, vehicle)
+    b = estimate_batch(samples, vehicle, s)
+    assert len(b) == len(out)
+    np.testing.assert_allclose(b.grade_deg, [e.grade_deg for e in out], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.accel_flat_mps2, [e.accel_flat_mps2 for e in out], atol=1e-9)
+    np.testing.assert_array_equal(b.valid, [e.valid for e in out])
+    np.testing.assert_array_equal(b.status, [int(e.status) for e in out])
+    for arr in (b.grade_deg, b.accel_measured_mps2, b.accel_flat_mps2):
+        assert np.all(np.isfinite(arr))
+
+
+def test_driveline_model_with_default_driveline_is_the_coastdown_model(drive) -> None:
+    vehicle = dataclasses.replace(VEHICLE, driveline=DrivelineParams())
+    s = dataclasses.replace(SETTINGS, model="driveline")
+    out, _ = stream(drive.samples, vehicle, s)
+    ref, _ = stream(drive.samples)
+    assert [e.grade_deg for e in out] == [e.grade_deg for e in ref]
+    assert [e.accel_flat_mps2 for e in out] == [e.accel_flat_mps2 for e in ref]
+    b = estimate_batch(drive.samples, vehicle, s)
+    np.testing.assert_allclose(b.grade_deg, [e.grade_deg for e in ref], rtol=0, atol=1e-9)
+
+
+def _steady(gear: int, torque: float, speed: float, n: int = 200) -> list[Sample]:
+    out = []
+    for i in range(n):
+        t = 0.02 * i
+        out += [
+            Sample(t, Signal.ENGINE_TORQUE, torque),
+            Sample(t, Signal.BRAKE_PRESSURE, 0.0),
+            Sample(t, Signal.GEAR, float(gear)),
+            Sample(t, Signal.VEHICLE_SPEED, speed),
+        ]
+    return out
+
+
+@pytest.mark.parametrize("calibrated", [True, False])
+@pytest.mark.parametrize(("gear", "torque"), [(2, 300.0), (4, -40.0)])
+def test_driveline_flat_prediction_is_the_driveline_formula(gear, torque, calibrated) -> None:
+    p = dataclasses.replace(DRIVELINE, calibrated=calibrated)
+    vehicle = dataclasses.replace(VEHICLE, driveline=p)
+    s = dataclasses.replace(SETTINGS, model="driveline")
+    v = 15.0
+    out, _ = stream(_steady(gear, torque, v), vehicle, s)
+    # by hand from gradientd.driveline's definitions (lock-up: mu = 1)
+    k = VEHICLE.gear_ratio(gear) * VEHICLE.final_drive_ratio
+    r = VEHICLE.tyre_radius_m
+    ideal = torque * k / r
+    eff = p.efficiency[gear - 1]
+    wheel = (eff * ideal if ideal >= 0 else ideal / eff) - p.loss_n[gear - 1]
+    wheel -= p.loss_n_per_mps * v + p.accessory_power_w / v
+    road = VEHICLE.coastdown_a_n + VEHICLE.coastdown_b_n_per_mps * v
+    road += VEHICLE.coastdown_c_n_per_mps2 * v * v
+    m_eq = VEHICLE.mass_kg + p.wheel_inertia_kgm2 / r**2
+    m_eq += eff * (p.engine_inertia_kgm2 + p.turbine_inertia_kgm2) * (k / r) ** 2
+    expected = (wheel - road) / m_eq - (0.0 if calibrated else VEHICLE.eta(gear))
+    assert out[-1].valid
+    assert out[-1].accel_flat_mps2 == pytest.approx(expected, abs=1e-9)
+    # the rotating inertia is what makes it differ from the coastdown model
+    assert DrivelineModel.build(vehicle).extra_mass_kg(gear, True) == pytest.approx(
+        m_eq - VEHICLE.mass_kg
+    )
+    paper, _ = stream(_steady(gear, torque, v))
+    assert abs(paper[-1].accel_flat_mps2 - expected) > 1e-3
+
+
+def _config_text(estimator: str, driveline: bool) -> str:
+    text = CONFIG.read_text()
+    if driveline:
+        text = text.replace(
+            "\nestimator:", "\n  driveline:\n    wheel_inertia_kgm2: 3.0\nestimator:", 1
+        )
+    return text.replace("\nestimator:\n", "\nestimator:\n" + estimator, 1)
+
+
+def test_driveline_model_needs_vehicle_driveline() -> None:
+    text = _config_text("  model: driveline\n", driveline=False)
+    text = text.replace("\n  model: coastdown", "\n  # model", 1)
+    with pytest.raises(ConfigError, match=r"estimator\.model.*vehicle\.driveline"):
+        parse_config(text, CONFIG)
+    ok = _config_text("  model: driveline\n", driveline=True)
+    ok = ok.replace("\n  model: coastdown", "\n  # model", 1)
+    cfg = parse_config(ok, CONFIG)
+    assert cfg.estimator.model == "driveline"
+    assert cfg.vehicle.driveline.wheel_inertia_kgm2 == 3.0
+
+
+def test_driveline_model_is_refused_for_the_robust_method() -> None:
+    text = _config_text("  model: driveline\n", driveline=True)
+    text = text.replace("\n  model: coastdown", "\n  # model", 1)
+    text = text.replace("method: mangan2007", "method: robust", 1)
+    with pytest.raises(ConfigError, match=r"estimator\.model.*mangan2007"):
+        parse_config(text, CONFIG)
+
+
+def test_bundled_driveline_paper_config_loads() -> None:
+    path = CONFIG.parent / "sim-xkr-driveline-paper.yaml"
+    cfg = parse_config(path.read_text(), path)
+    assert cfg.estimator.method == "mangan2007" and cfg.estimator.model == "driveline"
+    assert cfg.vehicle.driveline is not None and cfg.vehicle.driveline.calibrated
