@@ -3,28 +3,28 @@
 A seeded simulated drive (default: 60 s of the A-road scenario, ~350 frames/s on the
 mapped IDs) is played at real speed with `canplayer` onto vcan0 while `cangen` adds
 unrelated traffic at --background-fps (default 4,000 frames/s: a loaded 500 kbit/s bus)
-on an ID gradientd does not use. On the same bus, at the same time:
+on an ID gradientd does not use (its burst size is tuned during a warm-up). Two runs:
 
-  gradientd   `python -m gradientd run` as a user starts it (kernel filters on the
-              mapped IDs, metrics on 127.0.0.1)
-  candump     `candump -L -d vcan0`: every frame, with kernel timestamps (the CPU
-              baseline, and the capture the external latency is measured on)
-  echo        baseline for latency: a 10-line Python raw-socket process that answers
-              every speed frame (WHEEL_SPEEDS) with a frame on 0x7F0 (--no-echo: off)
+  1. gradientd   `python -m gradientd run` as a user starts it (kernel filters on the
+                 mapped IDs, metrics on 127.0.0.1), with a `candump` filtered to the speed,
+                 output and echo IDs (the external latency) and the echo baseline: a
+                 10-line Python raw socket answering every speed frame on 0x7F0
+  2. candump     `candump -L -d vcan0` receiving every frame into a file (the CPU baseline)
 
 Reported for the time canplayer runs: CPU share of one core of each process from
 /proc/PID/stat (utime + stime); rx-to-tx latency p50/p99/max, from the daemon's
 histogram (kernel rx timestamp of the speed frame -> its output frame sent) and
 externally from candump's timestamps (speed frame in -> first output frame after it);
 the kernel's drop count on the daemon's socket (SO_RXQ_OVFL, its metric) and on
-candump's; mapped-ID frames played vs received by the daemon.
+candump's; mapped-ID frames played vs received by the daemon, per message.
 
 On this project's machines the host kernel has no CAN: the measurement runs inside
-user-mode-linux (scripts/vcan-run), one virtual CPU where a syscall costs ~25 us; on a
+user-mode-linux (scripts/vcan-run), one virtual CPU where a syscall costs ~25-35 us; on a
 real kernel every figure here is lower. Targets (issue #7): p99 <= 2 ms, daemon < 10 %
 of one core, no mapped frame dropped.
 
     .venv/bin/python benchmarks/bench_live.py [--duration 60] [--background-fps 4000]
+    .venv/bin/python benchmarks/bench_live.py --fifo 10   # gradientd with SCHED_FIFO
 
 (re-runs itself under scripts/vcan-run when this kernel has no vcan).
 """
