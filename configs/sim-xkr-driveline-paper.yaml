@@ -3,6 +3,11 @@
 #
 # Sections: vehicle, estimator (gradientd.params), can, signals (gradientd.can.mapping),
 # daemon, metrics (gradientd.settings). Units are in the key names.
+#
+# = configs/sim-xkr-driveline.yaml with estimator.model: driveline (the paper's method
+# with the fitted vehicle.driveline), made by:
+#   sed 's/^  model: coastdown .*/  model: driveline          # coastdown (eq. 2) + the fitted vehicle.driveline (issue #6)/' \
+#     configs/sim-xkr-driveline.yaml > configs/sim-xkr-driveline-paper.yaml  (then this header)
 
 vehicle:
   # calibrated with gradientd calibrate: coastdown, braking, eta_exact

@@ -2,8 +2,11 @@
 
 Mangan & Wang (2007): g sin(theta) = a_flat - a_meas, where a_flat is the flat-road
 prediction of the coastdown (2) or standard (1) model with the per-gear offset of (3)
-and a_meas the derivative of the CAN speed. Both go through the same least-squares
-window (gradientd.filters) so they carry the same lag. Pure: no I/O, no clock.
+(or, with ``model: driveline``, of (2) with gradientd.driveline's equivalent mass per
+gear and load/speed dependent losses, converter taken as coupled for the inertia, as
+gradientd.calibrate_driveline fits it) and a_meas the derivative of the CAN speed. Both
+go through the same least-squares window (gradientd.filters) so they carry the same lag.
+Pure: no I/O, no clock.
 
 Each vehicle_speed sample yields an Estimate; other signals update held values. An
 estimate is valid only above the speed gate, in gears 1-5 (not 7, nor within the
