@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             hourly.append((driven / 3600.0, rss_mib()))
             if snap0 is None:  # after the first hour: the baseline
                 rss0 = hourly[-1][1]
-                tracemalloc.start(10)
+                tracemalloc.start(1)  # one frame: deeper tracebacks cost several x
                 snap0 = tracemalloc.take_snapshot()
             print(
                 f"[{driven / 3600:5.1f} h driven, {time.monotonic() - wall0:6.0f} s] "
