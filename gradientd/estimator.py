@@ -388,7 +388,11 @@ class StreamingEstimator:
         last = self._last
         if last is None:
             return Estimate(
-                t_s, 0.0, False, Status.INPUT_MISSING, stale_signal=Signal.VEHICLE_SPEED
+                t_s if math.isfinite(t_s) else 0.0,
+                0.0,
+                False,
+                Status.INPUT_MISSING,
+                stale_signal=Signal.VEHICLE_SPEED,
             )
         if not math.isfinite(t_s):
             t_s = last.t_s

@@ -143,9 +143,8 @@ def test_fuzz_streaming_never_raises_never_nonfinite(samples, method):
                 raise AssertionError(f"valid estimate during a shift: {out}")
         _finite(est.current(s.t_s if math.isfinite(s.t_s) else 0.0))
     for t in (math.nan, math.inf, -math.inf, 0.0, 1e12):
-        # a non-finite query time is the caller's; before any speed sample it is echoed
-        # back (the daemon only asks with its clock's finite time)
-        _finite(dataclasses.replace(est.current(t), t_s=0.0))
+        # a non-finite query time never comes back out, before or after a speed sample
+        _finite(est.current(t))
 
 
 @FUZZ
