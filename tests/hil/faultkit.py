@@ -22,7 +22,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import hilkit
 
@@ -86,7 +86,31 @@ def frame(can_id: int, data: bytes) -> bytes:
     return _FRAME.pack(can_id, len(data), bytes(data).ljust(8, b"\0"))
 
 
-class Car:
+class _SocketThread:
+    """A raw CAN socket served by one daemon thread; stop() joins it and closes the socket."""
+
+    sock: socket.socket
+    _stop: threading.Event
+    _thread: threading.Thread | None
+
+    def start(self) -> Self:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class Car(_SocketThread):
     """The mapped inputs at their DBC rates from one thread; see the module docstring."""
 
     def __init__(
@@ -123,19 +147,6 @@ class Car:
         self._thread = threading.Thread(target=self._main, name="car", daemon=True)
         self._thread.start()
         return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5)
-        with contextlib.suppress(OSError):
-            self.sock.close()
-
-    def __enter__(self) -> Car:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     def add_extra(
         self,
@@ -230,7 +241,7 @@ class Output:
     counter: int
 
 
-class OutputMonitor:
+class OutputMonitor(_SocketThread):
     """Reads gradientd's output frames (0x3A0) with their receive times, in a thread."""
 
     def __init__(self, channel: str = "vcan0") -> None:
@@ -264,19 +275,6 @@ class OutputMonitor:
             _cid, _n, data = _FRAME.unpack(raw)
             grade = int.from_bytes(data[0:2], "little", signed=True) * 0.01
             self.outputs.append(Output(time.monotonic(), grade, data[2] & 0x0F, data[6] >> 4))
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5)
-        with contextlib.suppress(OSError):
-            self.sock.close()
-
-    def __enter__(self) -> OutputMonitor:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     def since(self, mono_s: float) -> list[Output]:
         return [o for o in list(self.outputs) if o.mono_s >= mono_s]
