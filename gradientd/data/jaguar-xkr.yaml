@@ -26,9 +26,12 @@ vehicle:
     speed_ratio:  [0.0, 0.2, 0.4, 0.6, 0.8, 0.87]
     torque_ratio: [2.0, 1.8, 1.58, 1.36, 1.12, 1.0]
     coupling_speed_ratio: 0.87
-  # Per-gear offset of eq. (3), m/s^2, positions 1..7 (6 reverse, 7 shifting).
-  # Representative values; re-fit with `gradientd calibrate --drive`.
-  eta_mps2: {1: 0.10, 2: 0.07, 3: 0.05, 4: 0.04, 5: 0.04, 6: 0.10, 7: 0.05}
+  # Per-gear offset of eq. (3), m/s^2, positions 1..7 (6 reverse, 7 shifting): the
+  # driveline losses and accessory loads the ECU torque and the neutral coastdown miss.
+  # Not printed in the paper (its Fig. 10 shows an offset of about 0.2 m/s^2 for model (1));
+  # representative values, fitted by `gradientd calibrate --drive` (exact per-gear median)
+  # on the project's simulated XKR (scripts/sim-calibrate.sh). Re-fit them for your car.
+  eta_mps2: {1: 0.10, 2: 0.24, 3: 0.17, 4: 0.13, 5: 0.12, 6: 0.10, 7: 0.10}
 
 estimator:
   method: mangan2007        # the paper's method
