@@ -1,11 +1,18 @@
 """The gradientd service: CAN frames in, streaming estimate, gradient frame out, metrics.
 
-One thread, one asyncio loop. The bus's socket is watched with ``loop.add_reader`` (not
+One thread, one asyncio loop. Sockets are watched with ``loop.add_reader`` (not
 can.Notifier, which hangs when the interface goes down, python-can issue 1865); each
-wake-up reads a batch of frames into a bounded queue, decodes them (FrameDecoder),
+wake-up reads the queued frames into a bounded queue, decodes them (FrameDecoder),
 pushes the samples through the streaming estimator and sends the output frame at once,
 so the rx-to-tx latency is one pass through Python. A cycle timer keeps the output frame
 coming with the current status when no estimate came (no input -> INPUT_MISSING / STALE).
+
+On SocketCAN the loop does not wake for every mapped frame: it sleeps on a "doorbell"
+socket that passes only the speed message (each speed frame makes an estimate) and error
+frames, and then reads everything queued on the bus socket in one recvmmsg(2), oldest
+first (gradientd.can.socket_reader). The other inputs wait in the kernel's queue until
+the next speed frame or output cycle; that is 7x fewer wake-ups, and on a small box the
+cost of the live path is wake-ups and syscalls, not Python.
 
 The daemon covers python-can's gaps itself: a socket error (ENETDOWN when the link goes
 down, ENODEV when it is deleted) closes the bus and it is reopened every
@@ -27,7 +34,6 @@ import math
 import signal
 import socket
 import struct
-import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -38,6 +44,21 @@ from typing import Any
 import can
 
 from gradientd.can.codec import FrameDecoder, OutputEncoder
+from gradientd.can.socket_reader import (
+    CAN_EFF_FLAG,
+    CAN_EFF_MASK,
+    CAN_ERR_FLAG,
+    CAN_RTR_FLAG,
+    CAN_SFF_MASK,
+    CANFD_MTU,
+    Frame,
+    Reader,
+    SocketcanReader,
+    ThreadReader,
+    bus_fileno,
+    make_reader,
+    open_doorbell,
+)
 from gradientd.config import Config, load_config
 from gradientd.metrics import DaemonMetrics, MetricsServer
 from gradientd.notify import Notifier
@@ -45,16 +66,7 @@ from gradientd.samples import Estimate, Signal, Status
 
 log = logging.getLogger("gradientd")
 
-# <linux/can.h>, <linux/can/error.h>, <asm-generic/socket.h>
-CAN_EFF_FLAG = 0x80000000
-CAN_RTR_FLAG = 0x40000000
-CAN_ERR_FLAG = 0x20000000
-CAN_EFF_MASK = 0x1FFFFFFF
-CAN_SFF_MASK = 0x7FF
-SO_RCVBUFFORCE = 33
-SO_TIMESTAMPNS = 35
-SO_RXQ_OVFL = 40
-CANFD_MTU = 72
+# <linux/can/error.h>
 CAN_ERR_CRTL_WARNING = 0x04 | 0x08  # RX/TX error counter reached the warning level
 CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX/TX error passive
 CAN_ERR_CRTL_ACTIVE = 0x40  # back to error active
@@ -62,10 +74,6 @@ CAN_ERR_CRTL_ACTIVE = 0x40  # back to error active
 LINK_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF, errno.ENETUNREACH})
 
 _FRAME = struct.Struct("=IB3x8s")  # struct can_frame, the payload zero-padded to 8 bytes
-_HEADER = struct.Struct("=IB")  # struct can_frame: can_id, len (then pad, res, len8_dlc)
-_TIMESPEC = struct.Struct("@ll")
-_U32 = struct.Struct("=I")
-_ANCILLARY_SIZE = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_U32.size)
 
 
 class MetricsBindError(OSError):
@@ -227,109 +235,6 @@ def open_bus(interface: str, channel: str, filters: list[dict], error_frames: bo
     )
 
 
-class _Reader:
-    """Reads frames off a bus as (t_s, can_id | flags, data) tuples."""
-
-    kernel_drops = 0
-
-    def __init__(self, bus: can.BusABC) -> None:
-        self.bus = bus
-
-    def read(self, max_frames: int) -> list[tuple[float, int, bytes]]:
-        out = []
-        for _ in range(max_frames):
-            msg = self.bus.recv(0.0)
-            if msg is None:
-                break
-            out.append(_from_message(msg))
-        return out
-
-
-def _from_message(msg: can.Message) -> tuple[float, int, bytes]:
-    cid = msg.arbitration_id
-    if msg.is_extended_id:
-        cid |= CAN_EFF_FLAG
-    if msg.is_error_frame:
-        cid |= CAN_ERR_FLAG
-    if msg.is_remote_frame:
-        cid |= CAN_RTR_FLAG
-    return (msg.timestamp, cid, bytes(msg.data))
-
-
-class _SocketcanReader(_Reader):
-    """recvmsg straight off python-can's raw socket: no select, no Message objects."""
-
-    def __init__(self, bus: can.BusABC, rcvbuf_bytes: int) -> None:
-        super().__init__(bus)
-        self.sock: socket.socket = bus.socket  # type: ignore[attr-defined]
-        self.sock.setblocking(False)
-        self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
-        if rcvbuf_bytes:
-            try:  # FORCE needs CAP_NET_ADMIN; unprivileged, the kernel caps at rmem_max
-                self.sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, rcvbuf_bytes)
-            except OSError:
-                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
-        self.rcvbuf = self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-        self._ovfl = 0
-
-    def read(self, max_frames: int) -> list[tuple[float, int, bytes]]:
-        out = []
-        recvmsg = self.sock.recvmsg
-        unpack = _HEADER.unpack_from
-        for _ in range(max_frames):
-            try:
-                cf, ancdata, _flags, _addr = recvmsg(CANFD_MTU, _ANCILLARY_SIZE)
-            except BlockingIOError:
-                break
-            except InterruptedError:
-                continue
-            can_id, length = unpack(cf)
-            t_s = 0.0
-            for _level, kind, payload in ancdata:
-                if kind == SO_TIMESTAMPNS:
-                    sec, nsec = _TIMESPEC.unpack_from(payload)
-                    t_s = sec + nsec * 1e-9
-                elif kind == SO_RXQ_OVFL:
-                    total = _U32.unpack_from(payload)[0]
-                    self.kernel_drops += (total - self._ovfl) & 0xFFFFFFFF
-                    self._ovfl = total
-            out.append((t_s or time.time(), can_id, cf[8 : 8 + length]))
-        return out
-
-
-class _ThreadReader(_Reader):
-    """For buses without a file descriptor (python-can's virtual bus): one reader thread
-    that hands frames to the loop through the bounded queue, never a thread per frame."""
-
-    def __init__(
-        self,
-        bus: can.BusABC,
-        deliver: Callable[[tuple[float, int, bytes]], None],
-        lost: Callable[[BaseException], None],
-    ) -> None:
-        super().__init__(bus)
-        self._deliver = deliver
-        self._lost = lost
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._main, name="gradientd-rx", daemon=True)
-        self._thread.start()
-
-    def _main(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = self.bus.recv(0.05)
-            except Exception as exc:  # the bus failed or was shut down under us
-                if not self._stop.is_set():
-                    self._lost(exc)
-                return
-            if msg is not None:
-                self._deliver(_from_message(msg))
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-
-
 class Daemon:
     """`gradientd run`: see the module docstring. Create, then `await run()`."""
 
@@ -361,8 +266,9 @@ class Daemon:
     def _init_state(self) -> None:
         d = self.config.daemon
         self.bus: can.BusABC | None = None
-        self._reader: _Reader | None = None
-        self._fd: int | None = None
+        self._reader: Reader | None = None
+        self._fd: int | None = None  # the fd the loop watches for frames (bus or doorbell)
+        self._bell: socket.socket | None = None  # rings for speed and error frames only
         self._rxq: deque = deque()
         self._rxq_max = d.rx_queue_frames
         self._wake_pending = False
@@ -514,9 +420,12 @@ class Daemon:
                 log.warning("bus %s is not up yet; waiting for it", c.can.channel)
             self._schedule_reconnect()
             return
+        bell = self._open_bell()  # before the bus socket: see open_doorbell
         try:
             bus = self._open()
         except Exception as exc:  # OSError, CanError, CanInterfaceNotImplementedError...
+            if bell is not None:
+                bell.close()
             self._limit(
                 "open",
                 logging.WARNING,
@@ -528,7 +437,7 @@ class Daemon:
             )
             self._schedule_reconnect()
             return
-        self._attach(bus)
+        self._attach(bus, bell)
         if self._ever_opened:
             self.metrics.reconnects.inc()
             down_s = time.monotonic() - self._lost_at if self._lost_at is not None else 0.0
@@ -538,24 +447,39 @@ class Daemon:
         self._ever_opened = True
         self._lost_at = None
 
-    def _attach(self, bus: can.BusABC) -> None:
+    def _open_bell(self) -> socket.socket | None:
+        """The doorbell for a socketcan bus opened by the daemon itself; else None (the
+        loop then watches the bus's own file descriptor)."""
+        c = self.config
+        if self._bus_factory is not None or c.can.interface != "socketcan":
+            return None
+        speed = [
+            (m.frame_id, m.is_extended)
+            for m in c.signals.messages.values()
+            if any(src.signal is Signal.VEHICLE_SPEED for src in m.sources)
+        ]
+        return open_doorbell(c.can.channel, speed, c.daemon.error_frames)
+
+    def _attach(self, bus: can.BusABC, bell: socket.socket | None = None) -> None:
         assert self._loop is not None
         self.bus = bus
-        fd = -1
-        with contextlib.suppress(NotImplementedError, AttributeError, OSError):
-            fd = bus.fileno()
-        if isinstance(getattr(bus, "socket", None), socket.socket) and fd >= 0:
-            reader = _SocketcanReader(bus, self.config.daemon.rcvbuf_bytes)
-            log.debug("socket receive buffer %d bytes", reader.rcvbuf)
-            self._reader = reader
+        reader = make_reader(
+            bus, self.config.daemon.rcvbuf_bytes, self._deliver_from_thread, self._lost_from_thread
+        )
+        self._reader = reader
+        if isinstance(reader, SocketcanReader):
+            log.debug("%s, socket receive buffer %d bytes", type(reader).__name__, reader.rcvbuf)
             self._raw_tx = reader.sock
-        elif fd >= 0:
-            self._reader = _Reader(bus)
-        else:
-            self._reader = _ThreadReader(bus, self._deliver_from_thread, self._lost_from_thread)
-        if fd >= 0:
-            self._fd = fd
-            self._loop.add_reader(fd, self._on_readable)
+        if bell is not None and not isinstance(reader, SocketcanReader):
+            bell.close()  # not a raw socket after all: nothing the bell could stand for
+            bell = None
+        if bell is not None:
+            self._bell = bell
+            self._fd = bell.fileno()
+            self._loop.add_reader(self._fd, self._on_bell)
+        elif not isinstance(reader, ThreadReader) and bus_fileno(bus) >= 0:
+            self._fd = bus_fileno(bus)
+            self._loop.add_reader(self._fd, self._on_readable)
         self.metrics.bus_up.set(1)
 
     def _close_bus(self) -> None:
@@ -563,7 +487,10 @@ class Daemon:
             with contextlib.suppress(Exception):
                 self._loop.remove_reader(self._fd)
         self._fd = None
-        if isinstance(self._reader, _ThreadReader):
+        if self._bell is not None:
+            self._bell.close()
+            self._bell = None
+        if isinstance(self._reader, ThreadReader):
             self._reader.stop()
         self._reader = None
         self._raw_tx = None
@@ -594,7 +521,7 @@ class Daemon:
             )
 
     # -- receive path ---------------------------------------------------------------------
-    def _deliver_from_thread(self, frame: tuple[float, int, bytes]) -> None:
+    def _deliver_from_thread(self, frame: Frame) -> None:
         """Called on the reader thread: bounded queue, one wake-up per batch."""
         q = self._rxq
         if len(q) >= self._rxq_max:
@@ -620,28 +547,53 @@ class Daemon:
         if bus is not None and bus is self.bus:
             self._bus_lost(exc)
 
-    def _on_readable(self) -> None:
+    def _on_bell(self) -> None:
+        """A speed (or error) frame arrived: read all the bus socket holds, answer at once."""
+        bell = self._bell
+        if bell is None:
+            return
+        try:
+            bell.recv(CANFD_MTU)  # one per call: the loop calls again while more are queued
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError as exc:  # the link went down or away: the bell hears it too
+            self._receive_error(exc)
+            return
+        self._pump()
+
+    def _pump(self) -> None:
+        """Read the bus socket until it is empty (bounded: 64 batches)."""
+        batch = self.config.daemon.rx_batch_frames
+        for _ in range(64):
+            if self._reader is None or self._on_readable() < batch:
+                return
+
+    def _receive_error(self, exc: OSError) -> None:
+        if exc.errno in LINK_ERRNOS:
+            self._bus_lost(exc)
+            return
+        self.metrics.pipeline_errors.labels("receive").inc()
+        self._limit("recv", logging.WARNING, "receive error: %s", _reason(exc))
+        if exc.errno not in (errno.EAGAIN, errno.EINTR):
+            self._bus_lost(exc)
+
+    def _on_readable(self) -> int:
+        """Read a batch off the bus and process it; returns the number of frames read."""
         reader = self._reader
         if reader is None:
-            return
+            return 0
         try:
             frames = reader.read(self.config.daemon.rx_batch_frames)
         except OSError as exc:
-            if exc.errno in LINK_ERRNOS:
-                self._bus_lost(exc)
-            else:
-                self.metrics.pipeline_errors.labels("receive").inc()
-                self._limit("recv", logging.WARNING, "receive error: %s", _reason(exc))
-                if exc.errno not in (errno.EAGAIN, errno.EINTR):
-                    self._bus_lost(exc)
-            return
+            self._receive_error(exc)
+            return 0
         except can.CanError as exc:
             self._bus_lost(exc)
-            return
+            return 0
         except Exception as exc:
             self.metrics.pipeline_errors.labels("receive").inc()
             self._limit("recv", logging.ERROR, "receive error: %s: %s", type(exc).__name__, exc)
-            return
+            return 0
         if reader.kernel_drops != self._kernel_drops_seen:
             self.metrics.kernel_dropped.inc(reader.kernel_drops - self._kernel_drops_seen)
             self._kernel_drops_seen = reader.kernel_drops
@@ -654,6 +606,7 @@ class Daemon:
                 q.popleft()
             q.append(frame)
         self._drain()
+        return len(frames)
 
     def _drain(self) -> None:
         """Decode, estimate and publish what is queued (a bounded batch per call)."""
@@ -841,6 +794,10 @@ class Daemon:
         timer 1.5 periods ahead, so a jittery input never doubles frames up); when none
         came, this sends the current status every period, valid or not."""
         self._tick_handle = None
+        if self._bell is not None:
+            self._pump()  # the frames that rang no bell (no speed frame came for a while)
+            if self._tick_handle is not None:  # the pump sent a frame and re-armed the cycle
+                return
         mono = time.monotonic()
         try:
             if self.bus is not None:
