@@ -9,13 +9,14 @@ balance of the paper's eq. (2), with the driveline of `gradientd.driveline`,
 is solved with m and b learned online, on two time scales as in Vahidi, Stefanopoulou
 & Peng (2005)'s recursive least squares with multiple forgetting:
 
-- mass, fast dynamics: over a few seconds the gradient hardly changes while a gear
-  change or a throttle step moves a and F a lot. High-passing both sides (x - its
+- mass, fast dynamics: over a second or so the gradient hardly changes while a
+  throttle step or lift-off moves a and F a lot. High-passing both sides (x - its
   running mean over `excitation_time_constant_s`) removes the gradient, A and b:
-  HP(F) - dM HP(a) = m HP(a). A scalar recursive least squares learns m from that,
-  only while |HP(a)| shows excitation, no brake is applied (kb is uncertain) and the
-  converter is coupled (its chart is uncertain); otherwise m and its variance are held
-  (no forgetting without information). A stop of `stop_s` or longer re-opens the
+  HP(F - dM a) = m HP(a). A scalar recursive least squares learns m from that, only
+  while |HP(a)| shows excitation, no brake is applied (kb is uncertain), the converter
+  is locked (slipping, the engine spins up at its own rate) and no gear change lies
+  within `shift_settle_s` (the shift's inertia phase is outside the model); otherwise
+  m and its variance are held (no forgetting without information). A stop of `stop_s` or longer re-opens the
   variance: passengers get in only when the car stands still.
 - force bias b (headwind, rolling resistance, torque bias), slow: the only thing that
   separates a lasting force from a lasting gradient is that roads do not climb forever.
@@ -83,7 +84,9 @@ class RobustOptions:
     excitation_mps2: float = 0.2  # |HP(a)| and |HP(F)|/m needed (same sign) to learn mass
     excitation_time_constant_s: float = 1.0  # the running means (the high-pass)
     max_slip_change_rpm: float = 100.0  # converter slip moving more (engine inertia): no learning
+    max_slip_for_learning_rpm: float = 50.0  # converter slipping more: no learning (see step)
     gap_reset_s: float = 2.0  # a longer gap in valid estimates restarts the running means
+    shift_settle_s: float = 1.0  # no mass learning this long after a gear change
     min_learning_gear: int = 1  # gears below this do not teach the mass (large, uncertain dM)
     max_brake_for_learning_bar: float = 0.3  # brake applied: no learning (kb, pushout, lag)
     brake_holdoff_s: float = 2.0  # ... nor this long after (the high-pass remembers it)
@@ -108,7 +111,11 @@ def parse_robust(section: Section, vehicle: VehicleParams) -> RobustOptions:
             "excitation_time_constant_s", d.excitation_time_constant_s, gt=0.0, le=600.0
         ),
         max_slip_change_rpm=n("max_slip_change_rpm", d.max_slip_change_rpm, gt=0.0, le=1e4),
+        max_slip_for_learning_rpm=n(
+            "max_slip_for_learning_rpm", d.max_slip_for_learning_rpm, gt=0.0, le=1e4
+        ),
         gap_reset_s=n("gap_reset_s", d.gap_reset_s, gt=0.0, le=600.0),
+        shift_settle_s=n("shift_settle_s", d.shift_settle_s, ge=0.0, le=60.0),
         min_learning_gear=section.integer("min_learning_gear", d.min_learning_gear, ge=1, le=5),
         max_brake_for_learning_bar=n(
             "max_brake_for_learning_bar", d.max_brake_for_learning_bar, ge=0.0
@@ -125,8 +132,10 @@ class MassLearner:
     __slots__ = (
         "_a_lp",
         "_f_lp",
+        "_gear",
         "_r",
         "_s_lp",
+        "_t_gear",
         "_t_last",
         "b",
         "m",
@@ -153,6 +162,8 @@ class MassLearner:
         self.p_b = 0.0
         self._t_last = -math.inf
         self._a_lp = self._f_lp = self._s_lp = 0.0
+        self._gear = 0
+        self._t_gear = -math.inf
 
     def reopen(self) -> None:
         """After a stop: the mass may have changed by up to mass_std_kg."""
@@ -166,33 +177,54 @@ class MassLearner:
         extra_kg: float,
         may_learn: bool,
         slip_rpm: float = 0.0,
+        gear: int = 0,
     ) -> None:
         """One valid sample: filtered acceleration, known force F (N), converter slip."""
         opt = self.opt
         dt = t_s - self._t_last
         self._t_last = t_s
-        if not dt <= opt.gap_reset_s:  # first sample or a long gap: restart the means
-            self._a_lp, self._f_lp, self._s_lp = accel, force_n, slip_rpm
+        # The gear's rotating mass moves to the known side before the high-pass,
+        # z = F - dM a = m a + m g sin(theta) + ...: high-passing F and a apart and
+        # subtracting the current gear's dM afterwards would mix the old gear's dM into
+        # the running means across a shift.
+        z = force_n - extra_kg * accel
+        # A gear change restarts the means, and keeps restarting them for shift_settle_s:
+        # the shift's inertia phase moves the wheel torque where the ECU's torque figure
+        # does not show it, and the differentiator's window (and so the lag-matched
+        # accelerations) still holds that phase for a while after the shift. (Comparing
+        # settled pre- and post-shift samples instead, the ratio step as excitation, was
+        # tried: it biased the mass by 10-50 %, the per-gear losses and inertias are not
+        # known well enough for that.)
+        if gear != self._gear:
+            self._gear = gear
+            self._t_gear = t_s
+        if not dt <= opt.gap_reset_s or t_s - self._t_gear < opt.shift_settle_s:
+            self._a_lp, self._f_lp, self._s_lp = accel, z, slip_rpm
             return
         w = dt / opt.excitation_time_constant_s
         w = 1.0 if w > 1.0 else w
         self._a_lp += w * (accel - self._a_lp)
-        self._f_lp += w * (force_n - self._f_lp)
+        self._f_lp += w * (z - self._f_lp)
         self._s_lp += w * (slip_rpm - self._s_lp)
         # a changing slip means the engine speeds up or slows down against the turbine:
         # its inertia takes or gives torque the ECU figure does not show
         if abs(slip_rpm - self._s_lp) > opt.max_slip_change_rpm:
             may_learn = False
+        # An open converter past its coupling point still slips a few hundred rpm and
+        # its engine then spins up at its own rate, not the wheels': learn only when it
+        # is (nearly) locked, where engine, turbine and wheels move together as dM says.
+        if abs(slip_rpm) > opt.max_slip_for_learning_rpm:
+            may_learn = False
         ha = accel - self._a_lp
-        hf = force_n - self._f_lp
+        hf = z - self._f_lp
         ex = opt.excitation_mps2
         # Information about m: the force changed AND the acceleration followed, the same
         # way. An acceleration change without a force change is a gradient change (or a
         # gust); a force change the acceleration does not follow is a driver or cruise
         # controller holding speed against one. Neither teaches the mass.
         if may_learn and abs(ha) >= ex and abs(hf) >= ex * self.m and (ha > 0.0) == (hf > 0.0):
-            # HP(F) - dM HP(a) = m HP(a) + e
-            y = hf - extra_kg * ha
+            # HP(F - dM a) = m HP(a) + e
+            y = hf
             p = self.p_m
             sv = ha * ha * p + self._r
             nu = y - self.m * ha
@@ -274,6 +306,51 @@ class RobustEstimator(StreamingEstimator):
             return val[ENGINE] - turbine_rpm_from_speed(v, self._ratios[gear], self.vehicle)
         return 0.0
 
+    def _force_and_learn(
+        self,
+        est: Estimate,
+        t: float,
+        v: float,
+        brake: float,
+        gear: int,
+    ) -> tuple[float, float]:
+        """The known force F and rotating mass dM of this sample; one mass-learning step."""
+        lrn = self._learn
+        opt = self._opt
+        # 1. the known force from the paper's lag-matched flat-road acceleration:
+        #    m0 (a_flat + eta) = F_ideal - kb bp - (A + B v + C v^2), see gradientd.vehicle
+        m0 = self._m0
+        dl = self._dl
+        ca = self._coeffs[0]
+        am = est.accel_measured_mps2
+        bp = brake if brake > 0.0 else 0.0
+        if dl.params.calibrated:
+            cb, cc = self._coeffs[1], self._coeffs[2]
+            kb_bp = bp * self.vehicle.brake_coefficient_n_per_bar
+            road = cb * v + cc * v * v
+            ideal = m0 * (est.accel_flat_mps2 + self._etas[gear]) + kb_bp + ca + road
+            ratio = self._ratios[gear]
+            mu = self._mu(v, ratio)
+            extra = dl.extra_mass_kg(gear, True)  # fluid coupling keeps the engine near-tied
+            eff = dl.efficiency[gear]
+            wheel = eff * ideal if ideal >= 0.0 else ideal / eff
+            speed = v if v > MIN_SPEED_FOR_POWER_LOSS_MPS else MIN_SPEED_FOR_POWER_LOSS_MPS
+            wheel -= dl.loss_n[gear] + dl.params.loss_n_per_mps * v
+            wheel -= dl.params.accessory_power_w / speed
+            force = wheel - kb_bp - road
+            coupled = mu <= 1.0
+        else:
+            # the paper's losses (m0 eta as a force), no rotating inertia
+            force = m0 * est.accel_flat_mps2 + ca
+            coupled = self._mode == 0 or self._mu(v, self._ratios[gear]) <= 1.0
+            extra = 0.0
+        # 2. learn
+        may_learn = (
+            coupled and t - self._t_brake >= opt.brake_holdoff_s and gear >= opt.min_learning_gear
+        )
+        lrn.step(t, am, force, extra, may_learn, self._slip_rpm(v, gear), gear)
+        return force, extra
+
     def _on_speed(self, t: float, v: float) -> Estimate:
         est = super()._on_speed(t, v)
         return self._robust(est, t, v, self._val[BRAKE], self._gear)
@@ -299,36 +376,10 @@ class RobustEstimator(StreamingEstimator):
                 t, 0.0, False, est.status, v, est.accel_measured_mps2, est.accel_flat_mps2,
                 0.0, lrn.m, est.stale_signal,
             )  # fmt: skip
-        # 1. the known force from the paper's lag-matched flat-road acceleration:
-        #    m0 (a_flat + eta) = F_ideal - kb bp - (A + B v + C v^2), see gradientd.vehicle
+        force, extra = self._force_and_learn(est, t, v, brake, gear)
         m0 = self._m0
-        dl = self._dl
         ca = self._coeffs[0]
         am = est.accel_measured_mps2
-        bp = brake if brake > 0.0 else 0.0
-        if dl.params.calibrated:
-            cb, cc = self._coeffs[1], self._coeffs[2]
-            kb_bp = bp * self.vehicle.brake_coefficient_n_per_bar
-            road = cb * v + cc * v * v
-            ideal = m0 * (est.accel_flat_mps2 + self._etas[gear]) + kb_bp + ca + road
-            eff = dl.efficiency[gear]
-            wheel = eff * ideal if ideal >= 0.0 else ideal / eff
-            speed = v if v > MIN_SPEED_FOR_POWER_LOSS_MPS else MIN_SPEED_FOR_POWER_LOSS_MPS
-            wheel -= dl.loss_n[gear] + dl.params.loss_n_per_mps * v
-            wheel -= dl.params.accessory_power_w / speed
-            force = wheel - kb_bp - road
-            coupled = self._mu(v, self._ratios[gear]) <= 1.0
-            extra = dl.extra_mass_kg(gear, True)  # fluid coupling keeps the engine near-tied
-        else:
-            # the paper's losses (m0 eta as a force), no rotating inertia
-            force = m0 * est.accel_flat_mps2 + ca
-            coupled = self._mode == 0 or self._mu(v, self._ratios[gear]) <= 1.0
-            extra = 0.0
-        # 2. learn
-        may_learn = (
-            coupled and t - self._t_brake >= opt.brake_holdoff_s and gear >= opt.min_learning_gear
-        )
-        lrn.step(t, am, force, extra, may_learn, self._slip_rpm(v, gear))
         m = lrn.m
         resid = force - ca * m / m0 - (m + extra) * am  # = m g sin(theta) + b
         lrn.learn_bias(t - self._t_valid, resid)

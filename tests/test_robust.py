@@ -155,6 +155,49 @@ def test_mass_learner_reopens_at_a_stop_and_holds_otherwise() -> None:
     assert lrn.m == before and lrn.updates == 0
 
 
+def _learner_series(lrn: MassLearner, rows) -> None:
+    """Feed (t, accel, force, extra_kg, slip_rpm, gear) rows; may_learn always True."""
+    for t, a, f, dm, slip, gear in rows:
+        lrn.step(t, a, f, dm, True, slip, gear)
+
+
+def test_mass_learner_does_not_learn_from_a_gear_change() -> None:
+    # A consistent car (m = 2000 kg) that shifts 2 -> 3: the acceleration and the force
+    # step together, each gear with its own rotating mass dM. Every sample satisfies
+    # F - dM a = m a exactly, but high-passing F and a apart would read the step through
+    # the new gear's dM, and the shift's transient lives in the differentiator's window.
+    m = 2000.0
+    rows = []
+    for k in range(300):
+        t = k * 0.02
+        gear, a, dm = (2, 1.2, 160.0) if t < 3.0 else (3, 0.7, 70.0)
+        rows.append((t, a, (m + dm) * a, dm, 0.0, gear))
+    lrn = MassLearner(1800.0, RobustOptions(mass_std_kg=300.0), 0.5, 0.02)
+    _learner_series(lrn, rows)
+    assert lrn.updates == 0 and lrn.m == 1800.0
+
+
+def test_mass_learner_learns_only_with_the_converter_locked() -> None:
+    # A tip-out in one gear (force and acceleration fall together): informative when the
+    # converter is locked, ignored while it slips 200 rpm (the engine's own inertia).
+    m = 2000.0
+
+    def rows(slip_rpm: float):
+        out = []
+        for k in range(250):
+            t = k * 0.02
+            a = 1.0 if t < 2.0 else max(0.0, 1.0 - (t - 2.0))  # 1 m/s^2 falling to 0 in 1 s
+            out.append((t, a, (m + 70.0) * a + 900.0, 70.0, slip_rpm, 3))
+        return out
+
+    locked = MassLearner(1800.0, RobustOptions(mass_std_kg=300.0), 0.5, 0.02)
+    _learner_series(locked, rows(5.0))
+    slipping = MassLearner(1800.0, RobustOptions(mass_std_kg=300.0), 0.5, 0.02)
+    _learner_series(slipping, rows(200.0))
+    assert locked.updates > 0 and abs(locked.m - m) < 50.0  # most of the 200 kg in one event
+    assert slipping.updates == 0 and slipping.m == 1800.0
+
+
 def test_stop_reopens_mass_in_the_estimator() -> None:
     est = RobustEstimator(VEHICLE, ROBUST)
     est._learn.p_m = 10.0
