@@ -16,8 +16,9 @@ is solved with m and b learned online, on two time scales as in Vahidi, Stefanop
   while |HP(a)| shows excitation, no brake is applied (kb is uncertain), the converter
   is locked (slipping, the engine spins up at its own rate) and no gear change lies
   within `shift_settle_s` (the shift's inertia phase is outside the model); otherwise
-  m and its variance are held (no forgetting without information). A stop of `stop_s` or longer re-opens the
-  variance: passengers get in only when the car stands still.
+  m and its variance are held (no forgetting without information). A stop of
+  `stop_s` or longer re-opens the variance: passengers get in only when the car
+  stands still.
 - force bias b (headwind, rolling resistance, torque bias), slow: the only thing that
   separates a lasting force from a lasting gradient is that roads do not climb forever.
   With `bias_time_constant_s` > 0, b is the running mean of the force residual over
@@ -86,7 +87,7 @@ class RobustOptions:
     max_slip_change_rpm: float = 100.0  # converter slip moving more (engine inertia): no learning
     max_slip_for_learning_rpm: float = 50.0  # converter slipping more: no learning (see step)
     gap_reset_s: float = 2.0  # a longer gap in valid estimates restarts the running means
-    shift_settle_s: float = 1.0  # no mass learning this long after a gear change
+    shift_settle_s: float = 1.5  # no mass learning this long after a shift ends
     min_learning_gear: int = 1  # gears below this do not teach the mass (large, uncertain dM)
     max_brake_for_learning_bar: float = 0.3  # brake applied: no learning (kb, pushout, lag)
     brake_holdoff_s: float = 2.0  # ... nor this long after (the high-pass remembers it)
@@ -132,10 +133,8 @@ class MassLearner:
     __slots__ = (
         "_a_lp",
         "_f_lp",
-        "_gear",
         "_r",
         "_s_lp",
-        "_t_gear",
         "_t_last",
         "b",
         "m",
@@ -162,8 +161,6 @@ class MassLearner:
         self.p_b = 0.0
         self._t_last = -math.inf
         self._a_lp = self._f_lp = self._s_lp = 0.0
-        self._gear = 0
-        self._t_gear = -math.inf
 
     def reopen(self) -> None:
         """After a stop: the mass may have changed by up to mass_std_kg."""
@@ -177,9 +174,10 @@ class MassLearner:
         extra_kg: float,
         may_learn: bool,
         slip_rpm: float = 0.0,
-        gear: int = 0,
+        shift_age_s: float = math.inf,
     ) -> None:
-        """One valid sample: filtered acceleration, known force F (N), converter slip."""
+        """One valid sample: filtered acceleration, known force F (N), converter slip,
+        time since the last gear change ended (the end of gear position 7)."""
         opt = self.opt
         dt = t_s - self._t_last
         self._t_last = t_s
@@ -195,10 +193,7 @@ class MassLearner:
         # settled pre- and post-shift samples instead, the ratio step as excitation, was
         # tried: it biased the mass by 10-50 %, the per-gear losses and inertias are not
         # known well enough for that.)
-        if gear != self._gear:
-            self._gear = gear
-            self._t_gear = t_s
-        if not dt <= opt.gap_reset_s or t_s - self._t_gear < opt.shift_settle_s:
+        if not dt <= opt.gap_reset_s or shift_age_s < opt.shift_settle_s:
             self._a_lp, self._f_lp, self._s_lp = accel, z, slip_rpm
             return
         w = dt / opt.excitation_time_constant_s
@@ -260,9 +255,11 @@ class RobustEstimator(StreamingEstimator):
         "_learn",
         "_m0",
         "_opt",
+        "_shift_gear",
         "_stop_since",
         "_stopped",
         "_t_brake",
+        "_t_shift",
         "_t_valid",
     )
 
@@ -281,6 +278,8 @@ class RobustEstimator(StreamingEstimator):
         self._learn.reset()
         self._t_valid = -math.inf
         self._t_brake = -math.inf
+        self._t_shift = -math.inf
+        self._shift_gear = -1
         self._stop_since = math.inf
         self._stopped = False
 
@@ -348,7 +347,7 @@ class RobustEstimator(StreamingEstimator):
         may_learn = (
             coupled and t - self._t_brake >= opt.brake_holdoff_s and gear >= opt.min_learning_gear
         )
-        lrn.step(t, am, force, extra, may_learn, self._slip_rpm(v, gear), gear)
+        lrn.step(t, am, force, extra, may_learn, self._slip_rpm(v, gear), t - self._t_shift)
         return force, extra
 
     def _on_speed(self, t: float, v: float) -> Estimate:
@@ -371,6 +370,9 @@ class RobustEstimator(StreamingEstimator):
             self._stopped = False
         if brake > opt.max_brake_for_learning_bar:
             self._t_brake = t
+        if gear != self._shift_gear:  # every row sees the gear, shifting (7) or not
+            self._shift_gear = gear
+            self._t_shift = t
         if est.status != Status.VALID:
             return Estimate(
                 t, 0.0, False, est.status, v, est.accel_measured_mps2, est.accel_flat_mps2,

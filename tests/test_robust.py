@@ -156,22 +156,24 @@ def test_mass_learner_reopens_at_a_stop_and_holds_otherwise() -> None:
 
 
 def _learner_series(lrn: MassLearner, rows) -> None:
-    """Feed (t, accel, force, extra_kg, slip_rpm, gear) rows; may_learn always True."""
-    for t, a, f, dm, slip, gear in rows:
-        lrn.step(t, a, f, dm, True, slip, gear)
+    """Feed (t, accel, force, extra_kg, slip_rpm, shift_age_s) rows; may_learn always True."""
+    for t, a, f, dm, slip, age in rows:
+        lrn.step(t, a, f, dm, True, slip, age)
 
 
 def test_mass_learner_does_not_learn_from_a_gear_change() -> None:
-    # A consistent car (m = 2000 kg) that shifts 2 -> 3: the acceleration and the force
-    # step together, each gear with its own rotating mass dM. Every sample satisfies
-    # F - dM a = m a exactly, but high-passing F and a apart would read the step through
-    # the new gear's dM, and the shift's transient lives in the differentiator's window.
+    # A consistent car (m = 2000 kg) that shifts 2 -> 3 at 3 s: the acceleration and the
+    # force step together, each gear with its own rotating mass dM. Every sample
+    # satisfies F - dM a = m a exactly, but high-passing F and a apart would read the
+    # step through the new gear's dM, and the shift's transient (here: a wrong force for
+    # 0.3 s after it) lives in the differentiator's window.
     m = 2000.0
     rows = []
     for k in range(300):
         t = k * 0.02
-        gear, a, dm = (2, 1.2, 160.0) if t < 3.0 else (3, 0.7, 70.0)
-        rows.append((t, a, (m + dm) * a, dm, 0.0, gear))
+        gear_dm, a = (160.0, 1.2) if t < 3.0 else (70.0, 0.7)
+        f = (m + gear_dm) * a + (400.0 if 3.0 <= t < 3.3 else 0.0)
+        rows.append((t, a, f, gear_dm, 0.0, math.inf if t < 3.0 else t - 3.0))
     lrn = MassLearner(1800.0, RobustOptions(mass_std_kg=300.0), 0.5, 0.02)
     _learner_series(lrn, rows)
     assert lrn.updates == 0 and lrn.m == 1800.0
@@ -187,7 +189,7 @@ def test_mass_learner_learns_only_with_the_converter_locked() -> None:
         for k in range(250):
             t = k * 0.02
             a = 1.0 if t < 2.0 else max(0.0, 1.0 - (t - 2.0))  # 1 m/s^2 falling to 0 in 1 s
-            out.append((t, a, (m + 70.0) * a + 900.0, 70.0, slip_rpm, 3))
+            out.append((t, a, (m + 70.0) * a + 900.0, 70.0, slip_rpm, math.inf))
         return out
 
     locked = MassLearner(1800.0, RobustOptions(mass_std_kg=300.0), 0.5, 0.02)
