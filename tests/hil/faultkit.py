@@ -197,13 +197,16 @@ class Car(_SocketThread):
         k = 0
         m0 = time.monotonic()
         while not self._stop.is_set():
-            # values follow the wall clock (as the kernel's receive stamps do), so a late
-            # wake-up of this thread never packs a burst of frames with stale values
-            t = time.monotonic() - m0
             for name, packer in self.packers.items():
                 every = round(CYCLES_S[name] / tick)
                 if k % every or not self.enabled[name]:
                     continue
+                # values of the instant each frame is sent, as the kernel stamps it on
+                # arrival: with one time per tick, a thread descheduled mid-tick (a loaded
+                # UML guest) sent the rest of the tick late with values of its start, and
+                # after a restart of the estimator's window that 2-point step reads as
+                # ~9 m/s^2 (one OUTSIDE_ENVELOPE estimate), an input no real ECU makes
+                t = time.monotonic() - m0
                 counter = self.counters[name]
                 data = packer.pack(self.values(t)[name], counter)
                 self.counters[name] = (counter + 1) & 0xF
@@ -220,6 +223,7 @@ class Car(_SocketThread):
                 packer = self.packers[name]
                 if k % max(1, round(CYCLES_S[name] / tick / 2)):
                     continue
+                t = time.monotonic() - m0
                 counter = self.spoof_counters.get(name, 7)
                 data = packer.pack({**self.values(t)[name], **overrides}, counter)
                 self.spoof_counters[name] = (counter + 1) & 0xF
