@@ -181,6 +181,36 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+TARGETS = (  # issue #6's "must show", per scenario
+    ("MAE <= 0.3", "mae_deg", lambda x: x <= 0.3),
+    ("within 1 deg >= 99 %", "within_1_pct", lambda x: x >= 99.0),
+    ("recovery <= 1 s", "recovery_s", lambda x: x <= 1.0),
+    ("coverage >= 90 %", "coverage_pct", lambda x: x >= 90.0),
+    ("mass within 5 %", "mass_settled_max_err_pct", lambda x: abs(x) <= 5.0),
+)
+
+
+def target_report(results: list[dict], paper_label: str = "mangan2007") -> str:
+    """Per run of the robust method: which of issue #6's targets each scenario misses."""
+    lines = []
+    paper = {r["scenario"]: r["scores"] for r in results if r["method"] == paper_label}
+    for label in dict.fromkeys(r["method"] for r in results if r["method"] != paper_label):
+        lines.append(f"Issue #6 targets, {label}:")
+        for r in (r for r in results if r["method"] == label):
+            s = r["scores"]
+            missed = [
+                f"{name} ({fmt(s[key], 2 if key in ('mae_deg', 'recovery_s') else 1)})"
+                for name, key, ok in TARGETS
+                if key in s and s[key] is not None and not ok(s[key])
+            ]
+            p = paper.get(r["scenario"])
+            if p and s["mae_deg"] > p["mae_deg"] + 0.05:
+                missed.append(f"MAE > paper + 0.05 ({fmt(s['mae_deg'])} vs {fmt(p['mae_deg'])})")
+            lines.append(f"  {r['scenario']:22s} " + ("all met" if not missed else
+                         "missed: " + ", ".join(missed)))  # fmt: skip
+    return "\n".join(lines)
+
+
 DEFAULT_RUNS = (
     ("mangan2007", "mangan2007", "configs/sim-xkr-calibrated.yaml"),
     ("robust", "robust", "configs/sim-xkr-calibrated.yaml"),
@@ -202,14 +232,20 @@ def run_scenario(job: tuple) -> list[dict]:
     """Every run (label, method, config) on one scenario."""
     from gradientd.sim.scenarios import build_drive
 
-    name, seed, runs, overrides = job
+    name, seed, runs, overrides, mass_kg = job
     drive = build_drive(name, seed)
     rows = []
     for label, method, cfg_path in runs:
         cfg = load_config(ROOT / cfg_path if not Path(cfg_path).is_absolute() else cfg_path)
+        vehicle = cfg.vehicle
+        if mass_kg:  # the config told the true mass: rolling resistance A scales with it
+            k = mass_kg / vehicle.mass_kg
+            vehicle = dataclasses.replace(
+                vehicle, mass_kg=mass_kg, coastdown_a_n=vehicle.coastdown_a_n * k
+            )
         samples = cfg.signals.samples_from_drive(drive)
         settings = _settings(cfg, method, overrides)
-        out = run_method(samples, cfg.vehicle, settings)
+        out = run_method(samples, vehicle, settings)
         sc = score(name, out, drive, settings.speed_gate_mps)
         if method == "robust":
             sc |= mass_scores(out, drive.truth)
@@ -241,6 +277,13 @@ def main(argv: list[str] | None = None) -> int:
         help="override an estimator.robust option for the robust runs, e.g. "
         "bias_time_constant_s=300 (repeatable)",
     )
+    p.add_argument(
+        "--vehicle-mass-kg",
+        type=float,
+        help="tell every run this mass instead of the config's (A scaled with it), e.g. the "
+        "heavy scenario's true 2250 with --robust-option mass_std_kg=1: the floor that perfect "
+        "mass learning would reach",
+    )
     p.add_argument("--json", type=Path, help="also write the scores as JSON here")
     args = p.parse_args(argv)
 
@@ -262,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
         overrides[key] = type(getattr(__import__("gradientd.robust").robust.RobustOptions(), key))(
             float(value)
         )
-    jobs = [(n, args.seed, tuple(runs), overrides) for n in names]
+    jobs = [(n, args.seed, tuple(runs), overrides, args.vehicle_mass_kg) for n in names]
     if args.jobs > 1:
         from multiprocessing import Pool
 
@@ -277,6 +320,8 @@ def main(argv: list[str] | None = None) -> int:
         + f". Seed {args.seed}. Command: `.venv/bin/python scripts/compare-methods.py`.\n"
     )  # fmt: skip
     print(table(results))
+    print()
+    print(target_report(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0
