@@ -548,9 +548,11 @@ class Daemon:
             self._bus_lost(exc)
 
     def _on_bell(self) -> None:
-        """A speed (or error) frame arrived: read all the bus socket holds, answer at once."""
+        """A speed (or error) frame arrived: read all the bus socket holds, answer at once,
+        and only then take the ring off the bell (one syscall less before the answer)."""
+        self._pump()
         bell = self._bell
-        if bell is None:
+        if bell is None:  # the pump found the link gone
             return
         try:
             bell.recv(CANFD_MTU)  # one per call: the loop calls again while more are queued
@@ -558,8 +560,6 @@ class Daemon:
             pass
         except OSError as exc:  # the link went down or away: the bell hears it too
             self._receive_error(exc)
-            return
-        self._pump()
 
     def _pump(self) -> None:
         """Read the bus socket until it is empty (bounded: 64 batches)."""
@@ -714,13 +714,16 @@ class Daemon:
 
         rx_t_s: receive time of the speed frame this estimate answers (for the latency),
         None for a cycle frame. The cycle timer is re-armed `next_in` periods from now.
+        The clock is read after the send (the latency then counts it), and before it only
+        while a bus-off hold runs: a clock read is a syscall where there is no vDSO (UML).
         """
         bus = self.bus
         if bus is None:
             return
         pipe = self.pipe
-        mono = time.monotonic()
-        if self._bus_state == "bus_off" or mono < self._bus_fault_until:
+        if self._bus_fault_until != -math.inf and time.monotonic() >= self._bus_fault_until:
+            self._bus_fault_until = -math.inf  # the hold after a bus-off or restart is over
+        if self._bus_state == "bus_off" or self._bus_fault_until != -math.inf:
             est = Estimate(est.t_s, 0.0, False, Status.BUS_FAULT, speed_mps=est.speed_mps)
         try:
             payload = pipe.encoder.encode(est)
@@ -730,7 +733,7 @@ class Daemon:
                 raw.send(_FRAME.pack(pipe.output_can_id, len(payload), payload))
             else:
                 msg = can.Message(
-                    timestamp=self.clock.at(mono),
+                    timestamp=self.clock.now(),
                     arbitration_id=pipe.output_id,
                     is_extended_id=pipe.output_extended,
                     data=payload,
@@ -738,12 +741,13 @@ class Daemon:
                 bus.send(msg, timeout=0.0)
         except (can.CanError, OSError) as exc:  # BlockingIOError/ENOBUFS: tx queue full
             self._on_send_error(exc)
-            self._arm_tick(mono + next_in * self._period_wall)
+            self._arm_tick(time.monotonic() + next_in * self._period_wall)
             return
         except Exception as exc:
             self._pipeline_error("output", exc)
-            self._arm_tick(mono + next_in * self._period_wall)
+            self._arm_tick(time.monotonic() + next_in * self._period_wall)
             return
+        mono = time.monotonic()
         self._last_sent_mono = mono
         self._arm_tick(mono + next_in * self._period_wall)
         self.frames_out += 1
