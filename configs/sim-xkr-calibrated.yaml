@@ -51,6 +51,7 @@ estimator:
   #   max_slip_change_rpm: 100.0    # converter slip moving more: no mass learning
   #   max_slip_for_learning_rpm: 50 # converter slipping more (not locked): no mass learning
   #   shift_settle_s: 1.5           # no mass learning this long after a shift ends
+  #   max_brake_rate_bar_per_s: 40  # brake pressure moving faster: invalid for a window
   #   bias_time_constant_s: 0.0     # > 0: learn a lasting force (headwind) over this time;
   #                                 #   a lasting climb is then learned as one too
   #   grade_noise_deg: 0.3          # floor of the reported one-sigma (GradientStdDev)

@@ -93,6 +93,7 @@ class RobustOptions:
     brake_holdoff_s: float = 2.0  # ... nor this long after (the high-pass remembers it)
     bias_time_constant_s: float = 0.0  # 0: off (b = 0); else the slow running mean of b
     grade_noise_deg: float = 0.3  # one-sigma floor of the gradient (model and sensors)
+    max_brake_rate_bar_per_s: float = 40.0  # brake pressure moving faster: invalid; 0: off
 
 
 def parse_robust(section: Section, vehicle: VehicleParams) -> RobustOptions:
@@ -124,6 +125,9 @@ def parse_robust(section: Section, vehicle: VehicleParams) -> RobustOptions:
         brake_holdoff_s=n("brake_holdoff_s", d.brake_holdoff_s, ge=0.0, le=600.0),
         bias_time_constant_s=n("bias_time_constant_s", d.bias_time_constant_s, ge=0.0, le=1e6),
         grade_noise_deg=n("grade_noise_deg", d.grade_noise_deg, ge=0.0, le=10.0),
+        max_brake_rate_bar_per_s=n(
+            "max_brake_rate_bar_per_s", d.max_brake_rate_bar_per_s, ge=0.0, le=1e4
+        ),
     )
 
 
@@ -250,15 +254,19 @@ class RobustEstimator(StreamingEstimator):
     """``method: robust``: the paper's estimator with mass and force bias learned online."""
 
     __slots__ = (
+        "_bp_prev",
         "_dl",
         "_grade_floor2",
+        "_hold_brake_rate_s",
         "_learn",
         "_m0",
         "_opt",
         "_shift_gear",
         "_stop_since",
         "_stopped",
+        "_t_bp",
         "_t_brake",
+        "_t_brake_rate",
         "_t_shift",
         "_t_valid",
     )
@@ -271,6 +279,7 @@ class RobustEstimator(StreamingEstimator):
         # speed samples arrive at about 50 Hz on the bundled DBC (20 ms cycle)
         self._learn = MassLearner(vehicle.mass_kg, opt, settings.filter.window_s, 0.02)
         self._grade_floor2 = math.radians(opt.grade_noise_deg) ** 2
+        self._hold_brake_rate_s = settings.filter.window_s  # the window's memory of it
         super().__init__(vehicle, settings)
 
     def reset(self) -> None:
@@ -279,6 +288,8 @@ class RobustEstimator(StreamingEstimator):
         self._t_valid = -math.inf
         self._t_brake = -math.inf
         self._t_shift = -math.inf
+        self._t_bp = self._t_brake_rate = -math.inf
+        self._bp_prev = 0.0
         self._shift_gear = -1
         self._stop_since = math.inf
         self._stopped = False
@@ -373,6 +384,17 @@ class RobustEstimator(StreamingEstimator):
         if gear != self._shift_gear:  # every row sees the gear, shifting (7) or not
             self._shift_gear = gear
             self._t_shift = t
+        # Brake pressure moving fast: the pressure held here is not in step with the force
+        # at the wheels (master cylinder, not calipers; held up to one message cycle), and
+        # the lag-matched window then holds a brake force the wheels did not see.
+        dtb = t - self._t_bp
+        rate = opt.max_brake_rate_bar_per_s
+        if rate > 0.0 and 0.0 < dtb <= 0.2 and abs(brake - self._bp_prev) > rate * dtb:
+            self._t_brake_rate = t
+        self._t_bp, self._bp_prev = t, brake
+        if est.status == Status.VALID and t - self._t_brake_rate < self._hold_brake_rate_s:
+            est = Estimate(t, 0.0, False, Status.OUTSIDE_ENVELOPE, v, est.accel_measured_mps2,
+                           est.accel_flat_mps2)  # fmt: skip
         if est.status != Status.VALID:
             return Estimate(
                 t, 0.0, False, est.status, v, est.accel_measured_mps2, est.accel_flat_mps2,

@@ -273,3 +273,24 @@ def test_property_no_nan_out_never_valid_below_gate_or_shifting(samples) -> None
         assert math.isfinite(c.grade_deg) and math.isfinite(c.mass_kg)
     b = estimate_batch_robust(samples, VEHICLE, s)
     assert np.all(np.isfinite(b.grade_deg)) and np.all(np.isfinite(b.mass_kg))
+
+
+def test_fast_brake_pressure_change_invalidates_for_one_window() -> None:
+    # The held pressure is not in step with the force at the wheels: while it moves faster than
+    # max_brake_rate_bar_per_s the lag-matched window holds a force not yet applied.
+    def run(rate_bar_per_s: float) -> list[Estimate]:
+        est = RobustEstimator(VEHICLE, ROBUST)
+        out = []
+        for k in range(150):
+            t = k * 0.02
+            brake = max(0.0, (t - 1.0) * rate_bar_per_s) if t < 1.5 else 0.5 * rate_bar_per_s
+            ok = Estimate(t, 0.0, True, Status.VALID, 20.0, -0.5, -0.5)
+            out.append(est._robust(ok, t, 20.0, brake, 4))
+        return out
+
+    fast = run(100.0)  # 0 -> 50 bar in 0.5 s
+    bad = [e.t_s for e in fast if e.status == Status.OUTSIDE_ENVELOPE]
+    assert bad and min(bad) == pytest.approx(1.02) and max(bad) < 1.5 + 0.5 + 1e-9
+    assert all(e.valid for e in fast if e.t_s < 1.0 or e.t_s >= 2.0)
+    slow = run(10.0)  # 0 -> 5 bar in 0.5 s: a gentle brake
+    assert all(e.status != Status.OUTSIDE_ENVELOPE for e in slow)
