@@ -29,13 +29,13 @@ vehicle:
     coupling_speed_ratio: 0.86
   eta_mps2: {1: 0.1, 2: 0.2441, 3: 0.169, 4: 0.1286, 5: 0.1235, 6: 0.1, 7: 0.1043}
   driveline:  # fitted by gradientd.calibrate_driveline from the calibration drives
-    engine_inertia_kgm2: 0.2706  # engine + gear input
+    engine_inertia_kgm2: 0.2746  # engine + gear input
     turbine_inertia_kgm2: 0.0000
-    wheel_inertia_kgm2: 3.132
-    efficiency: {1: 0.9500, 2: 0.9130, 3: 0.9041, 4: 0.9255, 5: 0.8730}
-    loss_n: {1: 70.0, 2: 70.0, 3: 70.0, 4: 70.0, 5: 70.0}
+    wheel_inertia_kgm2: 2.015
+    efficiency: {1: 0.9500, 2: 0.9551, 3: 0.9408, 4: 0.9274, 5: 0.8606}
+    loss_n: {1: 642.7, 2: 360.1, 3: 202.6, 4: 119.8, 5: 85.5}
     loss_n_per_mps: 0.000
-    accessory_power_w: 2014.4
+    accessory_power_w: 1168.4
     calibrated: true
 
 estimator:

@@ -117,6 +117,7 @@ class DrivelineFit:
 PRIOR_EFF = (0.95, 0.05)
 PRIOR_LOSS_N = (0.0, 150.0)
 PRIOR_POWER_W = (0.0, 1500.0)
+PRIOR_TORQUE_OFFSET_NM = (0.0, 30.0)
 # Typical rotating inertias of a large car with a 5-speed automatic (the prior for dM_g):
 # four wheels with discs ~4 kg m^2, engine + converter + gearbox input ~0.25 kg m^2.
 TYPICAL_WHEEL_INERTIA_KGM2 = 4.0
@@ -150,7 +151,13 @@ def _design(rows: DrivelineRows, vehicle: VehicleParams, eff0: np.ndarray, gears
         on = (rows.gear == g).astype(float)
         cols += [on * (pos - neg / e0**2), -on * a]
     vv = np.maximum(v, MIN_SPEED_FOR_POWER_LOSS_MPS)
-    cols += [-np.ones_like(v), -1.0 / vv]
+    # an engine-side torque the ECU's figure includes but the engine does not deliver
+    # (friction, accessories): at the wheels T_off i_g i_d / r, a loss that grows with the
+    # gear ratio; left out, the fit folds it into the efficiencies (a few % too low), and
+    # the robust method's mass, taught by force changes, then reads as many % too low
+    ratio = np.array([vehicle.gear_ratio(g) for g in range(6)])[rows.gear]
+    k_wheel = ratio * vehicle.final_drive_ratio / vehicle.tyre_radius_m
+    cols += [-np.ones_like(v), -1.0 / vv, -k_wheel]
     return np.column_stack(cols), y
 
 
@@ -170,8 +177,8 @@ def _solve_with_priors(
     for dm in inertia_prior_kg:
         prior_mean += [PRIOR_EFF[0], dm]
         prior_std += [PRIOR_EFF[1], PRIOR_INERTIA_SHARE * dm + 10.0]
-    prior_mean += [PRIOR_LOSS_N[0], PRIOR_POWER_W[0]]
-    prior_std += [PRIOR_LOSS_N[1], PRIOR_POWER_W[1]]
+    prior_mean += [PRIOR_LOSS_N[0], PRIOR_POWER_W[0], PRIOR_TORQUE_OFFSET_NM[0]]
+    prior_std += [PRIOR_LOSS_N[1], PRIOR_POWER_W[1], PRIOR_TORQUE_OFFSET_NM[1]]
     k = x.shape[1]
     xa = np.vstack([x * w_row, np.diag(1.0 / np.array(prior_std))])
     ya = np.concatenate([y * w_row, np.array(prior_mean) / np.array(prior_std)])
@@ -195,7 +202,7 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
     sel = np.isin(rows.gear, gears)
     r = DrivelineRows(*(getattr(rows, f.name)[sel] for f in dataclasses.fields(DrivelineRows)))
     eff = np.full(5, PRIOR_EFF[0])
-    coef = np.zeros(2 * len(gears) + 2)
+    coef = np.zeros(2 * len(gears) + 3)
     if len(r):
         for _ in range(3):
             x, y = _design(r, vehicle, eff, gears)
@@ -203,7 +210,7 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
             for k, g in enumerate(gears):
                 eff[g - 1] = float(np.clip(coef[2 * k], 0.6, 1.0))
     dm = {g: float(coef[2 * k + 1]) for k, g in enumerate(gears)}
-    loss_const, power = float(coef[-2]), float(max(0.0, coef[-1]))
+    loss_const, power, t_off = float(coef[-3]), float(max(0.0, coef[-2])), float(coef[-1])
     # physical inertias from the per-gear equivalent masses
     rr = vehicle.tyre_radius_m
     k2 = np.array([(vehicle.gear_ratio(g) * vehicle.final_drive_ratio / rr) ** 2 for g in gears])
@@ -222,7 +229,10 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
         turbine_inertia_kgm2=0.0,
         wheel_inertia_kgm2=j_wheels,
         efficiency=tuple(float(e) for e in eff),  # type: ignore[arg-type]
-        loss_n=(loss_const,) * 5,
+        loss_n=tuple(  # type: ignore[arg-type]
+            loss_const + t_off * vehicle.gear_ratio(g) * vehicle.final_drive_ratio / rr
+            for g in range(1, 6)
+        ),
         loss_n_per_mps=0.0,
         accessory_power_w=power,
         calibrated=True,
