@@ -69,6 +69,24 @@ def test_fit_recovers_a_known_driveline() -> None:
     assert fit.notes == ()
 
 
+def test_fit_separates_an_engine_torque_offset_from_the_efficiencies() -> None:
+    # The ECU's torque includes 20 Nm the engine does not deliver (friction, accessories):
+    # at the wheels a loss of 20 i_g i_d / r, larger in low gears. The fit must find it
+    # as a torque offset, not as efficiencies a few per cent too low.
+    rows = synthetic_rows(seed=3)
+    k_wheel = np.array([VEHICLE.gear_ratio(int(g)) for g in rows.gear])
+    k_wheel = k_wheel * VEHICLE.final_drive_ratio / VEHICLE.tyre_radius_m
+    offset_nm = 20.0
+    rows = dataclasses.replace(rows, ideal_force_n=rows.ideal_force_n + offset_nm * k_wheel)
+    p = fit_driveline(rows, VEHICLE).params
+    np.testing.assert_allclose(p.efficiency, TRUE.efficiency, atol=0.015)
+    k = [VEHICLE.gear_ratio(g) * VEHICLE.final_drive_ratio / VEHICLE.tyre_radius_m
+         for g in range(1, 6)]  # fmt: skip
+    # loss_g = constant + offset k_g (the offset seen through each gear's efficiency)
+    slope = np.polyfit(k, p.loss_n, 1)[0]
+    assert slope == pytest.approx(offset_nm * np.mean(TRUE.efficiency), rel=0.15)
+
+
 def test_gear_without_data_keeps_the_prior_and_says_so() -> None:
     rows = synthetic_rows(8000)
     keep = rows.gear != 1
