@@ -75,6 +75,52 @@ def echo_main(channel: str) -> int:
         s.send(answer)
 
 
+def soak_main() -> int:
+    """Spin at SCHED_IDLE (only when nothing else wants the CPU), counting; print the count
+    and the seconds spun when SIGTERM comes: the CPU the rest of the machine left over."""
+    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    n, t0 = 0, time.monotonic()
+    while not stop:
+        for _ in range(10_000):
+            pass
+        n += 1
+    print(n, time.monotonic() - t0, flush=True)
+    return 0
+
+
+class Soaker:
+    """The idle-priority spinner of `soak_main` as a child process."""
+
+    def __init__(self) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--soak-child"],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+
+    def rate(self) -> float:
+        """Stop it; loops per second of wall time."""
+        self.proc.send_signal(signal.SIGTERM)
+        out, _ = self.proc.communicate(timeout=10)
+        n, seconds = out.split()
+        return int(n) / float(seconds)
+
+
+def soaked_rate(seconds: float, log: Path | None, channel: str) -> float:
+    """The soaker's loops/s while `log` plays (or for `seconds` when None)."""
+    soak = Soaker()
+    time.sleep(0.5)  # its start-up
+    if log is None:
+        time.sleep(seconds)
+    else:
+        player = hilkit.start_canplayer(log, channel)
+        player.wait()
+    return soak.rate()
+
+
 # ------------------------------------------------------------------ measuring
 
 
@@ -287,6 +333,12 @@ def run_live(args: argparse.Namespace) -> int:
         )
     work = Path(tempfile.mkdtemp(prefix="bench-live-"))
     cmd = args.gradientd_cmd.split() if args.gradientd_cmd else gradientd_command()
+    if args.probe:  # the daemon's callbacks timed from inside (benchmarks/live_probe.py)
+        if cmd[-2:] != ["-m", "gradientd"]:
+            print("bench_live: --probe needs a command ending in -m gradientd", file=sys.stderr)
+            return 64
+        cmd = [*cmd[:-2], str(REPO / "benchmarks" / "live_probe.py")]
+        os.environ["GRADIENTD_PROBE_OUT"] = str(Path(args.probe).resolve())
     if args.profile:  # cProfile writes its file when the daemon exits on SIGTERM
         script = cmd[1:] if cmd[1] != "-m" else [str(REPO / "benchmarks" / "_gradientd.py")]
         cmd = [sys.executable, "-m", "cProfile", "-o", str(Path(args.profile).resolve()), *script]
@@ -303,7 +355,10 @@ def run_live(args: argparse.Namespace) -> int:
     drive_fps = len(played_frames) / max(played_frames[-1][0] - played_frames[0][0], 1.0)
     lat_capture = work / "latency.log"
     all_capture = work / "all.log"
+    soak: dict[str, float] = {}
     try:
+        if args.cpu_soak:  # the spinner alone: what a whole core gives it
+            soak["alone"] = soaked_rate(3.0, None, channel)
         daemon.start()
         daemon.wait_metrics(60.0)
         background.start()
@@ -347,7 +402,12 @@ def run_live(args: argparse.Namespace) -> int:
                 echo.terminate()
                 echo.wait(5)
                 echo = None
+        if args.cpu_soak:  # the same traffic with and without the daemon, spinner below all
+            part = warmup_log(log, work / "soak.log", args.cpu_soak)
+            soak["daemon"] = soaked_rate(0.0, part, channel)
         rc = daemon.stop()
+        if args.cpu_soak:
+            soak["no daemon"] = soaked_rate(0.0, part, channel)
         metrics = {k: v - metrics0.get(k, 0.0) for k, v in metrics1.items()}
         lat_frames, _ = read_capture(lat_capture)
         lat_frames = [f for f in lat_frames if t_a <= f[0] <= t_b + 0.5]
@@ -373,9 +433,28 @@ def run_live(args: argparse.Namespace) -> int:
             echo.terminate()
             echo.wait(5)
         daemon.stop()
-    return analyse(
+    rc = analyse(
         where, log, played, metrics, lat_frames, phase1, phase2, captured, candump_dropped, rc
     )
+    if args.probe:
+        probe_report(Path(args.probe), t_a, t_b)
+    if soak:
+        share = (soak["no daemon"] - soak["daemon"]) / soak["alone"]
+        report(
+            [
+                (
+                    "CPU by idle spinner",
+                    f"gradientd {100 * share:.1f} % of one core: a SCHED_IDLE spinner got "
+                    f"{soak['daemon'] / soak['alone']:.1%} of the core with gradientd running, "
+                    f"{soak['no daemon'] / soak['alone']:.1%} without, over {args.cpu_soak:g} s "
+                    "of the same drive and background traffic (not tick-sampled; includes the "
+                    "kernel's work for gradientd's sockets)",
+                )
+            ]
+        )
+        verdict = "PASS" if share < TARGET_CPU else "FAIL"
+        print(f"target daemon < {TARGET_CPU:.0%} of one core, by the spinner: {verdict}")
+    return rc
 
 
 def _pid_of(name: str) -> int:
@@ -507,6 +586,56 @@ def analyse(
     return 0
 
 
+def probe_report(path: Path, t_a: float, t_b: float) -> None:
+    """What benchmarks/live_probe.py recorded inside the daemon during run 1's window."""
+    import json
+
+    data = json.loads(path.read_text())
+    calls = [c for c in data["calls"] if t_a <= c[1] <= t_b]
+    pauses = [g for g in data["gc"] if t_a <= g[0] <= t_b]
+    if not calls:
+        print("probe: no callbacks recorded in the window")
+        return
+    wall = t_b - t_a
+    rows: list[tuple[str, str]] = []
+    for name in sorted({c[0] for c in calls}):
+        mine = [c for c in calls if c[0] == name]
+        d = sorted(c[2] for c in mine)
+        rows.append(
+            (
+                f"probe {name}",
+                f"{len(mine):,} calls, {sum(d) / wall:.1%} of the wall time; per call p50 "
+                f"{quantile(d, 0.5) * 1e3:.3f} ms, p99 {quantile(d, 0.99) * 1e3:.3f} ms, max "
+                f"{d[-1] * 1e3:.3f} ms; {sum(c[4] for c in mine) / len(mine):.1f} frames each",
+            )
+        )
+    for label, sel in (("<= 1 ms", lambda c: c[2] <= 1e-3), ("> 1 ms", lambda c: c[2] > 1e-3)):
+        part = [c for c in calls if sel(c)]
+        if part:
+            n = len(part)
+            rows.append(
+                (
+                    f"  callbacks {label}",
+                    f"{n:,}: mean {sum(c[2] for c in part) / n * 1e3:.3f} ms = reading "
+                    f"{sum(c[3] for c in part) / n * 1e3:.3f} + the rest "
+                    f"{sum(c[2] - c[3] for c in part) / n * 1e3:.3f} ms; "
+                    f"{sum(c[4] for c in part) / n:.1f} frames; with a GC pause in them: "
+                    f"{sum(1 for c in part if c[5])}",
+                )
+            )
+    for gen in (0, 1, 2):
+        d = sorted(g[2] for g in pauses if g[1] == gen)
+        if d:
+            rows.append(
+                (
+                    f"  GC generation {gen}",
+                    f"{len(d)} pauses, median {quantile(d, 0.5) * 1e3:.3f} ms, max "
+                    f"{d[-1] * 1e3:.3f} ms",
+                )
+            )
+    report(rows)
+
+
 # ------------------------------------------------------------------ entry
 
 
@@ -535,10 +664,29 @@ def main(argv: list[str] | None = None) -> int:
         "deployment would (systemd CPUSchedulingPolicy=fifo); default: normal scheduling",
     )
     p.add_argument("--profile", metavar="FILE", help="run the daemon under cProfile into FILE")
+    p.add_argument(
+        "--probe",
+        metavar="FILE",
+        help="run the daemon under benchmarks/live_probe.py (its receive callbacks and GC "
+        "pauses timed from inside, JSON into FILE) and print a summary",
+    )
+    p.add_argument(
+        "--cpu-soak",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="also measure gradientd's CPU share without tick sampling: the first SECONDS "
+        "of the drive played twice, with and without gradientd, under an idle-priority "
+        "spinner whose lost loops are gradientd's CPU (UML's /proc figures are sampled at "
+        "10 ms ticks and swing between runs)",
+    )
     p.add_argument("--echo-child", metavar="CHANNEL", help=argparse.SUPPRESS)
+    p.add_argument("--soak-child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.echo_child:
         return echo_main(args.echo_child)
+    if args.soak_child:
+        return soak_main()
     if args.log is None:
         path, _ = drive_log(args.scenario, args.duration, args.seed, 0.0, OUT)
         args.log = str(path)
