@@ -129,3 +129,18 @@ def test_no_doorbell_where_there_is_no_af_can():
             pytest.skip("this kernel has CAN: the HIL suite covers the doorbell")
     assert sr.open_doorbell("vcan0", [(0x0B0, False)], True) is None
     assert sr.open_doorbell("vcan0", [], True) is None
+
+
+def test_make_reader_falls_back_to_recvmsg_where_recvmmsg_cannot_be_called(bus, monkeypatch):
+    # make the AF_UNIX pair count as AF_CAN, as python-can's socket would be
+    monkeypatch.setattr(socket, "AF_CAN", bus.socket.family, raising=False)
+    assert type(sr.make_reader(bus, 0, print, print)) is sr.MmsgReader
+
+    def missing():
+        raise AttributeError("undefined symbol: recvmmsg")  # what ctypes says (odd libc)
+
+    monkeypatch.setattr(sr, "_recvmmsg", missing)
+    reader = sr.make_reader(bus, 0, print, print)
+    assert type(reader) is sr.SocketcanReader
+    bus.put(0x0B0, b"\1\2")
+    assert [(c, d) for _t, c, d in reader.read(10)] == [(0x0B0, b"\1\2")]
