@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineModel
+from gradientd.driveline import DrivelineModel
 from gradientd.estimator import (
     _LIMITS,
     _SLOT,
@@ -339,16 +339,9 @@ class RobustEstimator(StreamingEstimator):
             kb_bp = bp * self.vehicle.brake_coefficient_n_per_bar
             road = cb * v + cc * v * v
             ideal = m0 * (est.accel_flat_mps2 + self._etas[gear]) + kb_bp + ca + road
-            ratio = self._ratios[gear]
-            mu = self._mu(v, ratio)
+            force = dl.wheel_force(ideal, v, gear) - kb_bp - road
+            coupled = self._mu(v, self._ratios[gear]) <= 1.0
             extra = dl.extra_mass_kg(gear, True)  # fluid coupling keeps the engine near-tied
-            eff = dl.efficiency[gear]
-            wheel = eff * ideal if ideal >= 0.0 else ideal / eff
-            speed = v if v > MIN_SPEED_FOR_POWER_LOSS_MPS else MIN_SPEED_FOR_POWER_LOSS_MPS
-            wheel -= dl.loss_n[gear] + dl.params.loss_n_per_mps * v
-            wheel -= dl.params.accessory_power_w / speed
-            force = wheel - kb_bp - road
-            coupled = mu <= 1.0
         else:
             # the paper's losses (m0 eta as a force), no rotating inertia
             force = m0 * est.accel_flat_mps2 + ca
@@ -392,12 +385,12 @@ class RobustEstimator(StreamingEstimator):
         if rate > 0.0 and 0.0 < dtb <= 0.2 and abs(brake - self._bp_prev) > rate * dtb:
             self._t_brake_rate = t
         self._t_bp, self._bp_prev = t, brake
-        if est.status == Status.VALID and t - self._t_brake_rate < self._hold_brake_rate_s:
-            est = Estimate(t, 0.0, False, Status.OUTSIDE_ENVELOPE, v, est.accel_measured_mps2,
-                           est.accel_flat_mps2)  # fmt: skip
-        if est.status != Status.VALID:
+        status = est.status
+        if status == Status.VALID and t - self._t_brake_rate < self._hold_brake_rate_s:
+            status = Status.OUTSIDE_ENVELOPE
+        if status != Status.VALID:
             return Estimate(
-                t, 0.0, False, est.status, v, est.accel_measured_mps2, est.accel_flat_mps2,
+                t, 0.0, False, status, v, est.accel_measured_mps2, est.accel_flat_mps2,
                 0.0, lrn.m, est.stale_signal,
             )  # fmt: skip
         force, extra = self._force_and_learn(est, t, v, brake, gear)
