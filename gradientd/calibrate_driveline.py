@@ -36,6 +36,7 @@ from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineParams
 from gradientd.estimator import BRAKE, estimate_batch
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import Sample
+from gradientd.vehicle import gear_ratio_table
 
 __all__ = [
     "DrivelineFit",
@@ -155,10 +156,14 @@ def _design(rows: DrivelineRows, vehicle: VehicleParams, eff0: np.ndarray, gears
     # (friction, accessories): at the wheels T_off i_g i_d / r, a loss that grows with the
     # gear ratio; left out, the fit folds it into the efficiencies (a few % too low), and
     # the robust method's mass, taught by force changes, then reads as many % too low
-    ratio = np.array([vehicle.gear_ratio(g) for g in range(6)])[rows.gear]
-    k_wheel = ratio * vehicle.final_drive_ratio / vehicle.tyre_radius_m
-    cols += [-np.ones_like(v), -1.0 / vv, -k_wheel]
+    cols += [-np.ones_like(v), -1.0 / vv, -_wheel_per_engine(vehicle)[rows.gear]]
     return np.column_stack(cols), y
+
+
+def _wheel_per_engine(vehicle: VehicleParams) -> np.ndarray:
+    """i_g i_d / r by gear position code 0..7: wheel force (N) per engine-side N m."""
+    ratios = np.array(gear_ratio_table(vehicle))
+    return ratios * vehicle.final_drive_ratio / vehicle.tyre_radius_m
 
 
 def typical_inertia_kg(vehicle: VehicleParams, gear: int) -> float:
@@ -213,7 +218,8 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
     loss_const, power, t_off = float(coef[-3]), float(max(0.0, coef[-2])), float(coef[-1])
     # physical inertias from the per-gear equivalent masses
     rr = vehicle.tyre_radius_m
-    k2 = np.array([(vehicle.gear_ratio(g) * vehicle.final_drive_ratio / rr) ** 2 for g in gears])
+    k_gear = _wheel_per_engine(vehicle)
+    k2 = k_gear[np.array(gears, dtype=int)] ** 2
     if len(gears) >= 2:
         w = np.array([counts[g] for g in gears], dtype=float) ** 0.5
         dmv = np.array([dm[g] for g in gears])
@@ -229,10 +235,7 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
         turbine_inertia_kgm2=0.0,
         wheel_inertia_kgm2=j_wheels,
         efficiency=tuple(float(e) for e in eff),  # type: ignore[arg-type]
-        loss_n=tuple(  # type: ignore[arg-type]
-            loss_const + t_off * vehicle.gear_ratio(g) * vehicle.final_drive_ratio / rr
-            for g in range(1, 6)
-        ),
+        loss_n=tuple(float(loss_const + t_off * k_gear[g]) for g in range(1, 6)),  # type: ignore[arg-type]
         loss_n_per_mps=0.0,
         accessory_power_w=power,
         calibrated=True,
