@@ -6,17 +6,19 @@
 # per-segment RMS error for the map of the first 1..10 drives and each drive's own.
 #
 #   scripts/fleet-map-accuracy.sh [WORKDIR]       (default build/fleet-map)
-#   CONFIG=configs/sim-xkr-calibrated.yaml MAP_ARGS= scripts/fleet-map-accuracy.sh
+#   CONFIG=configs/sim-xkr-calibrated.yaml scripts/fleet-map-accuracy.sh build/fleet-map-paper
+#   MAP_ARGS=--no-altitude scripts/fleet-map-accuracy.sh     (without the altitude fit)
 #
-# Defaults: method fusion (configs/sim-xkr-fusion.yaml) and `--no-altitude`: a fused
-# estimate has no per-drive scale error for the GNSS-altitude fit to remove, and the fit
-# adds the altitude's own error (measured: 0.076 deg with the fit, 0.065 without).
+# Defaults: method fusion (configs/sim-xkr-fusion.yaml) and the map's default altitude
+# fit, which for a drive fused with the accelerometer fits its offset only (a force
+# balance: scale and offset; see gradientd.fleet.roadmap.altitude_fit). The simulated route is reused when
+# WORKDIR/route already holds it.
 set -eu
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 DIR=${1:-build/fleet-map}
 CONFIG=${CONFIG:-configs/sim-xkr-fusion.yaml}
-MAP_ARGS=${MAP_ARGS---no-altitude}
+MAP_ARGS=${MAP_ARGS-}
 mkdir -p "$DIR"
 if [ ! -f "$DIR/route/hilly_route-run9.log" ]; then
     "$PY" -m gradientd simulate --scenario hilly_route --route-seed 3 --runs 10 --out "$DIR/route"

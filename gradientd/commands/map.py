@@ -3,9 +3,11 @@
 Reads the per-drive Parquet files of `gradientd batch` (a batch output folder, or the
 files) whose config maps a GNSS position, matches every drive onto one road (the driven
 trace: odometry for the shape, GNSS to anchor it; see gradientd.fleet.mapmatch), cuts the
-road into segments of --segment-m and combines the drives' valid estimates per segment:
-by inverse variance where the method reports a sigma (method: robust), else with equal
-weights (the paper's method; sigma = the spread between drives / sqrt(n)). Writes
+road into segments of --segment-m, corrects each drive by its own GNSS altitude (its
+offset; its scale too unless the drive is fused with the accelerometer) and combines
+the drives' valid estimates per segment: by inverse variance where the method reports a
+sigma (robust, fusion), else with equal weights (the paper's method; sigma = the spread
+between drives / sqrt(n)). Writes
 
   OUT/map.geojson   one LineString per segment with grade_deg, sigma_deg, spread_deg,
                     n_drives, n_estimates (for a map viewer)
@@ -53,8 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", action="store_true", help="write OUT/map.png (needs matplotlib)")
     parser.add_argument(
         "--no-altitude", action="store_true",
-        help="do not correct each drive's scale and offset by its GNSS altitude "
-        "(see gradientd.fleet.roadmap.altitude_fit)",
+        help="do not correct each drive by its GNSS altitude (by default its offset, and "
+        "its scale too unless the drive is fused with the accelerometer; see "
+        "gradientd.fleet.roadmap.altitude_fit)",
     )  # fmt: skip
 
 
@@ -153,9 +156,14 @@ def accuracy_table(tracks, line, projection, segment_m: float, truth, altitude: 
     for i in range(len(tracks)):
         err = raw.drive_means[i] - truth
         singles.append(roadmap.rms(err[np.isfinite(err)]))
+    fitted = ""
+    if altitude:  # the same drives after their own altitude fit (what the map combines)
+        own = [roadmap.rms((full.drive_means[i] - truth)[np.isfinite(raw.drive_means[i] - truth)])
+               for i in range(len(tracks))]  # fmt: skip
+        fitted = f", {np.mean(own):.3f} after their altitude fit"
     lines.append(
         f"single drives: RMS error {np.mean(singles):.3f} deg on average "
-        f"({min(singles):.3f}-{max(singles):.3f}); the {len(tracks)}-drive map: "
+        f"({min(singles):.3f}-{max(singles):.3f}{fitted}); the {len(tracks)}-drive map: "
         f"{roadmap.rms((full.grade_deg - truth)[common]):.3f} deg, "
         f"{np.mean(singles) / roadmap.rms((full.grade_deg - truth)[common]):.1f}x smaller"
     )

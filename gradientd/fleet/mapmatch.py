@@ -66,6 +66,7 @@ class DriveTrack:
     fix_alt_m: np.ndarray | None = None  # GNSS altitude of each fix
     s_m: np.ndarray | None = None  # arc length of each estimate (NaN: not on the road)
     fix_s_m: np.ndarray | None = None  # arc length of each fix (NaN: not on the road)
+    source: np.ndarray | None = None  # GradientSource of each estimate (None: not recorded)
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,8 @@ def track_from_table(
         north,
         alt,
     )
+    if "source" in col:  # drives written before the column existed: unknown
+        track.source = np.asarray(col["source"], dtype=np.int8)
     return track, projection
 
 

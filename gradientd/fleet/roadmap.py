@@ -16,6 +16,15 @@ Across drives, per segment:
 - `spread_deg` is the (weighted) standard deviation between drives, `n_drives` their number.
 
 With one drive the map is that drive's segment means (nothing else is mixed in).
+
+Before combining (`altitude=True`, the command's default), each drive is corrected by its
+own GNSS altitude over the route (`altitude_fit`): the gradient integrates to elevation,
+and the GNSS altitude's error (metres, wandering over minutes) is independent of the
+estimator's, so over kilometres of hills it pins what the estimates of one drive share
+on every segment: an offset, and for a force balance (paper, robust) a scale (a mass or
+loss error; a fused drive has none). The fits' own errors are independent between drives
+and average out in the map; an offset common to every drive of one car (its calibration)
+does not average out without them.
 """
 
 from __future__ import annotations
@@ -96,6 +105,7 @@ def altitude_fit(
     map_deg: np.ndarray,
     segment_m: float,
     min_relief_m: float = 10.0,
+    scale: bool = True,
 ) -> tuple[float, float]:
     """(c, b) with the drive's GNSS altitude z = h0 + c * H(s) + b * s over its stretch of
     road, H the elevation its own estimates give (integral of sin(grade), the map where
@@ -104,8 +114,13 @@ def altitude_fit(
     Why: an error of the calibrated mass or of the losses scales the estimated gradient
     and shifts it (the paper's method; the fleet's cars carry loads), the same on every
     segment of a drive and unlike the GNSS altitude's error, which wanders over minutes
-    around zero; fitted over kilometres of hills it pins both. (1, 0) where the drive's
-    stretch has less relief than `min_relief_m` or too few fixes.
+    around zero; fitted over kilometres of hills it pins both. With `scale` False only b
+    is fitted (c = 1): a fused drive's gradient is kinematic (the accelerometer against
+    the wheel speeds), with no mass or loss in it and so no per-drive scale error to
+    remove; a fitted c would only bring in the altitude's own error, multiplied by every
+    grade on the road. What it keeps is an offset, the same on every segment: the
+    accelerometer's mounting offset as calibrated and its bias drift. (1, 0) where the
+    drive's stretch has less relief than `min_relief_m` or too few fixes.
     """
     z = track.fix_alt_m
     s = track.fix_s_m
@@ -121,12 +136,26 @@ def altitude_fit(
     hs = np.interp(s[ok], edges, h)
     if np.ptp(hs) < min_relief_m:
         return 1.0, 0.0
-    design = np.stack([np.ones(ok.sum()), hs, s[ok]], axis=1)
-    coef = np.linalg.lstsq(design, z[ok], rcond=None)[0]
-    c, b = float(coef[1]), float(coef[2])
+    if scale:
+        design = np.stack([np.ones(ok.sum()), hs, s[ok]], axis=1)
+        coef = np.linalg.lstsq(design, z[ok], rcond=None)[0]
+        c, b = float(coef[1]), float(coef[2])
+    else:  # z - H = h0 + b * s
+        design = np.stack([np.ones(ok.sum()), s[ok]], axis=1)
+        coef = np.linalg.lstsq(design, z[ok] - hs, rcond=None)[0]
+        c, b = 1.0, float(coef[1])
     if not (0.5 < c < 1.5 and abs(b) < 0.05):  # implausible: leave the drive as it is
         return 1.0, 0.0
     return c, b
+
+
+def fused(track: DriveTrack) -> bool:
+    """Whether most of the drive's valid estimates come from the accelerometer (source
+    FUSED or KINEMATIC): a kinematic gradient does not depend on the mass or the losses."""
+    if track.source is None:
+        return False
+    src = track.source[track.valid]
+    return bool(src.size) and float(np.mean(src > 0)) >= 0.5
 
 
 def _rescale(deg: np.ndarray, c: float, b: float) -> np.ndarray:
@@ -144,7 +173,9 @@ def build_map(
 ) -> RoadMap:
     """Combine the (aligned) drives per segment; a drive counts in a segment where it has at
     least `min_estimates` valid estimates. With `altitude`, each drive's estimates are first
-    corrected by its fit to its own GNSS altitude (`altitude_fit`)."""
+    corrected by its fit to its own GNSS altitude (`altitude_fit`): offset only for a fused
+    drive (`fused`: method fusion with the accelerometer), scale and offset for a force
+    balance (paper, robust: a mass or loss error scales the whole drive)."""
     n_seg = max(1, int(line.length_m // segment_m))
     means, sigmas, counts = [], [], []
     for t in tracks:
@@ -158,7 +189,10 @@ def build_map(
     grade, sigma, spread, n = _combine(g, sg)
     fits = [(1.0, 0.0)] * len(tracks)
     if altitude:
-        fits = [altitude_fit(t, g[i], grade, segment_m) for i, t in enumerate(tracks)]
+        fits = [
+            altitude_fit(t, g[i], grade, segment_m, scale=not fused(t))
+            for i, t in enumerate(tracks)
+        ]
         g = np.array([_rescale(g[i], c, b) for i, (c, b) in enumerate(fits)])
         grade, sigma, spread, n = _combine(g, sg)
     rm = RoadMap(

@@ -9,6 +9,8 @@ Columns (units in the names):
   status_code          uint8    GradientStatus value of dbc/gradientd.dbc
   reason               dictionary<string>  why not VALID, in detail (may be empty)
   grade_std_deg        float64  one-sigma of the estimate (0 when the method gives none)
+  source               uint8    GradientSource of dbc/gradientd.dbc: 0 force balance,
+                                1 fused with the accelerometer, 2 kinematic (0 unless valid)
   speed_mps            float64
   gear                 int8     gear code at the estimate (null before the first gear frame)
   accel_measured_mps2, accel_flat_mps2  float64  the two sides of the paper's balance
@@ -51,6 +53,7 @@ _BASE = [
     ("status_code", pa.uint8()),
     ("reason", pa.dictionary(pa.int32(), pa.string())),
     ("grade_std_deg", pa.float64()),
+    ("source", pa.uint8()),
     ("speed_mps", pa.float64()),
     ("gear", pa.int8()),
     ("accel_measured_mps2", pa.float64()),
@@ -173,6 +176,7 @@ class DriveTable:
         c["status_code"].append(int(est.status))
         c["reason"].append(getattr(est, "reason", "") or "")
         c["grade_std_deg"].append(est.grade_std_deg)
+        c["source"].append(est.source)
         c["speed_mps"].append(est.speed_mps)
         c["gear"].append(int(gear) if gear == gear else None)
         c["accel_measured_mps2"].append(est.accel_measured_mps2)

@@ -122,3 +122,59 @@ def test_map_command_writes_geojson_parquet_png_and_accuracy(route, tmp_path, ca
     err = np.array([r["grade_deg"] - r["truth_grade_deg"] for r in covered[5:-5]])
     assert np.sqrt(np.nanmean(err**2)) < 1.0  # an estimate, matched to the right place
     assert (tmp_path / "map.png").stat().st_size > 10_000
+
+
+def _hill_track(offset_deg: float, scale: float, source: int, seed: int):
+    """A 3 km drive over hills (+/-3 deg, 16 m of relief) whose estimates are the truth
+    scaled and shifted, with a GNSS altitude of the true elevation plus metres of noise."""
+    rng = np.random.default_rng(seed)
+    seg = 10.0
+    k = np.arange(300)
+    truth = 3.0 * np.sin(2 * np.pi * k / 100)
+    s_est = np.repeat(k * seg, 4) + np.tile([1.0, 3.5, 6.0, 8.5], k.size)
+    est = scale * np.repeat(truth, 4) + offset_deg
+    n = est.size
+    t = np.arange(n, dtype=float)
+    track = mapmatch.DriveTrack("hill", t, est, np.ones(n, bool), np.full(n, 0.1),
+                                np.ones(n), s_est, s_est, s_est, np.zeros(n))  # fmt: skip
+    track.s_m = s_est
+    track.source = np.full(n, source, dtype=np.int8)
+    s_fix = np.arange(0.0, k.size * seg, 2.0)
+    h = np.concatenate([[0.0], np.cumsum(np.sin(np.radians(truth)) * seg)])
+    track.fix_s_m = s_fix
+    track.fix_alt_m = 120.0 + np.interp(s_fix, np.arange(h.size) * seg, h)
+    track.fix_alt_m += rng.normal(0.0, 0.5, s_fix.size)
+    line = mapmatch.CentreLine(np.arange(0.0, 3001.0), np.arange(0.0, 3001.0), np.zeros(3001))
+    return track, line, truth
+
+
+def test_altitude_fit_takes_out_an_offset_and_only_an_offset_for_a_fused_drive() -> None:
+    """A fused drive 0.2 deg high everywhere (its accelerometer offset as calibrated): the
+    offset-only fit finds it, and the map built with the altitude has it removed; a force
+    balance's drive (source 0: paper, robust) gets its scale fitted too."""
+    proj = mapmatch.Projection(52.0, -1.5)
+    track, line, truth = _hill_track(0.2, 1.0, source=1, seed=1)
+    m, _, _ = roadmap.drive_segment_means(track, truth.size, 10.0)
+    c, b = roadmap.altitude_fit(track, m, m, 10.0, scale=False)
+    assert c == 1.0
+    assert np.degrees(b) == pytest.approx(-0.2, abs=0.02)
+    rm = roadmap.build_map([track], line, proj, 10.0, altitude=True)
+    assert rm.altitude_fits[0][0] == 1.0  # fused: the scale is not touched
+    assert roadmap.rms(rm.grade_deg - truth) < 0.03
+    raw = roadmap.build_map([track], line, proj, 10.0)
+    assert roadmap.rms(raw.grade_deg - truth) == pytest.approx(0.2, abs=1e-9)
+    # a force balance with a 10 % scale error (a load it does not know or learnt wrong)
+    paper, line, truth = _hill_track(0.0, 1.1, source=0, seed=2)
+    rm = roadmap.build_map([paper], line, proj, 10.0, altitude=True)
+    assert rm.altitude_fits[0][0] == pytest.approx(1 / 1.1, abs=0.02)
+    assert roadmap.rms(rm.grade_deg - truth) < 0.05
+
+
+def test_batch_records_where_each_gradient_came_from(route) -> None:
+    """The drive table's `source` column (GradientSource): 0 on this config's force balance."""
+    _, out = route
+    table = pq.read_table(out / "drives" / "hilly_route-run0.parquet")
+    source = table.column("source").to_numpy(zero_copy_only=False)
+    valid = table.column("valid").to_numpy(zero_copy_only=False)
+    assert source.size == valid.size and set(np.unique(source[valid])) <= {0}
+    assert not roadmap.fused(tracks_of(out)[0][0])
