@@ -92,6 +92,17 @@ def test_check_config_prints_what_is_read_and_sent(capsys) -> None:
     assert "metrics http://127.0.0.1:" in out
 
 
+def test_check_config_prints_every_signal_form(capsys) -> None:
+    """subtract, scale, valid signal, per-wheel speeds: what the decoder does to each input
+    (the shipped Hyundai config uses them all)."""
+    hyundai = REPO / "configs" / "hyundai-sonata-lf-6at.yaml"
+    assert main(["check-config", str(hyundai)]) == 0
+    out = capsys.readouterr().out
+    assert "engine_torque   <- TQI_ACOR - TQFR (x 2.41, invalid when F_SUB_TQI is 1;" in out
+    assert "brake_pressure  <- CYL_PRES (invalid when CYL_PRESS_DIAG is 1;" in out
+    assert "(x 0.277778, per wheel; stale after" in out
+
+
 def test_check_config_takes_bundled_and_default_configs(no_system_config, capsys) -> None:
     assert main(["check-config", "gradientd:opel-omega-2001.yaml", "-q"]) == 0
     assert capsys.readouterr().out.strip().endswith("opel-omega-2001.yaml: OK")

@@ -78,17 +78,41 @@ def _gear(code: int) -> str:
         return str(int(code))
 
 
+def _values(values: Any) -> str:
+    return "/".join(f"{v:g}" for v in sorted(values))
+
+
 def _source(src: Any, staleness_s: float | None) -> str:
+    """One input: its signals and every form applied (the order the decoder applies them)."""
     signals = ", ".join(src.dbc_signals)
     if len(src.dbc_signals) > 1:
         signals = f"mean({signals})"
+    if src.subtract is not None:
+        signals = f"{signals} - {src.subtract}"
+    forms = []
     if src.gear_codes is not None:
         codes = ", ".join(f"{k}->{_gear(v)}" for k, v in sorted(src.gear_codes.items()))
-        how = f"gear codes {codes}"
-    elif src.scale != 1.0 or src.offset != 0.0:
-        how = f"x {src.scale:.6g}" + (f" {src.offset:+.6g}" if src.offset else "")
+        forms.append(f"gear codes {codes}")
+    elif src.pressed_values is not None:
+        forms.append(f"pressed when {_values(src.pressed_values)}")
     else:
-        how = "as is"
+        if src.scale != 1.0 or src.scale_by is not None:
+            forms.append(f"x {src.scale:.6g}" + (f" x {src.scale_by}" if src.scale_by else ""))
+        if src.offset != 0.0:
+            forms.append(f"{src.offset:+.6g}")
+    if src.sign_signal is not None:
+        forms.append(f"negated when {src.sign_signal} is {_values(src.negative_values)}")
+    if src.valid_signal is not None:
+        if src.valid_values is not None:
+            forms.append(f"valid when {src.valid_signal} is {_values(src.valid_values)}")
+        else:
+            bad = _values(src.invalid_values or ())
+            forms.append(f"invalid when {src.valid_signal} is {bad}")
+    if src.mux_signal is not None:
+        forms.append(f"on {src.mux_signal} page {'/'.join(str(i) for i in sorted(src.mux_ids))}")
+    if src.per_wheel:
+        forms.append("per wheel")
+    how = ", ".join(forms) or "as is"
     stale = "" if staleness_s is None else f"; stale after {staleness_s:g} s"
     return f"{src.signal.value:<15} <- {signals} ({how}{stale})"
 
