@@ -3,7 +3,7 @@
 #
 # = configs/sim-xkr-driveline.yaml with estimator.method fusion and the estimator.fusion
 #   block printed by python -m gradientd.estimation.fusion_calibrate (the accelerometer
-#   calibrated on the level calibration drive's CAN log). Made by
+#   calibrated on the level-road calibration drives' CAN logs). Made by
 #   scripts/sim-calibrate-fusion.sh.
 
 vehicle:
@@ -72,14 +72,14 @@ estimator:
   #                                 #   a lasting climb is then learned as one too
   #   grade_noise_deg: 0.3          # floor of the reported one-sigma (GradientStdDev)
 
-  fusion:  # 560 updates, 417 with the force balance
-    accel_offset_mps2: 0.07132
+  fusion:  # 2222 updates, 774 with the force balance
+    accel_offset_mps2: 0.07773
     accel_offset_std_mps2: 0.01
-    pitch_deg_per_mps2: 0.2916
+    pitch_deg_per_mps2: 0.2969
     pitch_std_deg_per_mps2: 0.03
-    accel_delay_s: 0.06607
+    accel_delay_s: 0.0495
     accel_delay_std_s: 0.01
-    tyre_slip_per_mps2: 0.003411
+    tyre_slip_per_mps2: 0.003372
     tyre_slip_std_per_mps2: 0.001
 
 can:
@@ -154,6 +154,20 @@ signals:
     signal: LongitudinalAccel
     valid_signal: LongAccelValid  # 0: self-test, fault, saturated: invalid (the fallback)
     valid_values: [1]
+  # optional: the GNSS position (issue #16). The estimator ignores it; `gradientd batch`
+  # writes it beside each estimate and `gradientd map` matches the drives onto the road.
+  latitude:
+    message: GNSS_POSITION
+    signal: Latitude
+  longitude:
+    message: GNSS_POSITION
+    signal: Longitude
+  altitude:
+    message: GNSS_STATUS
+    signal: Altitude
+  gnss_fix:
+    message: GNSS_STATUS
+    signal: FixQuality
 
 daemon:
   # `gradientd run` (gradientd.settings); every key is optional, these are the defaults.

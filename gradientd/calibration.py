@@ -12,7 +12,8 @@ gradient), never from a simulator, in this order:
    losses, the engine-side torque offset, from the level drives (gradient 0) and the
    drives with a reference;
 6. the ESC accelerometer's mounting offset, where `longitudinal_accel` is mapped and
-   the method that uses it is in this build (gradientd.estimation.fusion_calibrate);
+   the method that uses it is in this build (gradientd.estimation.fusion_calibrate),
+   from every level-road drive (coastdown, braking and level runs);
 7. what the data did not cover (gradientd.calibrate_coverage): each gear's speed and
    torque range seen against the range of the usage drives, lock-up never seen, no
    braking runs, ...
@@ -146,7 +147,11 @@ def calibrate_car(
         out.estimator["model"] = "coastdown"  # both take vehicle.driveline themselves
         out.estimator["shift_holdoff_s"] = DRIVELINE_SHIFT_HOLDOFF_S
     if Signal.LONGITUDINAL_ACCEL in settings.mapped_signals:
-        _step_accelerometer(out, settings, level, refd, write_block=fusion)
+        # every level-road test shows the offset: the coastdown and braking runs as well
+        # as the level drives (the sensor's turn-on bias differs from drive to drive, so
+        # the more of them, the better the car's offset)
+        flat = [*coast, *brakes, *level]
+        _step_accelerometer(out, settings, flat, refd, write_block=fusion)
     out.warnings += _coverage(out, st, _of(drives, "usage"), fronts, bool(level or refd))
     return out
 
@@ -386,7 +391,9 @@ def _step_accelerometer(
     refd: Sequence[RecordedDrive],
     write_block: bool,
 ) -> None:
-    """The ESC accelerometer's offset (and what comes with it) for the method that uses it;
+    """The ESC accelerometer's offset (and what comes with it) for the method that uses it,
+    from the level-road drives (`level`: coastdown, braking and level runs; `refd`, the
+    drives on a known gradient, teach pitch, delay and slip first);
     its `estimator.fusion:` block is written only with that method (`write_block`): another
     method's config refuses the sub-section."""
     import importlib

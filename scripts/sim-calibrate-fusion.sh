@@ -2,8 +2,10 @@
 # Make configs/sim-xkr-fusion.yaml, the fusion method's config of the simulated XKR (issue
 # #13), as a user would for a real car: configs/sim-xkr-driveline.yaml (the calibrated
 # vehicle and driveline), method fusion, and the ESC accelerometer's offset, the body's
-# pitch gain, the sensor's delay and the tyres' slip calibrated from the level
-# calibration drive's CAN log (simulated here; the truth files are never read).
+# pitch gain, the sensor's delay and the tyres' slip calibrated from the CAN logs of the
+# level-road calibration drives: the coastdown and braking tests and the level mixed
+# drive (simulated here; the truth files are never read). Every level drive counts: the
+# sensor's turn-on bias differs from drive to drive.
 #
 #   scripts/sim-calibrate-fusion.sh [WORKDIR]     (default build/sim-calibration)
 set -eu
@@ -12,7 +14,9 @@ PY=${PYTHON:-.venv/bin/python}
 DIR=${1:-build/sim-calibration}
 OUT=configs/sim-xkr-fusion.yaml
 
-"$PY" -m gradientd simulate --scenario cal_level_mixed --seed 0 --out "$DIR"
+for SC in cal_coastdown cal_braking cal_level_mixed; do
+    "$PY" -m gradientd simulate --scenario "$SC" --seed 0 --out "$DIR"
+done
 
 # base: the driveline config with method fusion
 "$PY" - "$OUT" <<'PYEOF'
@@ -25,7 +29,7 @@ text = (
     "#\n"
     "# = configs/sim-xkr-driveline.yaml with estimator.method fusion and the estimator.fusion\n"
     "#   block printed by python -m gradientd.estimation.fusion_calibrate (the accelerometer\n"
-    "#   calibrated on the level calibration drive's CAN log). Made by\n"
+    "#   calibrated on the level-road calibration drives' CAN logs). Made by\n"
     "#   scripts/sim-calibrate-fusion.sh.\n\n"
 ) + text[head:]
 old = "  method: mangan2007        # the paper's method\n"
@@ -35,7 +39,7 @@ open(sys.argv[1], "w").write(text)
 PYEOF
 
 BLOCK=$("$PY" -m gradientd.estimation.fusion_calibrate --config "$OUT" \
-    --level "$DIR/cal_level_mixed.log")
+    --level "$DIR/cal_coastdown.log" "$DIR/cal_braking.log" "$DIR/cal_level_mixed.log")
 "$PY" - "$OUT" "$BLOCK" <<'PYEOF'
 import sys
 path, block = sys.argv[1], sys.argv[2]

@@ -13,8 +13,14 @@ other with what it learned carried on (as gradientd.state would across drives), 
 calibration priors: a wide offset, pitch, delay and slip; a tight resistance bias and
 mass. On a drive on a road known to be level (`--level`, as for the inclinometer's
 zero in `gradientd calibrate`) the gradient is 0, not estimated, so the offset comes from
-the accelerometer and the wheel speeds alone; the level drives go last, so that is
-where the offset comes from. What it learned is the `estimator.fusion:` block of the car's config:
+the accelerometer and the wheel speeds alone; the level drives go last, and the offset
+comes from them only (re-opened at the first of them: on a gradient it is seen only
+through the force balance, with the resistance model's errors). Every level-road test
+counts: the coastdown and braking runs are on the level too (`gradientd calibrate`
+passes them as level drives). The offset is not forgotten during the calibration: it is
+the mean over all the level drives (a sensor's turn-on bias differs from drive to drive;
+one drive alone is off by that), not the last minute's. What it learned is the
+`estimator.fusion:` block of the car's config:
 
     python -m gradientd.estimation.fusion_calibrate --config CAR.yaml --level LOG \
         [--drive LOG ...]
@@ -77,6 +83,15 @@ def _calibration_options(base: FusionOptions) -> FusionOptions:
     return dataclasses.replace(
         base,
         accel_offset_std_mps2=0.3,  # a mounting angle up to ~2 deg
+        # No forgetting: the config wants the car's offset, the mean over every
+        # calibration drive, not the last minute's. With the online filter's drift the
+        # estimate follows a moving window of a minute or two, and there the residual
+        # model errors of the manoeuvres (pitch under braking differs from squat under
+        # traction on a real suspension, anti-dive vs anti-squat; tyre slip; the brake
+        # model) do not average out: a braking test's last stops pulled it by 0.005 m/s^2.
+        # Between drives the sensor's turn-on bias differs (a few mg on a MEMS part):
+        # every level drive then counts, not only the last one.
+        accel_offset_drift_mps2_per_sqrt_h=0.0,
         pitch_std_deg_per_mps2=0.5,
         accel_delay_std_s=0.08,
         tyre_slip_std_per_mps2=0.01,
@@ -104,12 +119,19 @@ def calibrate_accelerometer(
     st = dataclasses.replace(settings, method="fusion", options=_calibration_options(base))
     learned: dict[str, float] | None = None
     updates = fused = 0
+    flags = [True] * len(drives) if level is None else [bool(x) for x in level]
     for k, samples in enumerate(drives):
         method = FusionMethod(vehicle, st)
         est = Estimator(vehicle, st, method)  # (it resets the method: restore after)
         if learned is not None:
+            if flags[k] and not flags[k - 1]:
+                # the first level drive after drives on a gradient: there the offset was
+                # seen only through the force balance (o - beta, the resistance model's
+                # errors in it); from here on it comes from the level roads alone
+                learned = {key: x for key, x in learned.items()
+                           if key not in ("accel_offset_mps2", "accel_offset_var")}  # fmt: skip
             method.restore(learned)
-        method.level_road = True if level is None else bool(level[k])
+        method.level_road = flags[k]
         push = est.push
         for s in samples:
             push(s)
