@@ -3,7 +3,11 @@
 The robust and fusion methods learn the mass, the resistance bias and (fusion) the
 accelerometer's offset, the body's pitch gain, the sensor's delay and the tyres' slip
 compliance while the car drives. Without this module all of it is lost at every start,
-and the first minutes of each drive run on the config's priors.
+and the first minutes of each drive run on the config's priors. Kept (`_PLAUSIBLE`):
+robust: mass_ratio (to the config's mass), mass_var_kg2, bias_mps2 (its force bias per
+unit of the config's mass), standing_s; fusion: its filter's values and variances, and
+its sensorless fallback's (a robust method) as fallback_mass_ratio, fallback_mass_var_kg2,
+fallback_bias_mps2. The two methods' files are told apart by the method in them.
 
 File: one small JSON document (`LearnedState`), written atomically (temporary file in
 the same directory, fsync, rename, fsync of the directory: a power cut leaves the old
@@ -23,7 +27,8 @@ estimator starts from the config's priors:
 Then what the car may have changed while the daemon was not watching is re-opened: after
 more than ``state.resume_within_s`` the load (mass) and the resistance bias (wind, road,
 a trailer) go back to their priors, and the car's own constants (offset, pitch, delay,
-slip) are kept; a short restart (a crash, an upgrade) resumes everything.
+slip) are kept (the robust method learns only mass and bias: it starts from its priors);
+a short restart (a crash, an upgrade) resumes everything.
 
 The estimator stays pure: the daemon reads the wall clock and the file; the methods
 only give (`learned()`) and take (`restore()`) plain numbers.
@@ -81,6 +86,7 @@ _PLAUSIBLE: dict[str, tuple[float, float]] = {
     "tyre_slip_var": (0.0, 0.01),
     "fallback_mass_ratio": (0.5, 2.0),
     "fallback_mass_var_kg2": (0.0, 1e7),
+    "fallback_bias_mps2": (-1.0, 1.0),
     "standing_s": (0.0, 1e9),
 }
 

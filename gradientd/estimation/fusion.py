@@ -443,9 +443,11 @@ class FusionMethod:
             out[var_name] = kf.p[i][i] * scale * scale
         out["mass_ratio"] = 1.0 / kf.x[_TH]
         out["mass_var_kg2"] = self._mass_var_kg2()
-        lrn = self._robust.learner
-        out["fallback_mass_ratio"] = lrn.m / self._m0
-        out["fallback_mass_var_kg2"] = lrn.p_m
+        # the sensorless fallback's own (fallback_mass_ratio, fallback_mass_var_kg2,
+        # fallback_bias_mps2); the standing time is this method's, it sees every row
+        for key, value in self._robust.learned().items():
+            if key != "standing_s":
+                out["fallback_" + key] = value
         standing = self._t_prev - self._stop_since
         out["standing_s"] = standing if standing > 0.0 and math.isfinite(standing) else 0.0
         return out
@@ -458,14 +460,14 @@ class FusionMethod:
             if name in values and var_name in values and not (reset_load and i in self._LOAD):
                 kf.set_state(i, values[name] / scale, values[var_name] / (scale * scale))
         self._kin.set_delay(kf.x[_TAU])
+        # the fallback's own (its rows are only those without the accelerometer: the
+        # standing time is this method's, not passed on)
+        fallback = {k[9:]: x for k, x in values.items() if k.startswith("fallback_")}
+        self._robust.restore(fallback, reset_load=reset_load)
         if not reset_load and "mass_ratio" in values and "mass_var_kg2" in values:
             th = 1.0 / values["mass_ratio"]
             d = self._m0 / (th * th)
             kf.set_state(_TH, th, values["mass_var_kg2"] / (d * d))
-            if "fallback_mass_ratio" in values and "fallback_mass_var_kg2" in values:
-                lrn = self._robust.learner
-                lrn.m = values["fallback_mass_ratio"] * self._m0
-                lrn.p_m = values["fallback_mass_var_kg2"]
             standing = values.get("standing_s", 0.0)
             self._carry_standing = standing
             self._stopped = standing >= self._opt.stop_s

@@ -33,12 +33,14 @@ so it keeps the paper's lag (that of the filters, documented in gradientd.filter
 with m = m0, b = 0 and no driveline calibration it equals the paper's gradient exactly.
 The gating, the inputs and the lag-matched filters are the shared front end's
 (gradientd.estimation.frontend), so validity is decided as for the paper's method.
+What is learned (m with its variance, b) is handed out and taken back as plain numbers
+(`learned` / `restore`), which the daemon keeps across restarts (gradientd.state).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -249,6 +251,7 @@ class RobustMethod:
     __slots__ = (
         "_bp_prev",
         "_brake_coef",
+        "_carry_standing",
         "_coeffs",
         "_dl",
         "_etas",
@@ -265,6 +268,7 @@ class RobustMethod:
         "_t_bp",
         "_t_brake",
         "_t_brake_rate",
+        "_t_row",
         "_t_shift",
         "_t_valid",
     )
@@ -299,6 +303,42 @@ class RobustMethod:
         self._shift_gear = -1
         self._stop_since = math.inf
         self._stopped = False
+        self._carry_standing = 0.0
+        self._t_row = -math.inf
+
+    # -- what was learned (gradientd.state keeps it across restarts) -------------
+    def learned(self) -> dict[str, float]:
+        """The learned mass (with its variance) and force bias, as plain numbers for
+        gradientd.state: the mass relative to the config's, the bias per unit of it
+        (b / m0, m/s^2), and how long the car had been standing (a stop that goes on
+        across the restart still re-opens the mass)."""
+        lrn = self._learn
+        standing = self._t_row - self._stop_since
+        return {
+            "mass_ratio": lrn.m / self._m0,
+            "mass_var_kg2": lrn.p_m,
+            "bias_mps2": lrn.b / self._m0,
+            "standing_s": standing if standing > 0.0 and math.isfinite(standing) else 0.0,
+        }
+
+    def restore(self, values: Mapping[str, float], *, reset_load: bool = False) -> None:
+        """Start from saved values (gradientd.state checked them). reset_load: the car
+        stood long enough to be loaded, or to be driven elsewhere (another wind, another
+        road): mass and bias stay at their priors (the config's mass with mass_std_kg, no
+        bias), which is all this method learns."""
+        if reset_load:
+            return
+        lrn = self._learn
+        m0 = self._m0
+        if "mass_ratio" in values and "mass_var_kg2" in values:
+            # within the learner's own bounds (it never leaves them while learning)
+            lrn.m = min(max(values["mass_ratio"] * m0, 0.6 * m0), 1.8 * m0)
+            lrn.p_m = max(values["mass_var_kg2"], 1.0)
+        if "bias_mps2" in values and self._opt.bias_time_constant_s > 0.0:
+            lrn.b = values["bias_mps2"] * m0  # (bias learning off: b stays 0)
+        standing = values.get("standing_s", 0.0)
+        self._carry_standing = standing
+        self._stopped = standing >= self._opt.stop_s
 
     @property
     def mass_kg(self) -> float:
@@ -355,16 +395,19 @@ class RobustMethod:
         t, v = row.t_s, row.speed_mps
         brake = row.brake_bar
         gear = row.gear
+        self._t_row = t
         # a stop long enough for people to get in re-opens the mass
         if abs(v) < opt.stop_speed_mps:
             if self._stop_since == math.inf:
-                self._stop_since = t
+                # (a restored state carries how long the car had been standing)
+                self._stop_since = t - self._carry_standing
             elif not self._stopped and t - self._stop_since >= opt.stop_s:
                 lrn.reopen()
                 self._stopped = True
         else:
             self._stop_since = math.inf
             self._stopped = False
+        self._carry_standing = 0.0
         if brake > opt.max_brake_for_learning_bar:
             self._t_brake = t
         if gear != self._shift_gear:  # every row sees the gear, shifting (7) or not

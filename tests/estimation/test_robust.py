@@ -300,3 +300,96 @@ def test_fast_brake_pressure_change_invalidates_for_one_window() -> None:
     assert all(e.valid for e in fast if e.t_s < 1.0 or e.t_s >= 2.0)
     slow = run(10.0)  # 0 -> 5 bar in 0.5 s: a gentle brake
     assert all(e.status != Status.OUTSIDE_ENVELOPE for e in slow)
+
+
+# -- learned state (gradientd.state keeps it across restarts) -------------------------
+
+BIAS_ON = dataclasses.replace(ROBUST, options=RobustOptions(bias_time_constant_s=30.0))
+SPLIT_S = 150.0  # the restart
+
+
+@pytest.fixture(scope="module")
+def loaded_level_drive():
+    """300 kg more than the config says and 150 N of resistance it does not know (a roof
+    box), on the level: what the robust method learns with bias learning on."""
+    loaded = dataclasses.replace(
+        VEHICLE, mass_kg=VEHICLE.mass_kg + 300.0, coastdown_a_n=VEHICLE.coastdown_a_n + 150.0
+    )
+    return synth_drive(
+        loaded, duration_s=240.0, seed=5, target=step_target, grade_deg=lambda s: 0.0,
+        torque_noise_nm=1.0,
+    )  # fmt: skip
+
+
+def _after_restart(est: Estimator, samples) -> dict[float, Estimate]:
+    return {e.t_s: e for s in samples if s.t_s >= SPLIT_S and (e := est.push(s)) is not None}
+
+
+def test_learned_state_round_trip(loaded_level_drive) -> None:
+    """learned() gives mass, its variance and the bias as plain numbers; restored into a
+    fresh estimator (its front end starts empty, as after a restart) it goes on as the one
+    that learned them; without them it starts from the config's empty car."""
+    d = loaded_level_drive
+    first = [s for s in d.samples if s.t_s < SPLIT_S]
+    before = make_estimator(VEHICLE, BIAS_ON)
+    for s in first:
+        before.push(s)
+    values = before.method.learned()
+    assert set(values) == {"mass_ratio", "mass_var_kg2", "bias_mps2", "standing_s"}
+    assert all(isinstance(x, float) for x in values.values())
+    true_mass = VEHICLE.mass_kg + 300.0
+    assert abs(values["mass_ratio"] * VEHICLE.mass_kg / true_mass - 1.0) < 0.05
+    assert abs(values["bias_mps2"] * VEHICLE.mass_kg - 150.0) < 50.0
+    restored = make_estimator(VEHICLE, BIAS_ON)
+    restored.method.restore(values)
+    again = restored.method.learned()
+    for key in ("mass_ratio", "mass_var_kg2", "bias_mps2"):
+        assert again[key] == pytest.approx(values[key], rel=1e-12)
+    fresh = make_estimator(VEHICLE, BIAS_ON)
+    cont, rest, new = (_after_restart(e, d.samples) for e in (before, restored, fresh))
+    both = [t for t in rest if rest[t].valid and cont[t].valid]
+    assert len(both) > 3000
+    # the restored estimator's first valid estimate carries the learned mass ...
+    first_valid = rest[min(t for t in rest if rest[t].valid)]
+    assert first_valid.mass_kg == pytest.approx(values["mass_ratio"] * VEHICLE.mass_kg)
+    # ... and its gradient is the continuing one's (the learners' running means restart)
+    assert max(abs(rest[t].grade_deg - cont[t].grade_deg) for t in both) < 0.01
+    early = [t for t in both if t < SPLIT_S + 30.0 and new[t].valid]
+    err_rest = np.mean([abs(rest[t].grade_deg) for t in early])  # the road is level
+    err_new = np.mean([abs(new[t].grade_deg) for t in early])
+    assert err_rest < 0.05 and err_new > 5 * err_rest
+
+
+def test_reset_load_reopens_mass_and_bias(loaded_level_drive) -> None:
+    """After a long stop the load and the wind may have changed: everything this method
+    learns goes back to its prior, and it then runs as an estimator never restored."""
+    first = [s for s in loaded_level_drive.samples if s.t_s < SPLIT_S]
+    before = make_estimator(VEHICLE, BIAS_ON)
+    for s in first:
+        before.push(s)
+    values = before.method.learned()
+    reset = make_estimator(VEHICLE, BIAS_ON)
+    reset.method.restore(values, reset_load=True)
+    prior = make_estimator(VEHICLE, BIAS_ON)
+    assert reset.method.learned() == prior.method.learned()
+    assert reset.method.learner.p_m == BIAS_ON.options.mass_std_kg**2
+    a = _after_restart(reset, loaded_level_drive.samples)
+    b = _after_restart(prior, loaded_level_drive.samples)
+    assert [(e.grade_deg, e.mass_kg) for e in a.values()] == [
+        (e.grade_deg, e.mass_kg) for e in b.values()
+    ]
+
+
+def test_restore_keeps_within_the_learner_and_a_stop_across_the_restart() -> None:
+    method = RobustMethod(VEHICLE, ROBUST)
+    method.restore({"mass_ratio": 1.95, "mass_var_kg2": 0.0, "bias_mps2": 0.2})
+    assert method.mass_kg == pytest.approx(1.8 * VEHICLE.mass_kg)  # the learner's bound
+    assert method.learner.p_m == 1.0  # its floor
+    assert method.bias_n == 0.0  # bias learning is off in this config: b stays 0
+    # standing 2 s when saved: 1 s more after the restart makes the 3 s stop that re-opens
+    method = RobustMethod(VEHICLE, ROBUST)
+    method.restore({"mass_ratio": 1.1, "mass_var_kg2": 10.0, "standing_s": 2.0})
+    for k in range(60):  # 1.2 s standing still
+        method.step(_row(k * 0.02, 0.0, 20.0, 1, Status.BELOW_SPEED_GATE))
+    assert method.learner.p_m == ROBUST.options.mass_std_kg**2
+    assert method.learned()["standing_s"] == pytest.approx(2.0 + 59 * 0.02)
