@@ -16,7 +16,11 @@ from gradientd.can.logs import write_drive_log
 from gradientd.commands.calibrate import load_drive
 from gradientd.config import load_config
 from gradientd.estimation import make_estimator
+from gradientd.estimation.fusion import FUSED, FusionMethod
+from gradientd.params import GRAVITY_MPS2
 from gradientd.sim import build_drive
+from gradientd.sim.drive import Drive
+from gradientd.sim.scenarios import SCENARIOS
 
 ROOT = Path(__file__).resolve().parents[1]
 # the simulated XKR's datasheet: the Jaguar example with the simulated car's converter
@@ -37,13 +41,18 @@ def _cli(*argv: str) -> int:
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory) -> dict[str, Path]:
+def sim_drives() -> dict[str, Drive]:
+    return {key: build_drive(sc, 0, seconds) for key, (sc, seconds, _) in DRIVES.items()}
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory, sim_drives) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("calibration-logs")
     db = load_config(BASE).can.db
     paths = {}
-    for key, (scenario, seconds, _) in DRIVES.items():
+    for key, drive in sim_drives.items():
         path = out / f"{key}.log"
-        write_drive_log(build_drive(scenario, 0, seconds), db, path)
+        write_drive_log(drive, db, path)
         paths[key] = path
     return paths
 
@@ -148,3 +157,77 @@ def test_the_driveline_is_fitted_on_level_roads_before_referenced_drives(logs) -
     assert c.vehicle.driveline is not None
     shift = np.subtract(c.vehicle.driveline.loss_n, a.vehicle.driveline.loss_n)
     assert np.max(np.abs(shift)) > 500.0  # m g sin(3 deg) = 1000 N went into the losses
+
+
+# -- the accelerometer (method fusion) ------------------------------------------------
+
+LEVEL_ROAD = ("coastdown", "braking", "level")  # the calibration drives on a level road
+
+
+def _spec_offset_mps2(key: str) -> float:
+    """The simulated accelerometer's offset from its SensorSpec: on the level, at rest, it
+    reads g sin(mount) (1 + scale error) + bias (gradientd.sim.accelerometer)."""
+    spec = SCENARIOS[DRIVES[key][0]].sensors
+    d = np.radians(spec.accel_mount_deg)
+    return float(GRAVITY_MPS2 * np.sin(d) * (1.0 + spec.accel_gain_error) + spec.accel_bias_mps2)
+
+
+def _drive_offset_mps2(key: str, drive: Drive) -> float:
+    """This drive's mean true offset, its turn-on bias and drift included: the same drive
+    simulated again with the mounting, bias and drift zeroed (every random draw the same)
+    differs from it by the offset alone."""
+    scenario, seconds, _ = DRIVES[key]
+    spec = SCENARIOS[scenario].sensors
+    zero = dataclasses.replace(spec, accel_mount_deg=0.0, accel_bias_mps2=0.0,
+                               accel_bias_drift_mps2=0.0)  # fmt: skip
+    ideal = build_drive(scenario, 0, seconds, sensors=zero).messages["ESC_DATA"].signals
+    real = drive.messages["ESC_DATA"].signals
+    ok = real["LongAccelValid"] > 0
+    return float(np.mean((real["LongitudinalAccel"] - ideal["LongitudinalAccel"])[ok]))
+
+
+def test_calibrate_fits_the_accelerometers_offset_and_runs_fusion(
+    logs, sim_drives, tmp_path, capsys
+) -> None:
+    """`gradientd calibrate` on the simulated calibration logs with a --config that asks for
+    method fusion: the written accel_offset_mps2 is the sensor's true one, and the config
+    runs the fusion method as it is.
+
+    Tolerances: the sensor's turn-on bias differs from drive to drive (SensorSpec
+    accel_bias_drift_mps2, one-sigma 0.005 m/s^2), so the three level-road drives' mean
+    offset is the car's to about 0.005 / sqrt(3) = 0.003: within 0.005 of the SensorSpec's
+    offset (0.03 deg), and within 0.0025 (0.015 deg) of those drives' own mean true offset
+    (what the fit can know). The single level drive of the old fit was 0.009 off the
+    SensorSpec's, a 0.05 deg bias of every fused estimate."""
+    base = tmp_path / "fusion-base.yaml"
+    text = BASE.read_text()
+    assert text.count("  method: mangan2007") == 1
+    base.write_text(text.replace("  method: mangan2007", "  method: fusion", 1))
+    out = tmp_path / "car.yaml"
+    code = _cli(
+        "calibrate", "--config", str(base),
+        "--coastdown", str(logs["coastdown"]), "--braking", str(logs["braking"]),
+        "--level", str(logs["level"]), "--out", str(out),
+    )  # fmt: skip
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    assert "accelerometer: offset" in printed
+    cfg = load_config(out)
+    assert cfg.estimator.method == "fusion"
+    fitted = cfg.estimator.options.accel_offset_mps2
+    spec = _spec_offset_mps2("level")
+    assert all(_spec_offset_mps2(k) == spec for k in LEVEL_ROAD)
+    own = float(np.mean([_drive_offset_mps2(k, sim_drives[k]) for k in LEVEL_ROAD]))
+    print(f"fitted {fitted:.5f}, SensorSpec {spec:.5f}, the drives' own {own:.5f} m/s^2")
+    assert abs(fitted - spec) <= 0.005
+    assert abs(fitted - own) <= 0.0025
+    # as it is: the fusion method, fed the accelerometer, fusing on a drive it never saw
+    est = make_estimator(cfg.vehicle, cfg.estimator)
+    assert isinstance(est.method, FusionMethod)
+    drive = build_drive("country", 3, 150.0)
+    rows = [(e.t_s, e.grade_deg, e.source) for s in cfg.signals.samples_from_drive(drive)
+            if (e := est.push(s)) is not None and e.valid]  # fmt: skip
+    t, g, source = np.array(rows).T
+    assert np.mean(source == FUSED) > 0.5
+    err = g - np.interp(t, drive.truth.t_s, drive.truth.grade_deg)
+    assert float(np.mean(np.abs(err))) < 0.2
