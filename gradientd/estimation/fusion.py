@@ -52,14 +52,24 @@ method (gradientd.estimation.robust) when it knows the mass better, else the for
 balance with the mass and bias learned while the accelerometer was there. The one-sigma
 is the filter's own (parameter covariance and measurement noise), checked against the
 truth by scripts/compare-methods.py.
+
+Lag: the lag-matched window describes the road of ~window/2 + the sensor's delay ago
+(~0.3 s). Roads change their gradient at a steady rate through vertical curves (parabolic
+crests and sags, d theta/ds constant), so the kinematic output is carried forward over
+that lag along its own trend (its least-squares slope over trend_window_s, less a dead
+band that keeps an even road's noise out): zero lag through a curve, the window's lag
+where the gradient does not change, no more noise there. The force-balance fallback has
+no such lead (it is the robust method's output).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from operator import mul
 
 import numpy as np
 
@@ -166,6 +176,14 @@ class FusionOptions:
     # sharp changes of the gradient (crests, dips), a little more noise
     short_window_s: float = 0.0
     short_window_threshold_mps2: float = 0.05
+    # the output carried forward over the measurement's lag (window / 2 + the sensor's
+    # delay) along the gradient's trend: its least-squares slope over the last
+    # trend_window_s of kinematic output (0: off). Roads change their gradient at a
+    # steady rate through a vertical curve (a parabola: d theta / ds constant), so over
+    # a crest or a sag the lag's error is rate x lag; on an even road the slope is noise,
+    # hence the dead band (soft threshold, ~0.3 deg/s)
+    trend_window_s: float = 1.0
+    trend_deadband_mps3: float = 0.05
     update_period_s: float = (
         0.5  # the filter's update interval: one window, one independent measurement
     )
@@ -219,6 +237,8 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "update_period_s": (0.0, 1.0, True),
     "short_window_s": (0.0, 10.0, False),
     "short_window_threshold_mps2": (0.0, 10.0, False),
+    "trend_window_s": (0.0, 10.0, False),
+    "trend_deadband_mps3": (0.0, 10.0, False),
     "gate_sigma": (1.0, 100.0, True),
     "max_disagreement_mps2": (0.0, 20.0, True),
     "disagreement_min_s": (0.0, 600.0, False),
@@ -290,6 +310,8 @@ class FusionMethod:
         "_t_gear",
         "_t_prev",
         "_t_upd",
+        "_tr_s",
+        "_tr_t",
         "_var_last",
         "_window_s",
         "disagreements",
@@ -325,6 +347,8 @@ class FusionMethod:
             opt.pitch_damping,
         )
         self._kin.set_short_window(opt.short_window_s)
+        self._tr_t: deque[float] = deque()
+        self._tr_s: deque[float] = deque()
         self._stale_a = settings.staleness(_ACCEL)
         self._max_accel = opt.max_abs_accel_mps2
         self._k_env_hold = settings.envelope.holdoff_s
@@ -391,6 +415,8 @@ class FusionMethod:
         self._t_apart = math.inf
         self._fx_prev = math.nan
         self._t_fx_changed = -math.inf
+        self._tr_t.clear()
+        self._tr_s.clear()
 
     def _new_filter(self) -> None:
         self._kf = Kalman([m for m, _ in self._prior], [v for _, v in self._prior])
@@ -639,12 +665,16 @@ class FusionMethod:
             r_k = self._r_k(v)
             var = self._kf.variance(h_k) + r_k
             source = KINEMATIC
+            # the kinematic side describes the instant the window's lag plus the
+            # accelerometer's delay ago (the wheel speeds are delayed to match it)
+            lag = kin.lag_s + self._kin.delay_s
             if f_ok:
                 s_f = x[_TH] * phi - self._a0 - x[_B] - x[_B1] * v - am_f
                 w = r_k / (r_k + var_f)
                 s += w * (s_f - s)
                 var *= 1.0 - w
                 source = FUSED
+                lag -= w * self._kin.delay_s  # the force balance is not delayed
             if opt.short_window_s > 0.0:
                 # the slow part fused, the fast part from the short kinematic window where
                 # it stands out of its noise (soft threshold: a sharp dip or crest, not
@@ -652,9 +682,14 @@ class FusionMethod:
                 dz = kin.z_short - zk
                 thr = opt.short_window_threshold_mps2
                 s += dz - thr if dz > thr else (dz + thr if dz < -thr else 0.0)
+            if opt.trend_window_s > 0.0:
+                s += lag * self._trend(t, s)
             self._s_last, self._var_last = s, var
             self._dist = 0.0
             return self._estimate(t, v, am_f, af, s, var, source)
+        if self._tr_t:
+            self._tr_t.clear()
+            self._tr_s.clear()
         if fresh and self._var_last < math.inf and t - self._t_disagree >= opt.disagreement_hold_s:
             # the gradient held across the few metres where the wheel speeds are no good
             walk = opt.grade_walk_mps2_per_sqrt_m
@@ -678,6 +713,29 @@ class FusionMethod:
         if self._seen_accel and self._mass_var_kg2() < self._robust.learner.p_m:
             return dataclasses.replace(rob, mass_kg=self.mass_kg)
         return rob
+
+    def _trend(self, t: float, s: float) -> float:
+        """ds/dt of the kinematic output (before its own lead), over the last
+        trend_window_s of consecutive kinematic rows, shrunk by the dead band: 0 on an even
+        road, the rate through a vertical curve less the band (m/s^3)."""
+        opt = self._opt
+        ts, ss = self._tr_t, self._tr_s
+        ts.append(t)
+        ss.append(s)
+        win = opt.trend_window_s
+        cut = t - win
+        while ts[0] < cut:
+            ts.popleft()
+            ss.popleft()
+        n = len(ts)
+        if n < 3 or t - ts[0] < 0.5 * win:
+            return 0.0
+        d = [x - t for x in ts]
+        dbar = sum(d) / n
+        e = [x - dbar for x in d]
+        rate = sum(map(mul, e, ss)) / sum(map(mul, e, e))
+        band = opt.trend_deadband_mps3
+        return rate - band if rate > band else (rate + band if rate < -band else 0.0)
 
     def _brake_moving(self, t: float, brake_bar: float) -> bool:
         """Brake pressure moving faster than max_brake_rate_bar_per_s (or within one window

@@ -296,3 +296,39 @@ def test_an_accelerometer_off_by_a_lot_without_a_flag_is_caught(loaded_drive, lo
     est_off, _ = stream(samples, off)
     _, err_off, valid_off = errors([e for e in est_off if e.t_s > 125.0], loaded_drive.truth)
     assert np.mean(np.abs(err_off[valid_off])) > 1.0
+
+
+def crests_and_sags(s_m: float) -> float:
+    """+4 deg and -4 deg stretches joined by parabolic vertical curves (the gradient
+    linear in distance through each: 8 deg over 60 m, ~2 deg/s at 15 m/s)."""
+    u = s_m % 400.0
+    if u < 140.0:
+        return 4.0
+    if u < 200.0:
+        return 4.0 - 8.0 * (u - 140.0) / 60.0
+    if u < 340.0:
+        return -4.0
+    return -4.0 + 8.0 * (u - 340.0) / 60.0
+
+
+def test_trend_takes_the_lag_out_over_crests_and_sags() -> None:
+    """Through a vertical curve the lag-matched window reads the gradient of ~0.3 s ago
+    (window / 2 + the sensor's delay): ~0.6 deg behind at 2 deg/s. Carried forward along
+    its trend, the error there falls to a fifth; on the even stretches nothing changes."""
+    d = synth_drive(VEHICLE, duration_s=150.0, seed=4, v0_mps=15.0, target=lambda t: 15.0,
+                    grade_deg=crests_and_sags)  # fmt: skip
+    samples = merged(d.samples, accel_samples(d, seed=4, offset_mps2=OFFSET, delay_s=DELAY))
+    off = dataclasses.replace(FUSION, options=dataclasses.replace(FUSION.options, trend_window_s=0))
+    res = {}
+    for label, settings_ in (("trend", FUSION), ("off", off)):
+        est, _ = stream(samples, settings_)
+        t, err, valid = errors(est, d.truth)
+        dist = np.cumsum(d.truth.speed_mps * np.gradient(d.truth.t_s))
+        s_m = np.interp(t, d.truth.t_s, dist)  # distance along the road at each estimate
+        u = s_m % 400.0
+        curve = valid & (t > 40.0) & (((u > 150.0) & (u < 195.0)) | ((u > 350.0) & (u < 395.0)))
+        even = valid & (t > 40.0) & (((u > 30.0) & (u < 130.0)) | ((u > 230.0) & (u < 330.0)))
+        res[label] = (np.mean(np.abs(err[curve])), np.mean(np.abs(err[even])))
+    assert res["off"][0] > 0.4  # the lag's error: rate x lag
+    assert res["trend"][0] < 0.3 * res["off"][0]  # measured: 0.09 vs 0.51 deg
+    assert res["trend"][1] < res["off"][1] + 0.02
