@@ -57,9 +57,9 @@ Lag: the lag-matched window describes the road of ~window/2 + the sensor's delay
 (~0.3 s). Roads change their gradient at a steady rate through vertical curves (parabolic
 crests and sags, d theta/ds constant), so the kinematic output is carried forward over
 that lag along its own trend (its least-squares slope over trend_window_s, less a dead
-band that keeps an even road's noise out): zero lag through a curve, the window's lag
-where the gradient does not change, no more noise there. The force-balance fallback has
-no such lead (it is the robust method's output).
+band that keeps an even road's noise out; off by default, see FusionOptions): zero lag
+through a curve, the window's lag where the gradient does not change. The force-balance
+fallback has no such lead (it is the robust method's output).
 """
 
 from __future__ import annotations
@@ -181,8 +181,11 @@ class FusionOptions:
     # trend_window_s of kinematic output (0: off). Roads change their gradient at a
     # steady rate through a vertical curve (a parabola: d theta / ds constant), so over
     # a crest or a sag the lag's error is rate x lag; on an even road the slope is noise,
-    # hence the dead band (soft threshold, ~0.3 deg/s)
-    trend_window_s: float = 1.0
+    # hence the dead band (soft threshold, ~0.3 deg/s). Off by default: the prediction
+    # helps the live output (1 s: hilly urban 98.8 -> 99.7 % within 1 deg) but a map
+    # built from the estimates (issue #16), which can shift them by the known lag instead,
+    # is worse with it (10 drives: 0.058 -> 0.106 deg RMS at its best lag)
+    trend_window_s: float = 0.0
     trend_deadband_mps3: float = 0.05
     update_period_s: float = (
         0.5  # the filter's update interval: one window, one independent measurement

@@ -318,9 +318,10 @@ def test_trend_takes_the_lag_out_over_crests_and_sags() -> None:
     d = synth_drive(VEHICLE, duration_s=150.0, seed=4, v0_mps=15.0, target=lambda t: 15.0,
                     grade_deg=crests_and_sags)  # fmt: skip
     samples = merged(d.samples, accel_samples(d, seed=4, offset_mps2=OFFSET, delay_s=DELAY))
+    on = dataclasses.replace(FUSION, options=dataclasses.replace(FUSION.options, trend_window_s=1))
     off = dataclasses.replace(FUSION, options=dataclasses.replace(FUSION.options, trend_window_s=0))
     res = {}
-    for label, settings_ in (("trend", FUSION), ("off", off)):
+    for label, settings_ in (("trend", on), ("off", off)):
         est, _ = stream(samples, settings_)
         t, err, valid = errors(est, d.truth)
         dist = np.cumsum(d.truth.speed_mps * np.gradient(d.truth.t_s))
