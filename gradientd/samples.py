@@ -130,3 +130,7 @@ class Estimate:
     # 0 the sensorless force balance, 1 fused with the ESC accelerometer, 2 the
     # accelerometer and the wheel speeds only (gradientd.estimation.fusion)
     source: int = 0
+    # the part of grade_deg carried forward over the estimator's lag along the gradient's
+    # trend (method fusion; 0 otherwise): grade_deg - lead_deg is the lag-matched
+    # estimate, the road where the car was the filter's lag ago (what a map places there)
+    lead_deg: float = 0.0

@@ -57,9 +57,11 @@ Lag: the lag-matched window describes the road of ~window/2 + the sensor's delay
 (~0.3 s). Roads change their gradient at a steady rate through vertical curves (parabolic
 crests and sags, d theta/ds constant), so the kinematic output is carried forward over
 that lag along its own trend (its least-squares slope over trend_window_s, less a dead
-band that keeps an even road's noise out; off by default, see FusionOptions): zero lag
-through a curve, the window's lag where the gradient does not change. The force-balance
-fallback has no such lead (it is the robust method's output).
+band that keeps an even road's noise out): zero lag through a curve, the window's lag
+where the gradient does not change. The lead is reported apart (Estimate.lead_deg), so
+grade_deg - lead_deg is the lag-matched estimate, what a map places where the car was
+(gradientd.fleet.mapmatch). The force-balance fallback has no such lead (it is the
+robust method's output).
 """
 
 from __future__ import annotations
@@ -181,11 +183,11 @@ class FusionOptions:
     # trend_window_s of kinematic output (0: off). Roads change their gradient at a
     # steady rate through a vertical curve (a parabola: d theta / ds constant), so over
     # a crest or a sag the lag's error is rate x lag; on an even road the slope is noise,
-    # hence the dead band (soft threshold, ~0.3 deg/s). Off by default: the prediction
-    # helps the live output (1 s: hilly urban 98.8 -> 99.7 % within 1 deg) but a map
-    # built from the estimates (issue #16), which can shift them by the known lag instead,
-    # is worse with it (10 drives: 0.058 -> 0.106 deg RMS at its best lag)
-    trend_window_s: float = 0.0
+    # hence the dead band (soft threshold, ~0.3 deg/s). The lead is reported apart
+    # (Estimate.lead_deg): a map built from the estimates (issue #16) looks back instead,
+    # shifting the lag-matched estimate by the known lag (the prediction's extra noise
+    # made its 10-drive map 0.058 -> 0.106 deg RMS)
+    trend_window_s: float = 1.0
     trend_deadband_mps3: float = 0.05
     update_period_s: float = (
         0.5  # the filter's update interval: one window, one independent measurement
@@ -291,6 +293,7 @@ class FusionMethod:
         "_kf",
         "_kf_ready",
         "_kin",
+        "_lead_last",
         "_m0",
         "_max_accel",
         "_opt",
@@ -406,6 +409,7 @@ class FusionMethod:
         self._dist = 0.0
         self._dist_kf = 0.0
         self._s_last = 0.0
+        self._lead_last = 0.0
         self._var_last = math.inf
         self._stop_since = math.inf
         self._stopped = False
@@ -685,11 +689,11 @@ class FusionMethod:
                 dz = kin.z_short - zk
                 thr = opt.short_window_threshold_mps2
                 s += dz - thr if dz > thr else (dz + thr if dz < -thr else 0.0)
-            if opt.trend_window_s > 0.0:
-                s += lag * self._trend(t, s)
-            self._s_last, self._var_last = s, var
+            lead = lag * self._trend(t, s) if opt.trend_window_s > 0.0 else 0.0
+            s += lead
+            self._s_last, self._var_last, self._lead_last = s, var, lead
             self._dist = 0.0
-            return self._estimate(t, v, am_f, af, s, var, source)
+            return self._estimate(t, v, am_f, af, s, var, source, lead)
         if self._tr_t:
             self._tr_t.clear()
             self._tr_s.clear()
@@ -698,7 +702,9 @@ class FusionMethod:
             walk = opt.grade_walk_mps2_per_sqrt_m
             var = self._var_last + walk * walk * self._dist
             if var <= opt.hold_max_std_mps2**2:
-                return self._estimate(t, v, am_f, af, self._s_last, var, KINEMATIC)
+                return self._estimate(
+                    t, v, am_f, af, self._s_last, var, KINEMATIC, self._lead_last
+                )
         if f_ok and self._seen_accel:
             # the force balance with what the accelerometer taught (mass, bias) while that
             # is better known than the sensorless method's mass and its unlearned bias
@@ -820,8 +826,18 @@ class FusionMethod:
         return d * d * self._kf.p[_TH][_TH]
 
     def _estimate(
-        self, t: float, v: float, am: float, af: float, s: float, var: float, source: int
+        self,
+        t: float,
+        v: float,
+        am: float,
+        af: float,
+        s: float,
+        var: float,
+        source: int,
+        lead: float = 0.0,
     ) -> Estimate:
+        """The Estimate of g sin(theta) = s (m/s^2), its variance, and the part of s that is
+        the trend's lead (reported as lead_deg: s - lead is the lag-matched estimate)."""
         x = s / _G
         x = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
         rad = math.asin(x)
@@ -832,7 +848,14 @@ class FusionMethod:
         mass = self.mass_kg
         if not (math.isfinite(grade) and math.isfinite(std)):
             return Estimate(t, 0.0, False, Status.OUTSIDE_ENVELOPE, v, am, af, 0.0, mass, None)
-        return Estimate(t, grade, True, _VALID, v, am, af, std, mass, None, source=source)
+        lead_deg = 0.0
+        if lead != 0.0:
+            y = (s - lead) / _G
+            y = 1.0 if y > 1.0 else (-1.0 if y < -1.0 else y)
+            lead_deg = grade - math.degrees(math.asin(y))
+        return Estimate(
+            t, grade, True, _VALID, v, am, af, std, mass, None, source=source, lead_deg=lead_deg
+        )
 
 
 def fusion_estimator(vehicle: VehicleParams, settings: EstimatorSettings) -> Estimator:

@@ -21,7 +21,10 @@ map-matchers, odometry gives each drive's shape and GNSS anchors it:
    drives, so it averages out in the map.
 4. An estimate at time t is about the road where the car was `lag_s` earlier: the
    estimator's least-squares differentiator has a group delay of half its window, so
-   each estimate is placed at s(d(t) - v * lag_s).
+   each estimate is placed at s(d(t) - v * lag_s). Method fusion carries its output
+   forward over that lag along the gradient's trend (for the controllers on the bus,
+   which want the road under the car now); a map can look back instead, so it takes the
+   lag-matched estimate, grade_deg - lead_deg (less noise than the extrapolation).
 
 Coordinates: a local east/north plane at the first fix (spherical earth radius; the
 error is far below a metre over tens of km).
@@ -124,10 +127,13 @@ def track_from_table(
     alt = np.asarray(col["altitude_m"], dtype=float)[pick]
     fix_odo = np.interp(t_fix[pick], t, odo)
     sigma = np.asarray(col["grade_std_deg"], dtype=float)
+    grade = col["grade_deg"].astype(float)
+    if "lead_deg" in col:  # the lag-matched estimate (see the module doc, step 4)
+        grade = grade - np.nan_to_num(np.asarray(col["lead_deg"], dtype=float))
     track = DriveTrack(
         name,
         t,
-        col["grade_deg"].astype(float),
+        grade,
         col["valid"].astype(bool),
         sigma,
         speed,

@@ -11,6 +11,9 @@ Columns (units in the names):
   grade_std_deg        float64  one-sigma of the estimate (0 when the method gives none)
   source               uint8    GradientSource of dbc/gradientd.dbc: 0 force balance,
                                 1 fused with the accelerometer, 2 kinematic (0 unless valid)
+  lead_deg             float64  the part of grade_deg carried forward over the lag (method
+                                fusion's trend lead): grade_deg - lead_deg is the lag-matched
+                                estimate, about the road the filter's lag ago
   speed_mps            float64
   gear                 int8     gear code at the estimate (null before the first gear frame)
   accel_measured_mps2, accel_flat_mps2  float64  the two sides of the paper's balance
@@ -54,6 +57,7 @@ _BASE = [
     ("reason", pa.dictionary(pa.int32(), pa.string())),
     ("grade_std_deg", pa.float64()),
     ("source", pa.uint8()),
+    ("lead_deg", pa.float64()),
     ("speed_mps", pa.float64()),
     ("gear", pa.int8()),
     ("accel_measured_mps2", pa.float64()),
@@ -177,6 +181,7 @@ class DriveTable:
         c["reason"].append(getattr(est, "reason", "") or "")
         c["grade_std_deg"].append(est.grade_std_deg)
         c["source"].append(est.source)
+        c["lead_deg"].append(est.lead_deg)
         c["speed_mps"].append(est.speed_mps)
         c["gear"].append(int(gear) if gear == gear else None)
         c["accel_measured_mps2"].append(est.accel_measured_mps2)

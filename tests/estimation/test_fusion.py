@@ -333,3 +333,25 @@ def test_trend_takes_the_lag_out_over_crests_and_sags() -> None:
     assert res["off"][0] > 0.4  # the lag's error: rate x lag
     assert res["trend"][0] < 0.3 * res["off"][0]  # measured: 0.09 vs 0.51 deg
     assert res["trend"][1] < res["off"][1] + 0.02
+
+
+def test_lead_deg_is_what_the_trend_added() -> None:
+    """Estimate.lead_deg: grade_deg - lead_deg is exactly the output without the trend's
+    lead (the filter never sees its own output), so a map can take the lag-matched
+    estimate and place it where the car was the filter's lag ago."""
+    d = synth_drive(VEHICLE, duration_s=90.0, seed=5, v0_mps=15.0, target=lambda t: 15.0,
+                    grade_deg=crests_and_sags)  # fmt: skip
+    samples = merged(d.samples, accel_samples(d, seed=5, offset_mps2=OFFSET, delay_s=DELAY))
+    with_trend = dataclasses.replace(
+        FUSION, options=dataclasses.replace(FUSION.options, trend_window_s=1)
+    )
+    off = dataclasses.replace(FUSION, options=dataclasses.replace(FUSION.options, trend_window_s=0))
+    on, _ = stream(samples, with_trend)
+    plain, _ = stream(samples, off)
+    assert len(on) == len(plain)
+    lead = np.array([e.lead_deg for e in on])
+    assert np.all([e.lead_deg == 0.0 for e in plain])
+    assert np.count_nonzero(lead) > 0.2 * len(on)  # through every crest and sag
+    lagged = np.array([e.grade_deg - e.lead_deg for e in on])
+    assert np.array([e.valid for e in on]).tolist() == [e.valid for e in plain]
+    np.testing.assert_allclose(lagged, [e.grade_deg for e in plain], rtol=0, atol=1e-9)

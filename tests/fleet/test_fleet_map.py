@@ -178,3 +178,31 @@ def test_batch_records_where_each_gradient_came_from(route) -> None:
     valid = table.column("valid").to_numpy(zero_copy_only=False)
     assert source.size == valid.size and set(np.unique(source[valid])) <= {0}
     assert not roadmap.fused(tracks_of(out)[0][0])
+
+
+def test_the_map_takes_the_lag_matched_estimate() -> None:
+    """A fused drive's table carries the trend's lead apart (lead_deg): the map places
+    grade_deg - lead_deg where the car was the lag ago, never the prediction."""
+    import pyarrow as pa
+
+    n = 5
+    cols = {
+        "t_s": np.arange(n, dtype=float),
+        "grade_deg": np.array([1.0, 2.0, 3.0, 4.0, 5.0]),
+        "lead_deg": np.array([0.0, 0.5, -0.5, 0.0, 1.0]),
+        "valid": np.ones(n, bool),
+        "grade_std_deg": np.full(n, 0.1),
+        "source": np.ones(n, np.uint8),
+        "speed_mps": np.full(n, 10.0),
+        "latitude_deg": np.full(n, 52.0),
+        "longitude_deg": np.linspace(-1.5, -1.4999, n),
+        "altitude_m": np.full(n, 100.0),
+        "gnss_fix": np.ones(n, np.int8),
+        "gnss_age_s": np.zeros(n),
+    }
+    track, _ = mapmatch.track_from_table("x", pa.table(cols), None)
+    np.testing.assert_array_equal(track.grade_deg, [1.0, 1.5, 3.5, 4.0, 4.0])
+    assert roadmap.fused(track)
+    del cols["lead_deg"]  # a table written before the column existed: taken as it is
+    track, _ = mapmatch.track_from_table("x", pa.table(cols), None)
+    np.testing.assert_array_equal(track.grade_deg, cols["grade_deg"])
