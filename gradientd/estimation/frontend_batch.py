@@ -10,7 +10,7 @@ rows with `FrontBatch.fill_row`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,7 +37,7 @@ from gradientd.estimation.frontend import (
 from gradientd.estimation.plausibility import WheelCheck, check_row
 from gradientd.filters import slope_window_batch, window_starts
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
-from gradientd.samples import Gear, Sample, Signal, Status
+from gradientd.samples import Estimate, Gear, Sample, Signal, Status
 from gradientd.vehicle import (
     MIN_ENGINE_RPM,
     FlatRoadModel,
@@ -118,6 +118,47 @@ class FrontBatch:
 
 
 BatchResult = FrontBatch  # the paper's batch result is the front end's
+
+
+@dataclass(frozen=True)
+class MethodBatchResult:
+    """One row per accepted vehicle_speed sample, as a sequential method's Estimator.push
+    would return (the robust and fusion methods' batch twins)."""
+
+    t_s: np.ndarray
+    grade_deg: np.ndarray
+    valid: np.ndarray
+    status: np.ndarray
+    speed_mps: np.ndarray
+    grade_std_deg: np.ndarray
+    mass_kg: np.ndarray
+    source: np.ndarray  # GradientSource (0 for the sensorless methods)
+    accel_measured_mps2: np.ndarray | None = None
+    accel_flat_mps2: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+def walk_rows(front: FrontBatch, step: Callable[[int, FrontRow], Estimate]) -> MethodBatchResult:
+    """A sequential method over the front end's rows: `step(i, row)` is the method's step on
+    row i (filled as the streaming front end hands it over), its Estimates collected."""
+    row = FrontRow()
+    n = len(front)
+    grade = np.zeros(n)
+    std = np.zeros(n)
+    mass = np.zeros(n)
+    source = np.zeros(n, dtype=np.int64)
+    valid = np.zeros(n, dtype=bool)
+    status = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        out = step(i, front.fill_row(i, row))
+        grade[i], std[i], mass[i] = out.grade_deg, out.grade_std_deg, out.mass_kg
+        valid[i], status[i], source[i] = out.valid, int(out.status), out.source
+    return MethodBatchResult(
+        front.t_s, grade, valid, status, front.speed_mps, std, mass, source,
+        front.accel_measured_mps2, front.accel_flat_mps2,
+    )  # fmt: skip
 
 
 def sample_arrays(

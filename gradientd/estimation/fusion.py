@@ -77,7 +77,12 @@ import numpy as np
 
 from gradientd.driveline import DrivelineModel
 from gradientd.estimation.frontend import SLOT, Estimator, FrontRow, limits
-from gradientd.estimation.frontend_batch import front_end_batch, sample_arrays
+from gradientd.estimation.frontend_batch import (
+    MethodBatchResult,
+    front_end_batch,
+    sample_arrays,
+    walk_rows,
+)
 from gradientd.estimation.kalman import Kalman
 from gradientd.estimation.kinematics import KinematicPath
 from gradientd.estimation.robust import RobustMethod, RobustOptions, parse_robust
@@ -863,23 +868,7 @@ def fusion_estimator(vehicle: VehicleParams, settings: EstimatorSettings) -> Est
     return Estimator(vehicle, settings, FusionMethod(vehicle, settings))
 
 
-@dataclass(frozen=True)
-class FusionBatchResult:
-    """One row per accepted vehicle_speed sample, as the fusion Estimator.push would return."""
-
-    t_s: np.ndarray
-    grade_deg: np.ndarray
-    valid: np.ndarray
-    status: np.ndarray
-    speed_mps: np.ndarray
-    grade_std_deg: np.ndarray
-    mass_kg: np.ndarray
-    source: np.ndarray
-    accel_measured_mps2: np.ndarray | None = None
-    accel_flat_mps2: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.t_s)
+FusionBatchResult = MethodBatchResult  # the fusion method's batch result
 
 
 def held_accel(
@@ -927,22 +916,6 @@ def estimate_batch_fusion(
     with streaming to the front end's batch/streaming agreement."""
     front = front_end_batch(samples, vehicle, settings)
     ya, ta = held_accel(samples, vehicle, len(front))
-    method = FusionMethod(vehicle, settings)
-    row = FrontRow()
-    n = len(front)
-    grade = np.zeros(n)
-    std = np.zeros(n)
-    mass = np.zeros(n)
-    source = np.zeros(n, dtype=np.int64)
-    valid = np.zeros(n, dtype=bool)
-    status = np.zeros(n, dtype=np.int64)
-    step = method.step_with_accel
+    step = FusionMethod(vehicle, settings).step_with_accel
     yl, tl = ya.tolist(), ta.tolist()
-    for i in range(n):
-        out = step(front.fill_row(i, row), yl[i], tl[i])
-        grade[i], std[i], mass[i] = out.grade_deg, out.grade_std_deg, out.mass_kg
-        valid[i], status[i], source[i] = out.valid, int(out.status), out.source
-    return FusionBatchResult(
-        front.t_s, grade, valid, status, front.speed_mps, std, mass, source,
-        front.accel_measured_mps2, front.accel_flat_mps2,
-    )  # fmt: skip
+    return walk_rows(front, lambda i, row: step(row, yl[i], tl[i]))

@@ -43,11 +43,9 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 from gradientd.driveline import DrivelineModel
 from gradientd.estimation.frontend import Estimator, FrontRow
-from gradientd.estimation.frontend_batch import front_end_batch
+from gradientd.estimation.frontend_batch import MethodBatchResult, front_end_batch, walk_rows
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import MAX_FORWARD_GEARS, Estimate, Sample, Status
 from gradientd.validate import Section
@@ -459,22 +457,7 @@ def robust_estimator(vehicle: VehicleParams, settings: EstimatorSettings) -> Est
     return Estimator(vehicle, settings, RobustMethod(vehicle, settings))
 
 
-@dataclass(frozen=True)
-class RobustBatchResult:
-    """One row per accepted vehicle_speed sample, as the robust Estimator.push would return."""
-
-    t_s: np.ndarray
-    grade_deg: np.ndarray
-    valid: np.ndarray
-    status: np.ndarray
-    speed_mps: np.ndarray
-    grade_std_deg: np.ndarray
-    mass_kg: np.ndarray
-    accel_measured_mps2: np.ndarray | None = None
-    accel_flat_mps2: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.t_s)
+RobustBatchResult = MethodBatchResult  # the robust method's batch result (source 0)
 
 
 def estimate_batch_robust(
@@ -488,19 +471,5 @@ def estimate_batch_robust(
     the batch front end: it only follows a gradient beyond max_abs_grade_deg).
     """
     front = front_end_batch(samples, vehicle, settings)
-    method = RobustMethod(vehicle, settings)
-    row = FrontRow()
-    n = len(front)
-    grade = np.zeros(n)
-    std = np.zeros(n)
-    mass = np.zeros(n)
-    valid = np.zeros(n, dtype=bool)
-    status = np.zeros(n, dtype=np.int64)
-    for i in range(n):
-        out = method.step(front.fill_row(i, row))
-        grade[i], std[i], mass[i] = out.grade_deg, out.grade_std_deg, out.mass_kg
-        valid[i], status[i] = out.valid, int(out.status)
-    return RobustBatchResult(
-        front.t_s, grade, valid, status, front.speed_mps, std, mass,
-        front.accel_measured_mps2, front.accel_flat_mps2,
-    )  # fmt: skip
+    step = RobustMethod(vehicle, settings).step
+    return walk_rows(front, lambda _i, row: step(row))
