@@ -51,8 +51,8 @@ def run_method(samples, vehicle, settings) -> dict[str, np.ndarray]:
         e = push(s)
         if e is not None:
             rows.append((e.t_s, e.grade_deg, e.valid, e.speed_mps, e.mass_kg, e.grade_std_deg,
-                         int(e.status)))  # fmt: skip
-    a = np.array(rows, dtype=float).reshape(-1, 7)
+                         int(e.status), e.source))  # fmt: skip
+    a = np.array(rows, dtype=float).reshape(-1, 8)
     return {
         "t_s": a[:, 0],
         "grade_deg": a[:, 1],
@@ -61,6 +61,7 @@ def run_method(samples, vehicle, settings) -> dict[str, np.ndarray]:
         "mass_kg": a[:, 4],
         "grade_std_deg": a[:, 5],
         "status": a[:, 6].astype(int),
+        "source": a[:, 7].astype(int),
     }
 
 

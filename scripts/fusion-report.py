@@ -38,7 +38,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gradientd.config import load_config  # noqa: E402
-from gradientd.estimation import make_estimator  # noqa: E402
 from gradientd.evaluate import score_estimates  # noqa: E402
 from gradientd.samples import Signal  # noqa: E402
 
@@ -57,24 +56,8 @@ NO_EXCITATION = ("motorway", "dual_carriageway_acc")
 
 
 def stream(samples, config) -> dict[str, np.ndarray]:
-    est = make_estimator(config.vehicle, config.estimator)
-    push = est.push
-    rows = []
-    for s in samples:
-        e = push(s)
-        if e is not None:
-            rows.append((e.t_s, e.grade_deg, e.valid, e.speed_mps, e.mass_kg, e.grade_std_deg,
-                         e.source))  # fmt: skip
-    a = np.array(rows, dtype=float).reshape(-1, 7)
-    return {
-        "t_s": a[:, 0],
-        "grade_deg": a[:, 1],
-        "valid": a[:, 2] > 0.5,
-        "speed_mps": a[:, 3],
-        "mass_kg": a[:, 4],
-        "grade_std_deg": a[:, 5],
-        "source": a[:, 6].astype(int),
-    }
+    """The streaming estimator over the samples (scripts/compare-methods.py's run_method)."""
+    return compare.run_method(samples, config.vehicle, config.estimator)
 
 
 def run_job(job: tuple[str, int]) -> list[dict]:
