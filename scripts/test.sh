@@ -44,6 +44,11 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip >/dev/null
 .venv/bin/python -m pip install --quiet -e '.[test]'
+# Bytecode for the package and the tests, written here once: CI images often set
+# PYTHONDONTWRITEBYTECODE, and then every `python -m gradientd` the tests start compiles the
+# whole package again, 8-25 s of CPU inside user-mode-linux (one CPU shared with the test's
+# own sender threads), enough to miss a 30 s readiness wait (the CI run of b4d1283).
+.venv/bin/python -m compileall -q -j 0 gradientd tests >/dev/null
 
 phase "ruff"
 .venv/bin/ruff check .

@@ -322,7 +322,7 @@ class Daemon:
         if rc is not None:
             raise RuntimeError(f"gradientd exited with {rc}; its log:\n{self.log_text()[-4000:]}")
 
-    def wait_metrics(self, timeout_s: float = 30.0) -> str:
+    def wait_metrics(self, timeout_s: float = 60.0) -> str:
         """Wait until /metrics answers (the process is up and its HTTP server bound)."""
 
         def up() -> str | None:
@@ -334,7 +334,7 @@ class Daemon:
 
         return str(wait_until(up, timeout_s, interval_s=0.1, what=f"{self.url} to answer"))
 
-    def wait_ready(self, timeout_s: float = 30.0) -> float:
+    def wait_ready(self, timeout_s: float = 60.0) -> float:
         """Wait for READY=1 (bus open and the first frame decoded)."""
         assert self.notify is not None
         deadline = time.monotonic() + timeout_s
