@@ -62,6 +62,7 @@ class Kalman:
         r: float,
         gate: float,
         limit: tuple[int, float] | None = None,
+        hold: int = -1,
     ) -> bool:
         """Measurement z with z - H x = innovation and noise variance r.
 
@@ -69,6 +70,9 @@ class Kalman:
         outlier beyond `gate` sigma teaches nothing. limit = (i, d): state i moves by at
         most d; a larger step is taken as a less certain measurement (r inflated until
         the step is d: a model error the noise model did not foresee, not information).
+        hold = i: state i is a "consider" state (Schmidt): its value and variance stay,
+        its uncertainty still enters the gain and the cross-covariances are updated, so
+        the others learn what the measurement tells them without it.
         """
         p = self.p
         n = self.n
@@ -93,9 +97,12 @@ class Kalman:
         inv = 1.0 / s
         for i in range(n):
             k = ph[i] * inv
-            x[i] += k * innovation
+            if i != hold:
+                x[i] += k * innovation
             row = p[i]
             for j in range(i, n):
+                if j == hold and i == hold:
+                    continue
                 val = row[j] - k * ph[j]
                 row[j] = val
                 p[j][i] = val
