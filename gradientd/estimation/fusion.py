@@ -162,6 +162,13 @@ class FusionOptions:
     # re-learned over many updates; one big step is a model error (a hill start's
     # converter, a shift), not information
     max_mass_step: float = 0.02
+    # the mass learns only from changes of the force (|phi - its running mean over
+    # mass_excitation_time_constant_s| at least this, m/s^2; 0: always), as the robust
+    # method's does: under a steady force th phi is one more constant, which a model error
+    # of the same size (the converter's coupling range, light throttle after overrun)
+    # would otherwise turn into mass (0.04 m/s^2 at phi 0.19 reads as 20 %)
+    mass_excitation_mps2: float = 0.3
+    mass_excitation_time_constant_s: float = 1.0
     stop_s: float = 3.0
     stop_speed_mps: float = 0.3
     bias_std_mps2: float = 0.05  # b / m: 10 m/s of headwind on a saloon is ~0.1
@@ -230,6 +237,8 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "mass_drift_kg_per_sqrt_s": (0.0, 100.0, False),
     "mass_change_std_kg": (0.0, 1e4, False),
     "max_mass_step": (0.0, 1.0, True),
+    "mass_excitation_mps2": (0.0, 10.0, False),
+    "mass_excitation_time_constant_s": (0.0, 600.0, True),
     "stop_s": (0.0, 3600.0, True),
     "stop_speed_mps": (0.0, 5.0, True),
     "bias_std_mps2": (0.0, 3.0, True),
@@ -302,6 +311,8 @@ class FusionMethod:
         "_m0",
         "_max_accel",
         "_opt",
+        "_phi_excited",
+        "_phi_lp",
         "_prior",
         "_q",
         "_r_corr",
@@ -319,6 +330,7 @@ class FusionMethod:
         "_t_env_k",
         "_t_fx_changed",
         "_t_gear",
+        "_t_phi",
         "_t_prev",
         "_t_upd",
         "_tr_s",
@@ -410,6 +422,9 @@ class FusionMethod:
         self._t_gear = -math.inf
         self._t_bp = self._t_brake_rate = -math.inf
         self._bp_prev = 0.0
+        self._phi_lp = 0.0
+        self._t_phi = -math.inf
+        self._phi_excited = False
         self._gear_prev: int | None = None
         self._dist = 0.0
         self._dist_kf = 0.0
@@ -621,6 +636,7 @@ class FusionMethod:
         phi = var_f = 0.0
         if f_ok:
             phi, var_f = self._force(row)
+            self._excite(t, phi)
         zk = kin.z
         h_k = ((_O, 1.0), (_K, kin.pitch_reg), (_TAU, -kin.delay_reg), (_EPS, -kin.slip_reg))
         if k_ok and f_ok and self._kf_ready:
@@ -652,6 +668,7 @@ class FusionMethod:
             # (its chart and the engine's spin-up are outside the model there)
             f_learn = f_ok and row.mu <= 1.0
             self._update(t, zk_tau, h_k, f_learn, phi, var_f, row.accel_measured_mps2, v)
+            self._phi_excited = False
             x = self._kf.x
         am_f = row.accel_measured_mps2
         af = row.accel_flat_mps2
@@ -751,6 +768,18 @@ class FusionMethod:
         band = opt.trend_deadband_mps3
         return rate - band if rate > band else (rate + band if rate < -band else 0.0)
 
+    def _excite(self, t: float, phi: float) -> None:
+        """Track phi's running mean (first order, mass_excitation_time_constant_s) over
+        the rows the force balance holds; mark excitation when phi leaves it."""
+        opt = self._opt
+        dt = t - self._t_phi
+        self._t_phi = t
+        w = dt / opt.mass_excitation_time_constant_s if dt > 0.0 else 0.0
+        self._phi_lp += (phi - self._phi_lp) * (w if w < 1.0 else 1.0)
+        ex = opt.mass_excitation_mps2
+        if abs(phi) >= ex or abs(phi - self._phi_lp) >= ex:
+            self._phi_excited = True
+
     def _brake_moving(self, t: float, brake_bar: float) -> bool:
         """Brake pressure moving faster than max_brake_rate_bar_per_s (or within one window
         of it): the pressure held here is not in step with the force at the wheels (master
@@ -800,8 +829,13 @@ class FusionMethod:
         if f_ok:
             nu = am - (x[_TH] * phi - self._a0 - x[_B] - x[_B1] * v - x[_S])
             h_f = ((_S, -1.0), (_B, -1.0), (_TH, phi), (_B1, -v))
-            lim = (_TH, opt.max_mass_step)
-            if kf.update(h_f, nu, var_f * self._r_corr, gate, lim):
+            # without excitation since the last update the mass is only considered
+            # (Schmidt): the measurement teaches the gradient and the bias, not the mass
+            if self._phi_excited or opt.mass_excitation_mps2 <= 0.0:
+                hold, lim = -1, (_TH, opt.max_mass_step)
+            else:
+                hold, lim = _TH, None
+            if kf.update(h_f, nu, var_f * self._r_corr, gate, lim, hold):
                 self.f_updates += 1
         th = kf.x[_TH]
         if not kf.healthy() or not 0.4 < th < 2.5:

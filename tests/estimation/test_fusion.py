@@ -355,3 +355,34 @@ def test_lead_deg_is_what_the_trend_added() -> None:
     lagged = np.array([e.grade_deg - e.lead_deg for e in on])
     assert np.array([e.valid for e in on]).tolist() == [e.valid for e in plain]
     np.testing.assert_allclose(lagged, [e.grade_deg for e in plain], rtol=0, atol=1e-9)
+
+
+def test_a_model_error_under_a_steady_force_is_not_taken_as_mass() -> None:
+    """Throttle steps for 2 min (the mass is learned), then a steady cruise while the torque
+    signal reads 8 N*m high (an engine map poor at light load). Under a steady force
+    th * phi is one more constant: without excitation the force balance teaches the bias,
+    not the mass. Learning from every row (mass_excitation_mps2 0), the same error moves
+    the mass about six times as far (0.56 vs 0.09 %; in the simulator's long_mixed drive,
+    at a smaller phi and for longer, 2083 -> 2574 kg)."""
+    drive = synth_drive(
+        LOADED, duration_s=300.0, seed=3, grade_deg=gentle_road, torque_noise_nm=1.0,
+        target=lambda t: step_target(t) if t < 120.0 else 16.0,
+    )  # fmt: skip
+    samples = [
+        dataclasses.replace(s, value=s.value + 8.0)
+        if s.signal is Signal.ENGINE_TORQUE and s.t_s >= 150.0
+        else s
+        for s in drive.samples
+    ]
+    accel = accel_samples(drive, seed=3, offset_mps2=OFFSET, delay_s=DELAY)
+    moved = {}
+    for ex in (0.0, FusionOptions().mass_excitation_mps2):
+        opts = dataclasses.replace(FUSION.options, mass_excitation_mps2=ex)
+        fused, _ = stream(merged(samples, accel), dataclasses.replace(FUSION, options=opts))
+        t = np.array([e.t_s for e in fused])
+        m = np.array([e.mass_kg for e in fused])
+        m_learned = m[np.searchsorted(t, 150.0)]
+        assert abs(m_learned / LOADED.mass_kg - 1.0) < 0.03
+        moved[ex] = float(np.max(np.abs(m[t >= 150.0] / m_learned - 1.0)))
+    assert moved[FusionOptions().mass_excitation_mps2] < 0.003
+    assert moved[0.0] > 3.0 * moved[FusionOptions().mass_excitation_mps2]
