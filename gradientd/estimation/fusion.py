@@ -668,7 +668,6 @@ class FusionMethod:
             # (its chart and the engine's spin-up are outside the model there)
             f_learn = f_ok and row.mu <= 1.0
             self._update(t, zk_tau, h_k, f_learn, phi, var_f, row.accel_measured_mps2, v)
-            self._phi_excited = False
             x = self._kf.x
         am_f = row.accel_measured_mps2
         af = row.accel_flat_mps2
@@ -831,12 +830,11 @@ class FusionMethod:
             h_f = ((_S, -1.0), (_B, -1.0), (_TH, phi), (_B1, -v))
             # without excitation since the last update the mass is only considered
             # (Schmidt): the measurement teaches the gradient and the bias, not the mass
-            if self._phi_excited or opt.mass_excitation_mps2 <= 0.0:
-                hold, lim = -1, (_TH, opt.max_mass_step)
-            else:
-                hold, lim = _TH, None
+            hold = -1 if self._phi_excited else _TH
+            lim = (_TH, opt.max_mass_step)
             if kf.update(h_f, nu, var_f * self._r_corr, gate, lim, hold):
                 self.f_updates += 1
+        self._phi_excited = False
         th = kf.x[_TH]
         if not kf.healthy() or not 0.4 < th < 2.5:
             self._new_filter()

@@ -72,7 +72,8 @@ class Kalman:
         the step is d: a model error the noise model did not foresee, not information).
         hold = i: state i is a "consider" state (Schmidt): its value and variance stay,
         its uncertainty still enters the gain and the cross-covariances are updated, so
-        the others learn what the measurement tells them without it.
+        the others learn what the measurement tells them without it (a limit on a held
+        state does not apply: it does not move).
         """
         p = self.p
         n = self.n
@@ -88,7 +89,7 @@ class Kalman:
             s += hj * ph[j]
         if not (s > 0.0 and innovation * innovation <= gate * gate * s):
             return False
-        if limit is not None:
+        if limit is not None and limit[0] != hold:
             i, d = limit
             step = abs(ph[i] * innovation)
             if step > d * s:
