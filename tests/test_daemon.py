@@ -246,9 +246,12 @@ def test_a_stopped_signal_turns_stale_and_recovers(config):
     assert stale, "the output never said INPUT_STALE"
     assert {e.stale_signal for e in stale} == {Signal.ENGINE_TORQUE}
     assert any(e.valid and e.t_s - t0 < 2.95 for e, _, _ in outputs)
-    # invalid no later than the staleness timeout (+ one speed cycle) after the last frame
+    # invalid no later than the staleness timeout after the last frame: every estimate
+    # answering a speed frame after it says so (under load the daemon answers a batch of
+    # speed frames with one estimate, the newest, so the first one may come a cycle late)
     timeout = config.estimator.staleness_s[Signal.ENGINE_TORQUE]
-    assert min(e.t_s for e in stale) - t0 <= 3.0 + timeout + 0.03
+    late = [e for e, rx_t, _ in outputs if rx_t and 3.0 + timeout < e.t_s - t0 < 4.5]
+    assert late and all(e.status is Status.INPUT_STALE for e in late)
     # never valid while the torque is missing, and valid again on its own once it is back
     assert not any(e.valid for e, _, _ in outputs if 3.0 + timeout + 0.03 < e.t_s - t0 < 4.5)
     assert any(e.valid and e.t_s - t0 > 4.6 for e, _, _ in outputs)
