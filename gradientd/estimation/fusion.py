@@ -162,11 +162,12 @@ class FusionOptions:
     # re-learned over many updates; one big step is a model error (a hill start's
     # converter, a shift), not information
     max_mass_step: float = 0.02
-    # the mass learns only from changes of the force (|phi - its running mean over
-    # mass_excitation_time_constant_s| at least this, m/s^2; 0: always), as the robust
-    # method's does: under a steady force th phi is one more constant, which a model error
-    # of the same size (the converter's coupling range, light throttle after overrun)
-    # would otherwise turn into mass (0.04 m/s^2 at phi 0.19 reads as 20 %)
+    # the mass learns only from a large known force or a change of it (|phi| or |phi -
+    # its running mean over mass_excitation_time_constant_s| at least this, m/s^2; 0:
+    # always): under a small steady force th phi is one more constant, which a model
+    # error of the same size (the converter's coupling range, light throttle after
+    # overrun) would otherwise turn into mass (0.04 m/s^2 at phi 0.19 reads as 20 %).
+    # (The change alone, as the robust method's, was worse on the A-road family.)
     mass_excitation_mps2: float = 0.3
     mass_excitation_time_constant_s: float = 1.0
     stop_s: float = 3.0
