@@ -12,7 +12,7 @@ brakes off and no torque multiplication: the least-squares fit
 
     modelled force = k x true force + c
 
-where the modelled force is the config's DrivelineModel.wheel_force of the ideal
+where the modelled force is the config's driveline (gradientd.driveline.wheel_force_n) of the ideal
 Te mu i_g i_d / r minus the engine-side rotating mass times the measured acceleration
 (what the methods use, without the wheels' own inertia), and the true force is the
 simulator's driveline force at the wheels (Truth.wheel_torque_nm / r), averaged over the
@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gradientd.config import load_config  # noqa: E402
-from gradientd.driveline import DrivelineModel  # noqa: E402
+from gradientd.driveline import DrivelineModel, wheel_force_n  # noqa: E402
 from gradientd.estimation import front_end_batch  # noqa: E402
 from gradientd.samples import Status  # noqa: E402
 from gradientd.vehicle import FlatRoadModel  # noqa: E402
@@ -85,14 +85,16 @@ def check(name: str, seed: int, cfg) -> list[tuple]:
             sel = rows & (g == gear) & ((np.abs(slip) <= LOCKED_SLIP_RPM) == locked)
             if sel.sum() < 50:
                 continue
-            model_f = []
-            for i in np.flatnonzero(sel):
-                road = cb * v[i] + cc * v[i] * v[i]
-                ideal = m0 * (af[i] + model.etas[gear]) + bp[i] * veh.brake_coefficient_n_per_bar
-                ideal += ca + road
-                engine_side = dl.extra_mass_kg(gear, True) - wheel_kg
-                model_f.append(dl.wheel_force(ideal, v[i], gear) - engine_side * am[i])
-            y = np.asarray(model_f)
+            # as the methods do (fusion._force, robust): F_ideal from the paper's
+            # lag-matched prediction, m0 (a_flat + eta_g) = F_ideal - kb bp - (A + B v + C v^2)
+            vs = v[sel]
+            kb_bp = bp[sel] * veh.brake_coefficient_n_per_bar
+            ideal = m0 * (af[sel] + model.etas[gear]) + kb_bp + ca + cb * vs + cc * vs * vs
+            drive = wheel_force_n(
+                ideal, vs, dl.efficiency[gear], dl.loss_n[gear], dl.params, dl.ratio[gear] > 0.0
+            )
+            engine_side_kg = dl.extra_mass_kg(gear, True) - wheel_kg
+            y = drive - engine_side_kg * am[sel]
             x = true_f[sel]
             if np.ptp(x) < 100.0:  # too little spread of the force to fit a slope
                 k = c = float("nan")
