@@ -37,6 +37,7 @@ from gradientd.cli import EX_DATAERR, Unavailable, UsageError
 from gradientd.config import Config, demo_config_path, load_config
 
 VIRTUAL_SPEED = 6.0  # default playback speed on the virtual bus
+YIELD_EVERY_FRAMES = 16  # frames the player sends at most, behind schedule, between turns
 DEFAULT_SCENARIO = "a_road"
 
 
@@ -241,10 +242,16 @@ async def _demo(
     )
     player = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     out_id = config.can.db.get_message_by_name(config.can.output_message).frame_id
-    # A consumer of the output frame; kernel filter on vcan. (On the virtual bus filters
-    # are software and recv(0) gives up at the first frame that does not match.)
-    filters = [{"can_id": out_id, "can_mask": 0x7FF, "extended": False}] if use_vcan else None
-    consumer = can.Bus(interface=interface, channel=channel, can_filters=filters)
+    # A consumer of the output frame: on vcan a socket of its own with a kernel filter; on
+    # the virtual bus the player itself, which hears every bus on the channel but its own
+    # (a bus more would cost python-can a deep copy of every frame played, on the loop
+    # the daemon shares; its filters are software and recv(0) gives up at the first
+    # frame that does not match, so it gets none).
+    if use_vcan:
+        filters = [{"can_id": out_id, "can_mask": 0x7FF, "extended": False}]
+        consumer = can.Bus(interface=interface, channel=channel, can_filters=filters)
+    else:
+        consumer = player
     task = asyncio.create_task(daemon.run())
     try:
         await asyncio.sleep(0.05)
@@ -259,14 +266,15 @@ async def _demo(
         played, send_errors = await _play(
             frames, player, consumer, config, outputs, drive, t0_wall, t_first, speed, use_vcan
         )
-        await asyncio.sleep(0.2)
+        await _settle(daemon)
         _consume(consumer, config, outputs, t0_wall - t_first)
         metrics_text = _scrape(daemon.metrics_url)
     finally:
         daemon.stop()
         await task
         player.shutdown()
-        consumer.shutdown()
+        if consumer is not player:
+            consumer.shutdown()
     _summary(drive, outputs, played, send_errors, metrics_text, use_vcan)
     if args.plot is not None and drive is not None:
         _plot(drive, outputs, args.plot)
@@ -301,11 +309,20 @@ async def _play(
     next_print = m0 + 1.0
     played = errors = 0
     offset = t0_wall - t_first  # sim time -> stamped time
+    unyielded = 0
     for t_s, frame_id, is_ext, data in frames:
         due = m0 + (t_s - t_first) / speed
         delay = due - time.monotonic()
         if delay > 0.0005:
             await asyncio.sleep(delay)
+            unyielded = 0
+        elif unyielded >= YIELD_EVERY_FRAMES:
+            # Behind schedule the player would never sleep, and the daemon, on the same
+            # event loop, would never drain what its reader thread queued (frames dropped
+            # at the queue's bound, a lag that only grows): give the loop a turn.
+            await asyncio.sleep(0)
+            unyielded = 0
+        unyielded += 1
         msg = can.Message(
             timestamp=t_s + offset, arbitration_id=frame_id, is_extended_id=is_ext, data=data
         )
@@ -319,6 +336,19 @@ async def _play(
             _consume(consumer, config, outputs, offset)
             _print_line(outputs, drive)
     return played, errors
+
+
+async def _settle(daemon: Any, quiet_s: float = 0.3, deadline_s: float = 15.0) -> None:
+    """Wait until the daemon has taken every frame played (its count of frames in stays
+    the same for `quiet_s`), so that the summary counts what it did, not what it had yet
+    to read; at most `deadline_s`."""
+    end = time.monotonic() + deadline_s
+    seen = -1
+    while time.monotonic() < end:
+        if daemon.frames_in == seen:
+            return
+        seen = daemon.frames_in
+        await asyncio.sleep(quiet_s)
 
 
 def _consume(consumer: can.BusABC, config: Config, outputs: _Outputs, offset: float) -> None:
@@ -415,7 +445,13 @@ def _summary(
         received = _metric(metrics_text, "gradientd_frames_received_total")
         sent = _metric(metrics_text, "gradientd_frames_sent_total")
         rejected = _metric(metrics_text, "gradientd_frames_rejected_total")
-        print(f"daemon: {received:.0f} frames received, {rejected:.0f} rejected, {sent:.0f} sent")
+        dropped = _metric(metrics_text, "gradientd_queue_dropped_frames_total")
+        print(
+            f"daemon: {received:.0f} frames received, {rejected:.0f} rejected, "
+            f"{dropped:.0f} dropped at its full queue, {sent:.0f} sent"
+        )
+        if dropped:
+            print("  (this machine could not keep up: try a lower --speed)")
         print(
             f"rx-to-tx latency: median {_latency_quantile(metrics_text, 0.5)}, "
             f"p99 {_latency_quantile(metrics_text, 0.99)}"
