@@ -62,7 +62,10 @@ def test_speed_id_flood_bounds_the_output_and_sigterm_ends_it_at_once(
         f"{took * 1e3:.0f} ms; output frames seen after the signal {len(after)}; frames sent "
         f"when handled / at exit: {handled and handled.group(1)} / {final and final.group(1)}"
     )
-    assert offered > 5_000  # a real flood, not a trickle
+    # a real flood, not a trickle: 40x the speed message's own 50 frames/s, where every
+    # frame answered at once would be 40x the output bound (cangen here offers ~3 k
+    # frames/s in a guest at half speed, 5-10 k at full speed)
+    assert offered > 2_000
     assert rate <= 1.1 / PERIOD_S  # at most one frame per output period (+10 % jitter)
     assert rc == 0
     assert took < 1.0

@@ -139,6 +139,11 @@ def test_slow_connections_at_the_task_limit_do_not_starve_scrapes(vcan, metrics_
         d.wait_ready(60.0)
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
         assert d.proc is not None
+        # the output rate of this machine before the attack, the yardstick of "not starved"
+        # (a guest on a slow host publishes fewer than the 50 frames/s of the period)
+        tb = time.monotonic()
+        time.sleep(1.0)
+        before_fps = len(mon.since(tb)) / (time.monotonic() - tb)
         slow: list[socket.socket] = []
         with task_limit(d.proc.pid) as n:
             saturated = _uid_cannot_fork(n)
@@ -159,6 +164,7 @@ def test_slow_connections_at_the_task_limit_do_not_starve_scrapes(vcan, metrics_
                     pass
                 took.append(time.monotonic() - t)
             window = mon.since(t0)
+            window_s = time.monotonic() - t0
             threads = _threads(d.proc.pid)
         for s in slow:
             s.close()
@@ -167,11 +173,15 @@ def test_slow_connections_at_the_task_limit_do_not_starve_scrapes(vcan, metrics_
     print(
         f"task limit {n} (fork refused: {saturated}), 14 slow + 50 idle connections: "
         f"{ok}/10 scrapes answered, slowest {max(took) * 1e3:.0f} ms; threads {threads}; "
-        f"output frames meanwhile {len(window)}"
+        f"output frames meanwhile {len(window)} in {window_s:.2f} s "
+        f"({len(window) / window_s:.1f}/s; before {before_fps:.1f}/s)"
     )
     assert saturated
     assert ok == 10
     assert threads == n  # the server started no thread for them
-    assert len(window) >= 0.5 * sum(took) / 0.02  # the pipeline was not starved
+    # the pipeline was not starved: a quarter of the output rate it had before at least
+    # (ten scrapes back to back share the guest's one CPU with it: 53 % of the rate before
+    # in a guest at half speed; starved, it would publish nothing)
+    assert before_fps > 10 and len(window) / window_s >= 0.25 * before_fps
     assert "can't start new thread" not in log
     assert faultkit.daemon_log_problems(log) == []
