@@ -242,11 +242,11 @@ async def _demo(
     )
     player = can.Bus(interface=interface, channel=channel, preserve_timestamps=True)
     out_id = config.can.db.get_message_by_name(config.can.output_message).frame_id
-    # A consumer of the output frame: on vcan a socket of its own with a kernel filter; on
-    # the virtual bus the player itself, which hears every bus on the channel but its own
-    # (a bus more would cost python-can a deep copy of every frame played, on the loop
-    # the daemon shares; its filters are software and recv(0) gives up at the first
-    # frame that does not match, so it gets none).
+    # A consumer of the output frame: on vcan a socket of its own with a kernel filter. On
+    # the virtual bus the player itself: it hears every other bus on the channel, and the
+    # daemon is the only one that sends. (A bus more would cost python-can a deep copy of
+    # every frame played, on the loop the daemon shares; and software filters would not
+    # do, as recv(0) gives up at the first frame that does not match.)
     if use_vcan:
         filters = [{"can_id": out_id, "can_mask": 0x7FF, "extended": False}]
         consumer = can.Bus(interface=interface, channel=channel, can_filters=filters)
