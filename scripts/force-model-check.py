@@ -90,11 +90,11 @@ def check(name: str, seed: int, cfg) -> list[tuple]:
             vs = v[sel]
             kb_bp = bp[sel] * veh.brake_coefficient_n_per_bar
             ideal = m0 * (af[sel] + model.etas[gear]) + kb_bp + ca + cb * vs + cc * vs * vs
-            drive = wheel_force_n(
+            driveline_n = wheel_force_n(
                 ideal, vs, dl.efficiency[gear], dl.loss_n[gear], dl.params, dl.ratio[gear] > 0.0
             )
             engine_side_kg = dl.extra_mass_kg(gear, True) - wheel_kg
-            y = drive - engine_side_kg * am[sel]
+            y = driveline_n - engine_side_kg * am[sel]
             x = true_f[sel]
             if np.ptp(x) < 100.0:  # too little spread of the force to fit a slope
                 k = c = float("nan")
