@@ -52,6 +52,10 @@ __all__ = [
 
 MIN_ROWS_PER_GEAR = 200  # ~4 s of valid 50 Hz data
 MIN_ACCEL_SPREAD_MPS2 = 0.15  # std of a in a gear needed to fit its inertia
+# A gear's efficiency known no better than this (posterior one-sigma) is worth a warning:
+# the robust and fusion methods learn the mass from the driveline force, so an efficiency
+# 2 % off reads as a mass 2 % off in that gear.
+EFF_STD_WARN = 0.02
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,9 @@ class DrivelineFit:
     accel_mae_after_mps2: float  # with the fitted driveline
     notes: tuple[str, ...]
     gears_fitted: tuple[int, ...] = ()  # the gears with enough data (the others: priors)
+    # posterior one-sigma of each fitted gear's efficiency (noise model scaled by the
+    # residuals: a lower bound where the model's form is wrong)
+    efficiency_std: dict[int, float] = dataclasses.field(default_factory=dict)
 
     def format(self) -> str:
         """The fit report: the fitted values, rows per gear, the acceleration error."""
@@ -129,11 +136,12 @@ class DrivelineFit:
         eff = ", ".join(f"{g}: {e:.3f}" for g, e in enumerate(p.efficiency, start=1))
         loss = ", ".join(f"{g}: {x:.0f}" for g, x in enumerate(p.loss_n, start=1))
         rows = ", ".join(f"{g}: {n}" for g, n in self.rows_per_gear.items())
+        std = ", ".join(f"{g}: {e:.3f}" for g, e in self.efficiency_std.items())
         return "\n".join(
             [
                 f"driveline: inertia engine side {p.engine_inertia_kgm2:.3f} kg m^2, wheels "
                 f"{p.wheel_inertia_kgm2:.2f} kg m^2, accessories {p.accessory_power_w:.0f} W",
-                f"  efficiency by gear {{{eff}}}",
+                f"  efficiency by gear {{{eff}}}; one-sigma of the fitted {{{std}}}",
                 f"  loss by gear (N at the wheels) {{{loss}}}",
                 f"  rows per gear {{{rows}}}; flat-road acceleration MAE "
                 f"{self.accel_mae_before_mps2:.4f} m/s^2 with eta, "
@@ -146,6 +154,7 @@ class DrivelineFit:
             "params": dataclasses.asdict(self.params),
             "rows_per_gear": {str(g): n for g, n in self.rows_per_gear.items()},
             "gears_fitted": list(self.gears_fitted),
+            "efficiency_std": {str(g): e for g, e in self.efficiency_std.items()},
             "accel_mae_before_mps2": self.accel_mae_before_mps2,
             "accel_mae_after_mps2": self.accel_mae_after_mps2,
             "notes": list(self.notes),
@@ -217,8 +226,10 @@ def typical_inertia_kg(vehicle: VehicleParams, gear: int) -> float:
 
 def _solve_with_priors(
     x: np.ndarray, y: np.ndarray, inertia_prior_kg: Sequence[float]
-) -> np.ndarray:
-    """Weighted least squares with the priors above as extra rows (ridge regression)."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted least squares with the priors above as extra rows (ridge regression);
+    the coefficients and their posterior covariance (scaled up by the residuals where
+    they are larger than ROW_FORCE_NOISE_N says)."""
     w_row = 1.0 / (ROW_FORCE_NOISE_N * np.sqrt(ROWS_PER_INDEPENDENT))
     prior_mean, prior_std = [], []
     for dm in inertia_prior_kg:
@@ -230,7 +241,12 @@ def _solve_with_priors(
     xa = np.vstack([x * w_row, np.diag(1.0 / np.array(prior_std))])
     ya = np.concatenate([y * w_row, np.array(prior_mean) / np.array(prior_std)])
     assert xa.shape[1] == k
-    return np.linalg.lstsq(xa, ya, rcond=None)[0]
+    coef = np.linalg.lstsq(xa, ya, rcond=None)[0]
+    # residuals in units of their assumed one-sigma (per independent row group)
+    resid = (y - x @ coef) / ROW_FORCE_NOISE_N
+    scale = max(1.0, float(np.mean(resid * resid))) if len(resid) else 1.0
+    cov = np.linalg.pinv(xa.T @ xa) * scale
+    return coef, cov
 
 
 def gears_with_data(rows: DrivelineRows, vehicle: VehicleParams) -> list[int]:
@@ -262,12 +278,15 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
     r = DrivelineRows(*(getattr(rows, f.name)[sel] for f in dataclasses.fields(DrivelineRows)))
     eff = np.full(n_gears, PRIOR_EFF[0])
     coef = np.zeros(2 * len(gears) + 3)
+    eff_std: dict[int, float] = {}
     if len(r):
         for _ in range(3):
             x, y = _design(r, vehicle, eff, gears)
-            coef = _solve_with_priors(x, y, [typical_inertia_kg(vehicle, g) for g in gears])
+            coef, cov = _solve_with_priors(x, y, [typical_inertia_kg(vehicle, g) for g in gears])
             for k, g in enumerate(gears):
                 eff[g - 1] = float(np.clip(coef[2 * k], 0.6, 1.0))
+        eff_std = {g: float(np.sqrt(max(cov[2 * k, 2 * k], 0.0))) for k, g in enumerate(gears)}
+    notes += _efficiency_notes(r, eff, eff_std)
     dm = {g: float(coef[2 * k + 1]) for k, g in enumerate(gears)}
     loss_const, power, t_off = float(coef[-3]), float(max(0.0, coef[-2])), float(coef[-1])
     # physical inertias from the per-gear equivalent masses
@@ -295,7 +314,27 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
         calibrated=True,
     )
     before, after = _accel_errors(rows, vehicle, params)
-    return DrivelineFit(params, dm, counts, before, after, tuple(notes), tuple(gears))
+    return DrivelineFit(params, dm, counts, before, after, tuple(notes), tuple(gears), eff_std)
+
+
+def _efficiency_notes(rows: DrivelineRows, eff: np.ndarray, eff_std: dict[int, float]) -> list[str]:
+    """A note per fitted gear whose efficiency the logs pin down worse than EFF_STD_WARN:
+    its driveline force spanned too little to tell a share of it (efficiency) from a
+    constant (loss) and from the inertia."""
+    out = []
+    for g, sd in eff_std.items():
+        if sd <= EFF_STD_WARN:
+            continue
+        f = rows.ideal_force_n[rows.gear == g]
+        lo, hi = np.percentile(f, [5.0, 95.0])
+        out.append(
+            f"gear {g}: efficiency {eff[g - 1]:.3f} +/- {sd:.3f}: its driveline force in "
+            f"these logs spans only {lo:.0f}..{hi:.0f} N at the wheels (5-95 %), too little "
+            "to tell the efficiency from the loss; the mass learned in this gear may be "
+            f"off by ~{100.0 * sd / eff[g - 1]:.0f} % (drive it at light and at heavy load: "
+            "gentle and hard acceleration, uphill, coasting)"
+        )
+    return out
 
 
 def _accel_errors(

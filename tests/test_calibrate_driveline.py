@@ -10,6 +10,7 @@ import pytest
 from est_synth import synth_drive
 
 from gradientd.calibrate_driveline import (
+    EFF_STD_WARN,
     DrivelineRows,
     driveline_rows,
     driveline_yaml,
@@ -129,3 +130,30 @@ def test_yaml_block_round_trips_into_a_config() -> None:
     again = insert_driveline(text, driveline_yaml(DrivelineParams(calibrated=True)))
     assert again.count("  driveline:") == 1
     assert parse_config(again, CONFIG).vehicle.driveline.engine_inertia_kgm2 == 0.0
+
+
+def test_fit_reports_each_gears_efficiency_one_sigma() -> None:
+    # with every gear driven over a wide range of force the posterior one-sigma is small,
+    # and the truth lies within it (the noise model is conservative: rows grouped by 25)
+    fit = fit_driveline(synthetic_rows(), VEHICLE)
+    assert sorted(fit.efficiency_std) == [1, 2, 3, 4, 5]
+    for g, sd in fit.efficiency_std.items():
+        assert 0.0 < sd <= EFF_STD_WARN
+        assert abs(fit.params.efficiency[g - 1] - TRUE.efficiency[g - 1]) <= 3.0 * sd
+    assert "one-sigma of the fitted {1: 0.0" in fit.format()
+    assert fit.as_dict()["efficiency_std"] == {str(g): s for g, s in fit.efficiency_std.items()}
+
+
+def test_a_gear_seen_in_a_narrow_force_range_is_warned_about() -> None:
+    # 5th gear only cruising fast (little spread of the driveline force): its efficiency
+    # cannot be told from the loss, and the mass learned in it would read that error
+    rows = synthetic_rows()
+    keep = (rows.gear != 5) | ((rows.speed_mps > 25.0) & (np.abs(rows.accel_mps2) < 0.3))
+    rows = DrivelineRows(*(getattr(rows, f.name)[keep] for f in dataclasses.fields(rows)))
+    fit = fit_driveline(rows, VEHICLE)
+    assert fit.efficiency_std[5] > EFF_STD_WARN
+    assert all(fit.efficiency_std[g] <= EFF_STD_WARN for g in (1, 2, 3, 4))
+    (note,) = fit.notes
+    assert note.startswith("gear 5: efficiency ")
+    assert f"+/- {fit.efficiency_std[5]:.3f}" in note
+    assert "N at the wheels" in note and "the mass learned in this gear" in note
