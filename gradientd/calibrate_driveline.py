@@ -37,7 +37,7 @@ from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineParams
 from gradientd.estimation import FrontBatch, front_end_batch
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import Sample
-from gradientd.vehicle import eta_table, gear_ratio_table
+from gradientd.vehicle import eta_table, gear_ratio_table, ideal_force_n, resistance_coefficients
 
 __all__ = [
     "DrivelineFit",
@@ -99,8 +99,9 @@ def driveline_rows_from_front(
     """Rows for the fit from the front end's batch of one drive (valid rows in a forward
     gear with a reference), grade_ref_deg per row.
 
-    F_ideal is recovered from the paper's lag-matched prediction:
-    m0 (a_flat + eta_g) = F_ideal - kb bp - (A + B v + C v^2).
+    F_ideal is recovered from the paper's lag-matched prediction (gradientd.vehicle.
+    ideal_force_n): m0 (a_flat + eta_g) = F_ideal - kb bp - (A + B v + C v^2); res must be
+    the front end of the coastdown model (eq. 2), as gradientd.calibration runs it.
     """
     assert res.brake_bar is not None  # front_end_batch fills it
     bp = np.maximum(res.brake_bar, 0.0)
@@ -109,9 +110,9 @@ def driveline_rows_from_front(
     v = res.speed_mps[keep]
     gear = res.gear[keep]
     eta = np.array(eta_table(vehicle))[gear]
-    a, b, c = vehicle.coastdown_a_n, vehicle.coastdown_b_n_per_mps, vehicle.coastdown_c_n_per_mps2
     kb_bp = bp[keep] * vehicle.brake_coefficient_n_per_bar
-    ideal = vehicle.mass_kg * (res.accel_flat_mps2[keep] + eta) + kb_bp + a + b * v + c * v * v
+    coeffs = resistance_coefficients(vehicle, "coastdown")
+    ideal = ideal_force_n(res.accel_flat_mps2[keep], eta, kb_bp, v, vehicle.mass_kg, coeffs)
     return DrivelineRows(v, res.accel_measured_mps2[keep], ideal, bp[keep], gear, ref[keep])
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "flat_road_accel_mps2",
     "gear_ratio_table",
     "gear_table",
+    "ideal_force_n",
     "resistance_coefficients",
     "road_load_n",
     "speed_ratio",
@@ -99,6 +100,21 @@ def flat_road_accel_mps2(
     )
     brake = brake_bar * vehicle.brake_coefficient_n_per_bar
     return (drive - brake - road_load_n(speed_mps, coeffs)) / vehicle.mass_kg - eta_mps2
+
+
+def ideal_force_n(
+    accel_flat_mps2: Any,
+    eta_mps2: Any,
+    brake_force_n: Any,
+    speed_mps: Any,
+    mass_kg: float,
+    coeffs: tuple[float, float, float],
+) -> Any:
+    """The driveline force Te mu i_t i_d / r behind a flat-road prediction, N: eq. (3)
+    solved for it, m (a_flat + eta) + bp kb + F_R(v). The robust and fusion methods and
+    the driveline fit recover it from the front end's lag-matched a_flat (which carries
+    the window's lag, as the measured acceleration does); floats or arrays."""
+    return mass_kg * (accel_flat_mps2 + eta_mps2) + brake_force_n + road_load_n(speed_mps, coeffs)
 
 
 def driveline_flat_road_accel_mps2(

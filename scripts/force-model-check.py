@@ -35,7 +35,7 @@ from gradientd.config import load_config  # noqa: E402
 from gradientd.driveline import DrivelineModel, wheel_force_n  # noqa: E402
 from gradientd.estimation import front_end_batch  # noqa: E402
 from gradientd.samples import Status  # noqa: E402
-from gradientd.vehicle import FlatRoadModel  # noqa: E402
+from gradientd.vehicle import FlatRoadModel, ideal_force_n  # noqa: E402
 
 LOCKED_SLIP_RPM = 50.0
 MAX_BRAKE_BAR = 0.3
@@ -59,7 +59,6 @@ def check(name: str, seed: int, cfg) -> list[tuple]:
     if not dl.params.calibrated:
         raise SystemExit(f"{name}: the config has no calibrated driveline")
     model = FlatRoadModel.build(veh, cfg.estimator.model)
-    ca, cb, cc = model.coeffs
     m0, r = veh.mass_kg, veh.tyre_radius_m
     wheel_kg = dl.params.wheel_inertia_kgm2 / (r * r)
     t, v, af = front.t_s, front.speed_mps, front.accel_flat_mps2
@@ -89,7 +88,7 @@ def check(name: str, seed: int, cfg) -> list[tuple]:
             # lag-matched prediction, m0 (a_flat + eta_g) = F_ideal - kb bp - (A + B v + C v^2)
             vs = v[sel]
             kb_bp = bp[sel] * veh.brake_coefficient_n_per_bar
-            ideal = m0 * (af[sel] + model.etas[gear]) + kb_bp + ca + cb * vs + cc * vs * vs
+            ideal = ideal_force_n(af[sel], model.etas[gear], kb_bp, vs, m0, model.coeffs)
             driveline_n = wheel_force_n(
                 ideal, vs, dl.efficiency[gear], dl.loss_n[gear], dl.params, dl.ratio[gear] > 0.0
             )

@@ -89,7 +89,7 @@ from gradientd.estimation.robust import RobustMethod, RobustOptions, parse_robus
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import Estimate, Gear, Sample, Signal, Status
 from gradientd.validate import Section
-from gradientd.vehicle import FlatRoadModel
+from gradientd.vehicle import FlatRoadModel, ideal_force_n
 
 __all__ = [
     "FORCE_BALANCE",
@@ -295,6 +295,7 @@ class FusionMethod:
         "_carry_standing",
         "_cb",
         "_cc",
+        "_coeffs",
         "_dist",
         "_dist_kf",
         "_dl",
@@ -350,6 +351,7 @@ class FusionMethod:
         self._m0 = vehicle.mass_kg
         self._dl = DrivelineModel.build(vehicle)
         model = FlatRoadModel.build(vehicle, settings.model)
+        self._coeffs = model.coeffs
         self._ca, self._cb, self._cc = model.coeffs
         self._a0 = self._ca / vehicle.mass_kg
         self._etas = model.etas
@@ -563,7 +565,7 @@ class FusionMethod:
         af = row.accel_flat_mps2
         if dl.params.calibrated:
             road = self._cb * v + self._cc * v * v
-            ideal = m0 * (af + self._etas[g]) + kb_bp + self._ca + road
+            ideal = ideal_force_n(af, self._etas[g], kb_bp, v, m0, self._coeffs)
             force = dl.wheel_force(ideal, v, g) - kb_bp - road
             extra = dl.extra_mass_kg(g, True)
         else:

@@ -49,7 +49,7 @@ from gradientd.estimation.frontend_batch import MethodBatchResult, front_end_bat
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import MAX_FORWARD_GEARS, Estimate, Sample, Status
 from gradientd.validate import Section
-from gradientd.vehicle import FlatRoadModel
+from gradientd.vehicle import FlatRoadModel, ideal_force_n
 
 __all__ = [
     "MassLearner",
@@ -372,7 +372,7 @@ class RobustMethod:
             cb, cc = self._coeffs[1], self._coeffs[2]
             kb_bp = bp * self._brake_coef
             road = cb * v + cc * v * v
-            ideal = m0 * (row.accel_flat_mps2 + self._etas[gear]) + kb_bp + ca + road
+            ideal = ideal_force_n(row.accel_flat_mps2, self._etas[gear], kb_bp, v, m0, self._coeffs)
             force = dl.wheel_force(ideal, v, gear) - kb_bp - road
             extra = dl.extra_mass_kg(gear, True)  # fluid coupling keeps the engine near-tied
         else:
