@@ -257,7 +257,7 @@ def run_scenario(job: tuple) -> list[dict]:
         settings = _settings(cfg, method, overrides)
         out = run_method(samples, vehicle, settings)
         sc = score(name, out, drive, settings.speed_gate_mps)
-        if settings.method == "robust":
+        if settings.method in ("robust", "fusion"):  # the methods that learn the mass
             sc |= mass_scores(out, drive.truth)
         rows.append(
             {"scenario": name, "seed": seed, "method": label, "config": cfg_path, "scores": sc}
