@@ -71,7 +71,9 @@ class Status(enum.IntEnum):
     BRAKE_NO_PRESSURE the brake is pressed and the car gives only a brake switch
     IMPLAUSIBLE_INPUT inputs contradict each other; Estimate.reason names the check
     CLUTCH_OPEN       the driveline is not carrying the engine torque (clutch open/slipping)
-    INPUT_INVALID     the sender flags an input invalid (qualifier, NaN; stale_signal)
+    INPUT_INVALID     the sender flags an input invalid (qualifier, NaN; stale_signal), or
+                      the codec withdrew it: its message's counter broke as a second
+                      sender's does (gradientd.can.codec)
     NOT_AVAILABLE     no estimate at all (nothing received yet, or an encoder fallback)
     13, 14 are reserved for the fusion method (issue #13).
     """

@@ -19,6 +19,12 @@ counted by (message, reason) and skipped, never used, never raised:
     second_sender two or more counter breaks within a window: two senders interleave on the ID
                   (a spoofer with its own counter and valid checksums); every frame is
                   refused until a window passes without a break
+
+A break cannot say which frame was foreign: a spoofer's frame that continued the sequence
+was used. Unless the counter jumped ahead as lost frames make it, and whenever a second
+sender is detected, the message's last values are withdrawn (a NaN sample for each of
+its inputs: INPUT_INVALID), so a forged value lasts at most until the real sender's next
+frame, not until it would go stale.
     decode_error  anything else (e.g. payload that is not bytes)
 
 Integrity cannot be switched off from the bus: a mapped message whose DBC has a counter
@@ -276,11 +282,13 @@ class _Plan:
         "last_t_counter",
         "last_t_s",
         "length",
+        "live",
         "name",
         "protection",
         "reset_s",
         "resync",
         "sender_until",
+        "signals",
         "sources",
         "used",
         "window_s",
@@ -302,6 +310,9 @@ class _Plan:
         self.sources: tuple[tuple[SignalSource, tuple[int, ...]], ...] = tuple(
             (s, tuple(index[n] for n in s.needed)) for s in mm.sources
         )
+        # the logical inputs it carries, withdrawn together (a NaN sample each) when its
+        # counter shows that its last used frame may have been another sender's
+        self.signals = tuple(dict.fromkeys(s.signal for s, _ in self.sources))
         self.protection = protection
         cycle = mm.cycle_time_s
         # The same payload again: with a checked counter in it, it is the same frame
@@ -325,6 +336,7 @@ class _Plan:
         self.sender_until = -math.inf  # a second sender is taken to be there until then
         self.resync = 0
         self.confirm = 0
+        self.live = False  # a frame was used since the message's values were last withdrawn
         self.fast = compile_extractor(self.codecs, self.sources)
 
 
@@ -423,7 +435,10 @@ class FrameDecoder:
                 self.reject(plan.name, "decode_error")
                 return []
             if plan.protection is not None:
-                if not self._integrity_ok(plan, data, t_s):
+                ok = self._integrity_ok(plan, data, t_s)
+                if ok is None:
+                    return self._withdraw(plan, t_s)
+                if not ok:
                     return []
             elif data == plan.last_data and 0.0 <= t_s - plan.last_t_s < plan.dup_s:
                 self.reject(plan.name, "duplicate")
@@ -436,6 +451,7 @@ class FrameDecoder:
                 self.reject(plan.name, "out_of_range")
                 return []
             plan.used += 1
+            plan.live = True
             return out
         except Exception:
             self.reject(plan.name if plan is not None else "other", "decode_error")
@@ -446,8 +462,9 @@ class FrameDecoder:
         """Frames decoded and used, by message name."""
         return Counter({p.name: p.used for p in self._plans.values() if p.used})
 
-    def _integrity_ok(self, plan: _Plan, data: bytes, t_s: float) -> bool:
-        """Checksum, then counter sequence and second-sender state; False: do not use."""
+    def _integrity_ok(self, plan: _Plan, data: bytes, t_s: float) -> bool | None:
+        """Checksum, then counter sequence and second-sender state; False: do not use;
+        None: do not use, and withdraw the values of the last frame used (see _break)."""
         prot = plan.protection
         assert prot is not None  # called for protected messages only
         get = prot.counter_get
@@ -478,16 +495,7 @@ class FrameDecoder:
             return self.lenient
         assert last is not None  # fresh
         if counter != (last + prot.step) % prot.modulus:
-            # two senders break the sequence at least once per frame of the slower one
-            if t_s - plan.breaks <= plan.window_s:
-                if plan.sender_until <= t_s:
-                    self.second_sender.add(plan.name)
-                    self._event(plan.name, "second_sender", True)
-                plan.sender_until = t_s + plan.window_s
-            plan.breaks = t_s
-            plan.resync = RESYNC_FRAMES
-            plan.confirm = 0
-            return self._fail(plan, "second_sender" if plan.sender_until > t_s else "bad_counter")
+            return self._break(plan, counter, last, t_s)
         if plan.sender_until > t_s:
             return self._fail(plan, "second_sender")
         if plan.name in self.second_sender:
@@ -501,6 +509,46 @@ class FrameDecoder:
             self.unconfirmed[plan.name] += 1
             return self.lenient
         return True
+
+    def _break(self, plan: _Plan, counter: int, last: int, t_s: float) -> bool | None:
+        """A counter break: refuse the frame, and say whether the last one used is suspect.
+
+        Two senders break the sequence at least once per frame of the slower one; two
+        breaks within the window mean a second sender, and the message is refused until a
+        window passes without one. The break cannot tell which of the two frames was the
+        other sender's: a spoofer's frame that happened to continue the real sequence (or
+        one that always sends the real counter + 1) was used, and only the real sender's
+        next frame shows it. So unless the counter jumped ahead as lost frames make it,
+        and whenever a second sender is detected, the message's last values are withdrawn
+        (None: the decoder emits a NaN sample for each of its inputs, which the estimator
+        takes as INPUT_INVALID) rather than held until they go stale: a forged frame is
+        used at most until the real sender's next one.
+        """
+        prot = plan.protection
+        assert prot is not None
+        if t_s - plan.breaks <= plan.window_s:
+            if plan.sender_until <= t_s:
+                self.second_sender.add(plan.name)
+                self._event(plan.name, "second_sender", True)
+            plan.sender_until = t_s + plan.window_s
+        plan.breaks = t_s
+        plan.resync = RESYNC_FRAMES
+        plan.confirm = 0
+        spoofed = plan.sender_until > t_s
+        ok = self._fail(plan, "second_sender" if spoofed else "bad_counter")
+        if ok:  # lenient: used anyway
+            return True
+        # lost frames move the counter on by a few steps; a repeat, a step back or a jump
+        # past half the counter's range is another sender's sequence
+        ahead = (counter - last) % prot.modulus
+        lost = ahead % prot.step == 0 and 2 * prot.step <= ahead <= prot.modulus // 2
+        return None if (spoofed or not lost) and plan.live else False
+
+    def _withdraw(self, plan: _Plan, t_s: float) -> list[Sample]:
+        """NaN samples at t_s for each input the message carries: its last values are not
+        to be used (they may be another sender's)."""
+        plan.live = False
+        return [Sample(t_s, signal, math.nan) for signal in plan.signals]
 
     def _fail(self, plan: _Plan, reason: str) -> bool:
         if self.lenient:

@@ -9,11 +9,14 @@ decoder that uses the scheme, so each fails when the check is switched off.
 from __future__ import annotations
 
 import importlib.util
+import math
 import random
 from pathlib import Path
 
 import cantools
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from gradientd.can.codec import FrameDecoder, MessagePacker
 from gradientd.can.integrity import (
@@ -489,6 +492,53 @@ def test_second_sender_present_from_start_is_never_used(config, follow: bool) ->
     assert all(ok for t, ok in results if t > 3.1)
     assert ("ENGINE_DATA", "second_sender", False) in events
     assert "ENGINE_DATA" not in decoder.second_sender
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    real0=st.integers(0, 15),
+    spoof0=st.integers(0, 15),
+    rate=st.sampled_from([1, 2, 3]),
+    follow=st.booleans(),
+    phase=st.floats(0.05, 0.95),
+)
+def test_a_spoofer_appearing_mid_sequence_is_used_at_most_until_the_real_senders_next_frame(
+    config, real0: int, spoof0: int, rate: int, follow: bool, phase: float
+) -> None:
+    """On a confirmed sequence a spoofer's frame whose counter continues it (by chance, or
+    always: real counter + 1) cannot be told from the real sender's until the real
+    sender's next frame breaks the sequence. From then on the forged value is withdrawn
+    (a NaN sample), never held: what the estimator holds after each real frame is never
+    the forgery, and forged frames are used only in the two cycles before the second
+    sender is detected (a 3x spoofer's third frame outlasts RESYNC_FRAMES once)."""
+    can, smap = config
+    decoder = FrameDecoder(can.db, smap, can_settings=can)
+    held: list[float] = []  # the torque as the estimator holds it after each real frame
+    forged_at: list[int] = []  # the real cycles in which a forged torque was used
+    torque = math.nan
+    for k in range(400):
+        t = k * 0.01
+        counter = real0 + k
+        frames = [(t, packed(can, "ENGINE_DATA", counter % 16, EngineTorque=100.0))]
+        if 100 <= k < 200:  # the spoofer, at `rate` x the real rate, between real frames
+            for j in range(rate):
+                c = counter + 1 + j if follow else spoof0 + (k - 100) * rate + j
+                forged = packed(can, "ENGINE_DATA", c % 16, EngineTorque=900.0)
+                frames.append((t + 0.01 * (phase + j) / rate, forged))
+        for i, (tf, data) in enumerate(frames):
+            for sample in decoder.decode(0xA0, data, tf):
+                if sample.signal == "engine_torque":
+                    torque = sample.value
+                    if torque == 900.0:
+                        forged_at.append(k)
+            if i == 0 and k > 100:
+                held.append(torque)
+    assert 900.0 not in held
+    assert all(k <= 101 for k in forged_at), forged_at
+    # the spoofer stops at 2 s: a window (1 s) without a break later the real sender is used
+    assert held[-1] == 100.0
 
 
 def test_a_lost_frame_is_not_a_second_sender(config) -> None:

@@ -142,6 +142,7 @@ class Car(_SocketThread):
         self._extras: dict[str, list[Callable[[int, float], tuple[int, bytes]] | None]] = {}
         self._spoofs: dict[str, dict[str, float]] = {}
         self.spoof_counters: dict[str, int] = {}
+        self._follow: set[str] = set()  # spoofed messages whose counters follow the real ones
         self.spoofed: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -190,15 +191,21 @@ class Car(_SocketThread):
                     self.sock.close()
                     self.sock = new
 
-    def spoof(self, name: str, overrides: dict[str, float] | None) -> None:
+    def spoof(self, name: str, overrides: dict[str, float] | None, *, follow: bool = False) -> None:
         """A second sender of `name` at twice its rate (every half cycle, interleaved with
-        the real frames: R S S R S S ...), own rolling counter, valid checksums, forged
-        values; None stops it. Sent from this thread so UML's scheduling cannot reorder it."""
+        the real frames: R S S R S S ...), own rolling counter (from 7), valid checksums,
+        forged values; None stops it. `follow`: its counters continue the real sender's
+        (the real counter + 1, + 2 after each real frame), as a spoofer that reads the bus
+        sends them. Sent from this thread so UML's scheduling cannot reorder it."""
         with self._lock:
             if overrides is None:
                 self._spoofs.pop(name, None)
+                self._follow.discard(name)
             else:
                 self._spoofs[name] = dict(overrides)
+                if follow:
+                    self._follow.add(name)
+                    self.spoof_counters.pop(name, None)
 
     def _main(self) -> None:
         tick = 0.005
@@ -218,6 +225,8 @@ class Car(_SocketThread):
                 counter = self.counters[name]
                 data = packer.pack(self.values(t)[name], counter)
                 self.counters[name] = (counter + 1) & 0xF
+                if name in self._follow:
+                    self.spoof_counters[name] = (counter + 1) & 0xF
                 self._send(packer.frame_id, data)
                 self.sent[name] += 1
                 with self._lock:
@@ -414,7 +423,6 @@ class UnprivilegedDaemon(hilkit.Daemon):
             ]
         )
         return ["unshare", "--mount", "--propagation", "private", "sh", "-c", script, "sh", *drop]
-
 
 
 # ------------------------------------------------------------------ a faulty estimator

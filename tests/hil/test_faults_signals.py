@@ -16,6 +16,7 @@ from collections import Counter
 
 import faultkit
 import hilkit
+import pytest
 from faultkit import MESSAGE_SIGNALS, Car, OutputMonitor
 
 from gradientd.can.codec import RESYNC_FRAMES
@@ -167,23 +168,37 @@ def test_malformed_frames_counted_by_reason_never_used(vcan, daemon_config, star
     # real frames with them; never a replayed frame used
     assert got[replayed] >= 1 and got[("ENGINE_DATA", "second_sender")] > n // 2, got
     # never used: not one estimate left the envelope; the output VALID, or INPUT_STALE
-    # while ENGINE_DATA is refused
+    # while ENGINE_DATA is refused, or INPUT_INVALID where a repeated counter withdrew the
+    # torque (which of the two frames was the replay cannot be told)
     envelope = hilkit.metric_sum(
         after, "gradientd_estimates_total", status="OUTSIDE_ENVELOPE"
     ) - hilkit.metric_sum(before, "gradientd_estimates_total", status="OUTSIDE_ENVELOPE")
     assert envelope == 0
     assert len(outputs) > 50
-    assert {o.status for o in outputs} <= {Status.VALID, Status.INPUT_STALE, Status.WARMING_UP}
+    assert {o.status for o in outputs} <= {
+        Status.VALID,
+        Status.INPUT_STALE,
+        Status.INPUT_INVALID,
+        Status.WARMING_UP,
+    }
     assert Status.VALID in {o.status for o in outputs}
     assert faultkit.daemon_log_problems(d.log_text()) == []
 
 
-def test_spoofing_sender_at_twice_the_rate_is_never_used(vcan, daemon_config, start_daemon):
+@pytest.mark.parametrize("follow", [False, True], ids=["own_counter", "follows_real_counter"])
+def test_spoofing_sender_at_twice_the_rate_is_never_used(
+    vcan, daemon_config, start_daemon, follow: bool
+):
     """A second node sends ENGINE_DATA at twice its rate with its own valid counter and
     checksum sequence (MessagePacker fills both) and a forged torque. Interleaved with the
     real ECU's frames the counter breaks at least once per real frame, and runs shorter
     than RESYNC_FRAMES are dropped: the output must never carry a gradient computed from
-    the forged torque; it says INPUT_STALE (torque) instead."""
+    the forged torque; it says INPUT_INVALID (the torque withdrawn at the break) or
+    INPUT_STALE instead. The spoofer's first frame continues the real sequence by chance
+    once in 16 runs, and always when its counters follow the real ones (`follow`): it is
+    used until the real ECU's next frame (10 ms) breaks the sequence and withdraws it, so
+    at most one output (an estimate per 20 ms speed frame) can see its torque, and the
+    plausibility check refuses it (IMPLAUSIBLE_INPUT)."""
     with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
@@ -191,7 +206,7 @@ def test_spoofing_sender_at_twice_the_rate_is_never_used(vcan, daemon_config, st
         time.sleep(0.5)
         before = d.metrics()
         t_spoof = time.monotonic()
-        car.spoof("ENGINE_DATA", {"EngineTorque": 3000})
+        car.spoof("ENGINE_DATA", {"EngineTorque": 3000}, follow=follow)
         time.sleep(3.0)
         car.spoof("ENGINE_DATA", None)
         spoofed = car.spoofed["ENGINE_DATA"]
@@ -213,7 +228,12 @@ def test_spoofing_sender_at_twice_the_rate_is_never_used(vcan, daemon_config, st
     refused = got[("ENGINE_DATA", "bad_counter")] + got[("ENGINE_DATA", "second_sender")]
     assert refused > spoofed // 2 and got[("ENGINE_DATA", "second_sender")] > 0
     assert envelope == 0, "a spoofed torque reached the estimator"
-    # invalid rather than spoofed: stale (or warming up again when a run of real frames got
-    # through while the spoofer's thread lagged), never a value computed from the forgery
-    assert Status.INPUT_STALE in {o.status for o in during}
-    assert {o.status for o in during} <= {Status.VALID, Status.INPUT_STALE, Status.WARMING_UP}
+    # invalid rather than spoofed: withdrawn or stale (or warming up again when a run of
+    # real frames got through while the spoofer's thread lagged), never a value computed
+    # from the forgery
+    assert {Status.INPUT_INVALID, Status.INPUT_STALE} & {o.status for o in during}
+    assert statuses["IMPLAUSIBLE_INPUT"] <= 1
+    assert {o.status for o in during} <= {
+        Status.VALID, Status.INPUT_STALE, Status.INPUT_INVALID, Status.WARMING_UP,
+        Status.IMPLAUSIBLE_INPUT,
+    }  # fmt: skip
