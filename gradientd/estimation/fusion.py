@@ -564,7 +564,7 @@ class FusionMethod:
         opt = self._opt
         af = row.accel_flat_mps2
         if dl.params.calibrated:
-            road = self._cb * v + self._cc * v * v
+            road = self._cb * abs(v) + self._cc * v * v  # at |v|, as in F_ideal and a_flat
             ideal = ideal_force_n(af, self._etas[g], kb_bp, v, m0, self._coeffs)
             force = dl.wheel_force(ideal, v, g) - kb_bp - road
             extra = dl.extra_mass_kg(g, True)

@@ -371,7 +371,7 @@ class RobustMethod:
         if dl.params.calibrated:
             cb, cc = self._coeffs[1], self._coeffs[2]
             kb_bp = bp * self._brake_coef
-            road = cb * v + cc * v * v
+            road = cb * abs(v) + cc * v * v  # at |v|, as in F_ideal and a_flat
             ideal = ideal_force_n(row.accel_flat_mps2, self._etas[gear], kb_bp, v, m0, self._coeffs)
             force = dl.wheel_force(ideal, v, gear) - kb_bp - road
             extra = dl.extra_mass_kg(gear, True)  # fluid coupling keeps the engine near-tied
