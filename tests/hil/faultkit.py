@@ -203,9 +203,9 @@ class Car(_SocketThread):
                 self._follow.discard(name)
             else:
                 self._spoofs[name] = dict(overrides)
-                if follow:
+                if follow:  # from the first frame: the real sender's next counter
                     self._follow.add(name)
-                    self.spoof_counters.pop(name, None)
+                    self.spoof_counters[name] = self.counters[name]
 
     def _main(self) -> None:
         tick = 0.005

@@ -219,11 +219,16 @@ def test_spoofing_sender_at_twice_the_rate_is_never_used(
         after, "gradientd_estimates_total", status="OUTSIDE_ENVELOPE"
     ) - hilkit.metric_sum(before, "gradientd_estimates_total", status="OUTSIDE_ENVELOPE")
     statuses = Counter(Status(o.status).name for o in during)
+    # the torque's last value withdrawn by the codec (a NaN sample the estimator counts)
+    withdrawn = hilkit.metric_sum(
+        after, "gradientd_samples_ignored_total", reason="invalid"
+    ) - hilkit.metric_sum(before, "gradientd_samples_ignored_total", reason="invalid")
     print(
-        f"spoofer sent {spoofed} ENGINE_DATA frames in 3 s; rejected {dict(got)}; output "
-        f"statuses while spoofed {dict(statuses)}; VALID again "
-        f"{(back.mono_s - t_end) * 1e3:.0f} ms after it stopped"
+        f"spoofer sent {spoofed} ENGINE_DATA frames in 3 s; rejected {dict(got)}; "
+        f"{withdrawn:.0f} withdrawn; output statuses while spoofed {dict(statuses)}; VALID "
+        f"again {(back.mono_s - t_end) * 1e3:.0f} ms after it stopped"
     )
+    assert withdrawn >= 1
     assert spoofed > 300
     refused = got[("ENGINE_DATA", "bad_counter")] + got[("ENGINE_DATA", "second_sender")]
     assert refused > spoofed // 2 and got[("ENGINE_DATA", "second_sender")] > 0
