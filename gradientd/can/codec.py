@@ -19,13 +19,13 @@ counted by (message, reason) and skipped, never used, never raised:
     second_sender two or more counter breaks within a window: two senders interleave on the ID
                   (a spoofer with its own counter and valid checksums); every frame is
                   refused until a window passes without a break
+    decode_error  anything else (e.g. payload that is not bytes)
 
 A break cannot say which frame was foreign: a spoofer's frame that continued the sequence
 was used. Unless the counter jumped ahead as lost frames make it, and whenever a second
 sender is detected, the message's last values are withdrawn (a NaN sample for each of
 its inputs: INPUT_INVALID), so a forged value lasts at most until the real sender's next
 frame, not until it would go stale.
-    decode_error  anything else (e.g. payload that is not bytes)
 
 Integrity cannot be switched off from the bus: a mapped message whose DBC has a counter
 or checksum is checked from the first frame with the scheme the config names
