@@ -65,6 +65,7 @@ CAN_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
 RESYNC_FRAMES = 2  # in-sequence frames dropped after a bad counter (beats a 2x-rate spoofer)
 CONFIRM_FRAMES = 3  # frames held at the start of a sequence: a spoofer's frame just after the
 # real one is in sequence once, but the real sender's next frame breaks it (see _integrity_ok)
+LOST_CYCLES_TOLERANCE = 1.5  # a long jump is lost frames if the time gap says as many cycles
 SECOND_SENDER_BREAKS = 2  # counter breaks within the window that mean two senders
 SECOND_SENDER_WINDOW_S = 1.0  # at least; 10 message cycles where that is longer
 DUPLICATE_FRACTION = 0.1  # an unprotected message's duplicate window: this x its cycle
@@ -274,6 +275,7 @@ class _Plan:
         "breaks",
         "codecs",
         "confirm",
+        "cycle_s",
         "dup_s",
         "fast",
         "frame_id",
@@ -315,6 +317,7 @@ class _Plan:
         self.signals = tuple(dict.fromkeys(s.signal for s, _ in self.sources))
         self.protection = protection
         cycle = mm.cycle_time_s
+        self.cycle_s = cycle or 0.0  # the DBC's cycle time (0: not given)
         # The same payload again: with a checked counter in it, it is the same frame
         # whenever it comes (a replay or a doubled log; no counter break); without one
         # (or leniently, where counters may be stuck at 0), only within a small part of
@@ -484,7 +487,8 @@ class FrameDecoder:
         if get is None:
             return True
         last = plan.last_counter
-        fresh = last is not None and 0.0 <= t_s - plan.last_t_counter <= plan.reset_s
+        dt = t_s - plan.last_t_counter
+        fresh = last is not None and 0.0 <= dt <= plan.reset_s
         plan.last_counter = counter
         plan.last_t_counter = t_s
         if not fresh:
@@ -495,7 +499,7 @@ class FrameDecoder:
             return self.lenient
         assert last is not None  # fresh
         if counter != (last + prot.step) % prot.modulus:
-            return self._break(plan, counter, last, t_s)
+            return self._break(plan, counter, last, t_s, dt)
         if plan.sender_until > t_s:
             return self._fail(plan, "second_sender")
         if plan.name in self.second_sender:
@@ -510,7 +514,7 @@ class FrameDecoder:
             return self.lenient
         return True
 
-    def _break(self, plan: _Plan, counter: int, last: int, t_s: float) -> bool | None:
+    def _break(self, plan: _Plan, counter: int, last: int, t_s: float, dt: float) -> bool | None:
         """A counter break: refuse the frame, and say whether the last one used is suspect.
 
         Two senders break the sequence at least once per frame of the slower one; two
@@ -538,10 +542,21 @@ class FrameDecoder:
         ok = self._fail(plan, "second_sender" if spoofed else "bad_counter")
         if ok:  # lenient: used anyway
             return True
-        # lost frames move the counter on by a few steps; a repeat, a step back or a jump
-        # past half the counter's range is another sender's sequence
+        # lost frames move the counter on by a few steps, or by as many as the time since
+        # the last frame holds cycles; a repeat, a step back or another jump is another
+        # sender's sequence (whose frame, just after the real one, is never 2 steps on)
         ahead = (counter - last) % prot.modulus
-        lost = ahead % prot.step == 0 and 2 * prot.step <= ahead <= prot.modulus // 2
+        lost = ahead % prot.step == 0 and ahead >= 2 * prot.step
+        if lost and ahead > prot.modulus // 2:
+            # past half the counter's range: lost frames only where the DBC's cycle time
+            # and the gap agree on how many, the gap as long as the jump or k counter
+            # rounds longer (never shorter: a step back just after a frame is not 15 on)
+            cycle = plan.cycle_s
+            lost = False
+            if cycle > 0.0:
+                frames, n = ahead // prot.step, prot.modulus // prot.step
+                k = round((dt / cycle - frames) / n)
+                lost = k >= 0 and abs(dt / cycle - frames - k * n) <= LOST_CYCLES_TOLERANCE
         return None if (spoofed or not lost) and plan.live else False
 
     def _withdraw(self, plan: _Plan, t_s: float) -> list[Sample]:

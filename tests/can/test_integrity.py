@@ -553,6 +553,23 @@ def test_a_lost_frame_is_not_a_second_sender(config) -> None:
     assert sum(ok for _, ok in results) == 99 - 3 - 3  # 3 held at the start, break, 2 resync
 
 
+@pytest.mark.parametrize("lost", [1, 8])
+def test_lost_frames_keep_the_last_value_a_step_back_withdraws_it(config, lost: int) -> None:
+    """Lost frames (a jump ahead; past half the counter's range only where the time gap
+    holds as many cycles) are not another sender's: the last value stays (no NaN). A
+    frame a step back just after one is: the last value is withdrawn."""
+    can, smap = config
+    decoder = FrameDecoder(can.db, smap, can_settings=can)
+    frames = [(k * 0.01, packed(can, "ENGINE_DATA", k % 16, EngineTorque=50.0)) for k in range(60)]
+    del frames[30 : 30 + lost]
+    values = [s.value for t, data in frames for s in decoder.decode(0xA0, data, t)]
+    assert not any(math.isnan(x) for x in values)
+    assert decoder.rejects[("ENGINE_DATA", "bad_counter")] == 1
+    back = packed(can, "ENGINE_DATA", 58 % 16, EngineTorque=50.0)  # counter 59 came last
+    withdrawn = decoder.decode(0xA0, back, 0.594)
+    assert withdrawn and all(math.isnan(s.value) for s in withdrawn)
+
+
 def test_duplicated_frames_are_dropped_not_estimated_twice_and_not_a_second_sender(
     config,
 ) -> None:
