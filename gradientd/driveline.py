@@ -178,6 +178,21 @@ class DrivelineModel:
         )
         return meshed - self.loss_n[gear] - p.loss_n_per_mps * v - power
 
+    def net_force(
+        self,
+        ideal_n: float,
+        speed_mps: float,
+        gear: int,
+        brake_force_n: float,
+        coeffs: tuple[float, float, float],
+    ) -> float:
+        """`wheel_force` less the brake force and the road load's speed terms B |v| + C v^2,
+        N: the force the robust and fusion methods divide by the mass (A, which they take
+        to scale with the mass, is theirs). At |v|, as F_ideal and the front end's a_flat."""
+        v = abs(speed_mps)
+        road = coeffs[1] * v + coeffs[2] * v * v
+        return self.wheel_force(ideal_n, speed_mps, gear) - brake_force_n - road
+
 
 def forward_values(values: tuple[float, ...], n: int, default: float) -> tuple[float, ...]:
     """`values` for forward gears 1..n, padded with `default` (or cut) to n."""

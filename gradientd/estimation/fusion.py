@@ -293,8 +293,6 @@ class FusionMethod:
         "_bp_prev",
         "_ca",
         "_carry_standing",
-        "_cb",
-        "_cc",
         "_coeffs",
         "_dist",
         "_dist_kf",
@@ -352,7 +350,7 @@ class FusionMethod:
         self._dl = DrivelineModel.build(vehicle)
         model = FlatRoadModel.build(vehicle, settings.model)
         self._coeffs = model.coeffs
-        self._ca, self._cb, self._cc = model.coeffs
+        self._ca = model.coeffs[0]
         self._a0 = self._ca / vehicle.mass_kg
         self._etas = model.etas
         self._ratios = model.ratios
@@ -564,9 +562,8 @@ class FusionMethod:
         opt = self._opt
         af = row.accel_flat_mps2
         if dl.params.calibrated:
-            road = self._cb * abs(v) + self._cc * v * v  # at |v|, as in F_ideal and a_flat
             ideal = ideal_force_n(af, self._etas[g], kb_bp, v, m0, self._coeffs)
-            force = dl.wheel_force(ideal, v, g) - kb_bp - road
+            force = dl.net_force(ideal, v, g, kb_bp, self._coeffs)
             extra = dl.extra_mass_kg(g, True)
         else:
             force = m0 * af + self._ca

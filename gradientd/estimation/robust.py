@@ -369,11 +369,9 @@ class RobustMethod:
         # lock-up assumed (no engine speed mapped) gives mu = 1: coupled
         coupled = row.mu <= 1.0
         if dl.params.calibrated:
-            cb, cc = self._coeffs[1], self._coeffs[2]
             kb_bp = bp * self._brake_coef
-            road = cb * abs(v) + cc * v * v  # at |v|, as in F_ideal and a_flat
             ideal = ideal_force_n(row.accel_flat_mps2, self._etas[gear], kb_bp, v, m0, self._coeffs)
-            force = dl.wheel_force(ideal, v, gear) - kb_bp - road
+            force = dl.net_force(ideal, v, gear, kb_bp, self._coeffs)
             extra = dl.extra_mass_kg(gear, True)  # fluid coupling keeps the engine near-tied
         else:
             # the paper's losses (m0 eta as a force), no rotating inertia
