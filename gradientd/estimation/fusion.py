@@ -158,6 +158,12 @@ class FusionOptions:
     # what a stop of stop_s or longer may change (passengers, luggage): added to the
     # mass's variance, not a restart (the accelerometer re-learns it within a minute)
     mass_change_std_kg: float = 150.0
+    # ... in full only once the car has stood mass_change_full_s beyond stop_s, in
+    # proportion to the time before (the load as a random walk while standing: a red
+    # light rarely changes it, people getting in take tens of seconds). Each re-opening
+    # lets the next launch's driveline error, a few per cent, into the mass: re-opened
+    # in full at every light, the mass wandered by 5-9 % on town drives. 0: all at stop_s
+    mass_change_full_s: float = 60.0
     # at most this share of the mass per update: the mass changes at stops, and is
     # re-learned over many updates; one big step is a model error (a hill start's
     # converter, a shift), not information
@@ -173,7 +179,9 @@ class FusionOptions:
     stop_s: float = 3.0
     stop_speed_mps: float = 0.3
     bias_std_mps2: float = 0.05  # b / m: 10 m/s of headwind on a saloon is ~0.1
-    bias_drift_mps2_per_sqrt_s: float = 0.003
+    # (wind gusts, the road's surface: ~0.02 m/s^2 within seconds at speed; with 0.003
+    # the filter read such a change under a steady force as mass)
+    bias_drift_mps2_per_sqrt_s: float = 0.01
     # its part growing with speed (a headwind w adds C (2 v w + w^2)): d beta / d v
     bias_speed_std_per_s: float = 0.005
     bias_speed_drift_per_s_sqrt_s: float = 0.0001
@@ -237,6 +245,7 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "mass_std_kg": (0.0, 1e4, True),
     "mass_drift_kg_per_sqrt_s": (0.0, 100.0, False),
     "mass_change_std_kg": (0.0, 1e4, False),
+    "mass_change_full_s": (0.0, 3600.0, False),
     "max_mass_step": (0.0, 1.0, True),
     "mass_excitation_mps2": (0.0, 10.0, False),
     "mass_excitation_time_constant_s": (0.0, 600.0, True),
@@ -317,12 +326,12 @@ class FusionMethod:
         "_q",
         "_r_corr",
         "_ratios",
+        "_reopened",
         "_robust",
         "_s_last",
         "_seen_accel",
         "_stale_a",
         "_stop_since",
-        "_stopped",
         "_t_apart",
         "_t_bp",
         "_t_brake_rate",
@@ -433,7 +442,7 @@ class FusionMethod:
         self._lead_last = 0.0
         self._var_last = math.inf
         self._stop_since = math.inf
-        self._stopped = False
+        self._reopened = 0.0
         self._carry_standing = 0.0
         self._seen_accel = False
         self.k_updates = 0
@@ -524,7 +533,7 @@ class FusionMethod:
             kf.set_state(_TH, th, values["mass_var_kg2"] / (d * d))
             standing = values.get("standing_s", 0.0)
             self._carry_standing = standing
-            self._stopped = standing >= self._opt.stop_s
+            self._reopened = self._reopen_share(standing)
 
     @property
     def robust(self) -> RobustMethod:
@@ -608,12 +617,15 @@ class FusionMethod:
             if self._stop_since == math.inf:
                 # (a restored state carries how long the car had been standing)
                 self._stop_since = t - self._carry_standing
-            elif not self._stopped and t - self._stop_since >= opt.stop_s:
-                kf.add_noise(_TH, (opt.mass_change_std_kg / self._m0) ** 2)
-                self._stopped = True
+            else:
+                share = self._reopen_share(t - self._stop_since)
+                if share > self._reopened:
+                    q_th = (opt.mass_change_std_kg / self._m0) ** 2
+                    kf.add_noise(_TH, q_th * (share - self._reopened))
+                    self._reopened = share
         else:
             self._stop_since = math.inf
-            self._stopped = False
+            self._reopened = 0.0
         self._carry_standing = 0.0
         if row.gear != self._gear_prev:
             self._gear_prev = row.gear
@@ -743,6 +755,16 @@ class FusionMethod:
         if self._seen_accel and self._mass_var_kg2() < self._robust.learner.p_m:
             return dataclasses.replace(rob, mass_kg=self.mass_kg)
         return rob
+
+    def _reopen_share(self, standing_s: float) -> float:
+        """The share of mass_change_std_kg^2 a stop of standing_s has re-opened: 0 before
+        stop_s, then growing linearly to 1 over mass_change_full_s."""
+        opt = self._opt
+        if standing_s < opt.stop_s:
+            return 0.0
+        full = opt.mass_change_full_s
+        share = (standing_s - opt.stop_s) / full if full > 0.0 else 1.0
+        return share if share < 1.0 else 1.0
 
     def _trend(self, t: float, s: float) -> float:
         """ds/dt of the kinematic output (before its own lead), over the last

@@ -361,9 +361,10 @@ def test_a_model_error_under_a_steady_force_is_not_taken_as_mass() -> None:
     """Throttle steps for 2 min (the mass is learned), then a steady cruise while the torque
     signal reads 8 N*m high (an engine map poor at light load). Under a steady force
     th * phi is one more constant: without excitation the force balance teaches the bias,
-    not the mass. Learning from every row (mass_excitation_mps2 0), the same error moves
-    the mass about six times as far (0.56 vs 0.09 %; in the simulator's long_mixed drive,
-    at a smaller phi and for longer, 2083 -> 2574 kg)."""
+    not the mass, and the bias may drift fast enough to follow such a change. Without
+    either (mass_excitation_mps2 0, the bias drifting at 0.003 m/s^2 per sqrt(s)), the same
+    error moves the mass about six times as far (0.56 vs 0.09 %; in the simulator's
+    long_mixed drive, at a smaller phi and for longer, 2083 -> 2574 kg)."""
     drive = synth_drive(
         LOADED, duration_s=300.0, seed=3, grade_deg=gentle_road, torque_noise_nm=1.0,
         target=lambda t: step_target(t) if t < 120.0 else 16.0,
@@ -375,14 +376,64 @@ def test_a_model_error_under_a_steady_force_is_not_taken_as_mass() -> None:
         for s in drive.samples
     ]
     accel = accel_samples(drive, seed=3, offset_mps2=OFFSET, delay_s=DELAY)
+    unprotected = {"mass_excitation_mps2": 0.0, "bias_drift_mps2_per_sqrt_s": 0.003}
     moved = {}
-    for ex in (0.0, FusionOptions().mass_excitation_mps2):
-        opts = dataclasses.replace(FUSION.options, mass_excitation_mps2=ex)
+    for name, change in (("default", {}), ("unprotected", unprotected)):
+        opts = dataclasses.replace(FUSION.options, **change)
         fused, _ = stream(merged(samples, accel), dataclasses.replace(FUSION, options=opts))
         t = np.array([e.t_s for e in fused])
         m = np.array([e.mass_kg for e in fused])
         m_learned = m[np.searchsorted(t, 150.0)]
         assert abs(m_learned / LOADED.mass_kg - 1.0) < 0.03
-        moved[ex] = float(np.max(np.abs(m[t >= 150.0] / m_learned - 1.0)))
-    assert moved[FusionOptions().mass_excitation_mps2] < 0.003
-    assert moved[0.0] > 3.0 * moved[FusionOptions().mass_excitation_mps2]
+        moved[name] = float(np.max(np.abs(m[t >= 150.0] / m_learned - 1.0)))
+    assert moved["default"] < 0.003
+    assert moved["unprotected"] > 3.0 * moved["default"]
+
+
+def _mass_sd_added_by_a_stop(stand_s: float, settings=FUSION) -> tuple[float, float]:
+    """(sqrt of what a stop adds to the mass's variance, kg at the configured mass; the
+    time the car had stood when it was read, s) for a stop of about stand_s."""
+    halt_s = 30.0 + 10.0 / 1.5  # braking at 1.5 m/s^2 from 10 m/s
+
+    def target(t: float) -> float:
+        if t < 30.0 or t > halt_s + stand_s:
+            return 10.0
+        return max(-1.0, 10.0 - 1.5 * (t - 30.0))
+
+    d = synth_drive(VEHICLE, duration_s=halt_s + stand_s + 1.0, seed=4, v0_mps=10.0,
+                    target=target)  # fmt: skip
+    samples = merged(d.samples, accel_samples(d, seed=4, offset_mps2=OFFSET, delay_s=DELAY))
+    est = make_estimator(VEHICLE, settings)
+    var = {}
+    for s in samples:
+        est.push(s)
+        for name, at in (("before", halt_s + 2.0), ("after", halt_s + stand_s - 0.5)):
+            if name not in var and s.t_s >= at:
+                # in the filter's state th = m0 / m, where the stop's variance is added
+                kept = est.method.learned()
+                th = 1.0 / kept["mass_ratio"]
+                var[name] = kept["mass_var_kg2"] * th**4
+    t = d.truth.t_s
+    still = (np.abs(d.truth.speed_mps[1:]) < 0.3) & (t[1:] <= halt_s + stand_s - 0.5)
+    standing_s = float(np.sum(np.diff(t)[still]))
+    return math.sqrt(max(var["after"] - var["before"], 0.0)), standing_s
+
+
+def test_a_stop_reopens_the_mass_by_its_length() -> None:
+    """People may get in at a stop, but not at every red light: the mass's variance grows
+    with the time standing beyond stop_s, to mass_change_std_kg^2 after
+    mass_change_full_s more (re-opened in full at every light, each launch's driveline
+    error went into the mass again: 5-9 % on the simulator's town drives)."""
+    opt = FUSION.options
+    assert (opt.stop_s, opt.mass_change_full_s, opt.mass_change_std_kg) == (3.0, 60.0, 150.0)
+    short, standing_s = _mass_sd_added_by_a_stop(12.0)
+    assert 6.0 < standing_s < 12.0
+    expected = 150.0 * math.sqrt((standing_s - 3.0) / 60.0)  # 40-60 kg
+    assert 0.8 * expected < short < 1.2 * expected
+    long, standing_s = _mass_sd_added_by_a_stop(90.0)
+    assert standing_s > 63.0
+    assert 0.9 * 150.0 < long < 1.1 * 150.0
+    # mass_change_full_s 0: all of it once the car has stood stop_s
+    at_once = dataclasses.replace(opt, mass_change_full_s=0.0)
+    short, _ = _mass_sd_added_by_a_stop(12.0, dataclasses.replace(FUSION, options=at_once))
+    assert 0.9 * 150.0 < short < 1.1 * 150.0
