@@ -26,8 +26,12 @@ from gradientd.config import load_config
 pytestmark = pytest.mark.usefixtures("can_utils")
 
 SCENARIO = "mass_change"
-DURATION_S = 150.0  # the stop with the passengers getting in is at ~83-103 s
-SPLIT_S = 130.0  # ~25 s of driving with the new load before the restart
+DURATION_S = 240.0  # the stop with the passengers getting in is at ~113-140 s
+# ~50 s of driving with the new load before the restart: a stop re-opens the mass by its
+# length (mass_change_full_s), so the 20 s of loading re-open about half its variance and
+# the mass takes a few excitations to learn the load (in full within the two
+# minutes, scripts/fusion-report.py); 25 s were enough while every stop re-opened it all
+SPLIT_S = 190.0
 CONFIG = hilkit.REPO / "configs" / "sim-xkr-fusion.yaml"
 ADDED_KG = 300.0  # the scenario's load (gradientd.sim.scenarios)
 MASS_TOL = 0.05  # the learned mass within 5 % of the loaded car's
