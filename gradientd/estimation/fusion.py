@@ -86,6 +86,7 @@ from gradientd.estimation.frontend_batch import (
 from gradientd.estimation.kalman import Kalman
 from gradientd.estimation.kinematics import KinematicPath
 from gradientd.estimation.robust import RobustMethod, RobustOptions, parse_robust
+from gradientd.estimation.standstill import StopClock
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import Estimate, Gear, Sample, Signal, Status
 from gradientd.validate import Section
@@ -301,7 +302,6 @@ class FusionMethod:
         "_a0",
         "_bp_prev",
         "_ca",
-        "_carry_standing",
         "_coeffs",
         "_dist",
         "_dist_kf",
@@ -326,12 +326,11 @@ class FusionMethod:
         "_q",
         "_r_corr",
         "_ratios",
-        "_reopened",
         "_robust",
         "_s_last",
         "_seen_accel",
         "_stale_a",
-        "_stop_since",
+        "_stops",
         "_t_apart",
         "_t_bp",
         "_t_brake_rate",
@@ -355,6 +354,7 @@ class FusionMethod:
     def __init__(self, vehicle: VehicleParams, settings: EstimatorSettings) -> None:
         opt = settings.options if isinstance(settings.options, FusionOptions) else FusionOptions()
         self._opt = opt
+        self._stops = StopClock(opt.stop_s, opt.stop_speed_mps, opt.mass_change_full_s)
         self._m0 = vehicle.mass_kg
         self._dl = DrivelineModel.build(vehicle)
         model = FlatRoadModel.build(vehicle, settings.model)
@@ -441,9 +441,7 @@ class FusionMethod:
         self._s_last = 0.0
         self._lead_last = 0.0
         self._var_last = math.inf
-        self._stop_since = math.inf
-        self._reopened = 0.0
-        self._carry_standing = 0.0
+        self._stops.reset()
         self._seen_accel = False
         self.k_updates = 0
         self.f_updates = 0
@@ -511,8 +509,7 @@ class FusionMethod:
         for key, value in self._robust.learned().items():
             if key != "standing_s":
                 out["fallback_" + key] = value
-        standing = self._t_prev - self._stop_since
-        out["standing_s"] = standing if standing > 0.0 and math.isfinite(standing) else 0.0
+        out["standing_s"] = self._stops.standing_s()
         return out
 
     def restore(self, values: Mapping[str, float], *, reset_load: bool = False) -> None:
@@ -531,9 +528,7 @@ class FusionMethod:
             th = 1.0 / values["mass_ratio"]
             d = self._m0 / (th * th)
             kf.set_state(_TH, th, values["mass_var_kg2"] / (d * d))
-            standing = values.get("standing_s", 0.0)
-            self._carry_standing = standing
-            self._reopened = self._reopen_share(standing)
+            self._stops.restore(values.get("standing_s", 0.0))
 
     @property
     def robust(self) -> RobustMethod:
@@ -612,21 +607,10 @@ class FusionMethod:
             step_m = abs(v) * dt
             self._dist += step_m
             self._dist_kf += step_m
-        # a stop long enough for people to get in re-opens the mass
-        if abs(v) < opt.stop_speed_mps:
-            if self._stop_since == math.inf:
-                # (a restored state carries how long the car had been standing)
-                self._stop_since = t - self._carry_standing
-            else:
-                share = self._reopen_share(t - self._stop_since)
-                if share > self._reopened:
-                    q_th = (opt.mass_change_std_kg / self._m0) ** 2
-                    kf.add_noise(_TH, q_th * (share - self._reopened))
-                    self._reopened = share
-        else:
-            self._stop_since = math.inf
-            self._reopened = 0.0
-        self._carry_standing = 0.0
+        # a stop long enough for people to get in re-opens the mass, by its length
+        due = self._stops.advance(t, v)
+        if due > 0.0:
+            kf.add_noise(_TH, (opt.mass_change_std_kg / self._m0) ** 2 * due)
         if row.gear != self._gear_prev:
             self._gear_prev = row.gear
             self._t_gear = t
@@ -755,16 +739,6 @@ class FusionMethod:
         if self._seen_accel and self._mass_var_kg2() < self._robust.learner.p_m:
             return dataclasses.replace(rob, mass_kg=self.mass_kg)
         return rob
-
-    def _reopen_share(self, standing_s: float) -> float:
-        """The share of mass_change_std_kg^2 a stop of standing_s has re-opened: 0 before
-        stop_s, then growing linearly to 1 over mass_change_full_s."""
-        opt = self._opt
-        if standing_s < opt.stop_s:
-            return 0.0
-        full = opt.mass_change_full_s
-        share = (standing_s - opt.stop_s) / full if full > 0.0 else 1.0
-        return share if share < 1.0 else 1.0
 
     def _trend(self, t: float, s: float) -> float:
         """ds/dt of the kinematic output (before its own lead), over the last

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from gradientd.driveline import DrivelineModel
 from gradientd.estimation.frontend import Estimator, FrontRow
 from gradientd.estimation.frontend_batch import MethodBatchResult, front_end_batch, walk_rows
+from gradientd.estimation.standstill import StopClock
 from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import MAX_FORWARD_GEARS, Estimate, Sample, Status
 from gradientd.validate import Section
@@ -249,7 +250,6 @@ class RobustMethod:
     __slots__ = (
         "_bp_prev",
         "_brake_coef",
-        "_carry_standing",
         "_coeffs",
         "_dl",
         "_etas",
@@ -261,12 +261,10 @@ class RobustMethod:
         "_m0",
         "_opt",
         "_shift_gear",
-        "_stop_since",
-        "_stopped",
+        "_stops",
         "_t_bp",
         "_t_brake",
         "_t_brake_rate",
-        "_t_row",
         "_t_shift",
         "_t_valid",
     )
@@ -274,6 +272,7 @@ class RobustMethod:
     def __init__(self, vehicle: VehicleParams, settings: EstimatorSettings) -> None:
         opt = settings.options if isinstance(settings.options, RobustOptions) else RobustOptions()
         self._opt = opt
+        self._stops = StopClock(opt.stop_s, opt.stop_speed_mps)
         self._m0 = vehicle.mass_kg
         self._dl = DrivelineModel.build(vehicle)
         model = FlatRoadModel.build(vehicle, settings.model)
@@ -299,10 +298,7 @@ class RobustMethod:
         self._t_bp = self._t_brake_rate = -math.inf
         self._bp_prev = 0.0
         self._shift_gear = -1
-        self._stop_since = math.inf
-        self._stopped = False
-        self._carry_standing = 0.0
-        self._t_row = -math.inf
+        self._stops.reset()
 
     # -- what was learned (gradientd.state keeps it across restarts) -------------
     def learned(self) -> dict[str, float]:
@@ -311,12 +307,11 @@ class RobustMethod:
         (b / m0, m/s^2), and how long the car had been standing (a stop that goes on
         across the restart still re-opens the mass)."""
         lrn = self._learn
-        standing = self._t_row - self._stop_since
         return {
             "mass_ratio": lrn.m / self._m0,
             "mass_var_kg2": lrn.p_m,
             "bias_mps2": lrn.b / self._m0,
-            "standing_s": standing if standing > 0.0 and math.isfinite(standing) else 0.0,
+            "standing_s": self._stops.standing_s(),
         }
 
     def restore(self, values: Mapping[str, float], *, reset_load: bool = False) -> None:
@@ -334,9 +329,7 @@ class RobustMethod:
             lrn.p_m = max(values["mass_var_kg2"], 1.0)
         if "bias_mps2" in values and self._opt.bias_time_constant_s > 0.0:
             lrn.b = values["bias_mps2"] * m0  # (bias learning off: b stays 0)
-        standing = values.get("standing_s", 0.0)
-        self._carry_standing = standing
-        self._stopped = standing >= self._opt.stop_s
+        self._stops.restore(values.get("standing_s", 0.0))
 
     @property
     def mass_kg(self) -> float:
@@ -391,19 +384,9 @@ class RobustMethod:
         t, v = row.t_s, row.speed_mps
         brake = row.brake_bar
         gear = row.gear
-        self._t_row = t
-        # a stop long enough for people to get in re-opens the mass
-        if abs(v) < opt.stop_speed_mps:
-            if self._stop_since == math.inf:
-                # (a restored state carries how long the car had been standing)
-                self._stop_since = t - self._carry_standing
-            elif not self._stopped and t - self._stop_since >= opt.stop_s:
-                lrn.reopen()
-                self._stopped = True
-        else:
-            self._stop_since = math.inf
-            self._stopped = False
-        self._carry_standing = 0.0
+        # a stop long enough for people to get in re-opens the mass (all at once)
+        if self._stops.advance(t, v) > 0.0:
+            lrn.reopen()
         if brake > opt.max_brake_for_learning_bar:
             self._t_brake = t
         if gear != self._shift_gear:  # every row sees the gear, shifting (7) or not
