@@ -84,6 +84,8 @@ _PLAUSIBLE: dict[str, tuple[float, float]] = {
     "accel_delay_var": (0.0, 0.25),
     "tyre_slip_per_mps2": (-0.05, 0.1),
     "tyre_slip_var": (0.0, 0.01),
+    "accessory_power_w": (-20000.0, 20000.0),
+    "accessory_power_var": (0.0, 4e8),
     "fallback_mass_ratio": (0.5, 2.0),
     "fallback_mass_var_kg2": (0.0, 1e7),
     "fallback_bias_mps2": (-1.0, 1.0),

@@ -16,14 +16,21 @@ Two relations hold between the road gradient theta and what the bus carries:
 
   with F the known forces (driveline, brake, B v + C v^2) and b what the model does not
   know (headwind, rolling resistance, torque bias). It does not care about pitch,
-  vibration or mounting.
+  vibration or mounting. b is learned in three shapes over speed: a constant, a part
+  growing with v (a headwind's 2 C v w) and a power P, a force P / v (accessories the
+  torque signal leaves out, an A/C compressor, the alternator's load; what the driveline
+  model gets wrong at low engine speed). The last is large at low speed, where the
+  launches teach the mass, and small at cruise, where the constant is learned: as part
+  of the constant, the difference was read as mass (7 % on the simulator's long mixed
+  drive). It does not follow a compressor clutching in and out within seconds.
 
 Dividing the second by m and subtracting the first removes the gradient: the accelerometer
 reads the non-gravitational force per unit mass, f_x = (F - dM a - A m/m0 - b)/m + o + g p,
 so the mass becomes observable from ordinary driving (any change of F, not only rare clean
 transients) and b from the rest. A Kalman filter (`gradientd.estimation.kalman`) over
 
-    x = [s = g sin(theta), o, beta = b / m, th = m0 / m, kappa (pitch), tau (delay)]
+    x = [s = g sin(theta), o, beta = b / m, th = m0 / m, kappa (pitch), tau (delay),
+         eps (tyre slip), beta1 (bias per m/s), P (accessory power)]
 
 takes two lag-matched measurements per update: the kinematic one
 z_k = slope(integral f_x) - slope(v) = s + o + kappa P - tau J and the force balance
@@ -75,7 +82,7 @@ from operator import mul
 
 import numpy as np
 
-from gradientd.driveline import DrivelineModel
+from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineModel
 from gradientd.estimation.frontend import SLOT, Estimator, FrontRow, limits
 from gradientd.estimation.frontend_batch import (
     MethodBatchResult,
@@ -118,7 +125,7 @@ KINEMATIC = 2  # accelerometer and wheel speeds only (force balance not valid he
 TRACE: list | None = None  # dev
 
 # state indices
-_S, _O, _B, _TH, _K, _TAU, _EPS, _B1 = range(8)
+_S, _O, _B, _TH, _K, _TAU, _EPS, _B1, _P = range(9)
 
 
 @dataclass(frozen=True)
@@ -165,10 +172,12 @@ class FusionOptions:
     # lets the next launch's driveline error, a few per cent, into the mass: re-opened
     # in full at every light, the mass wandered by 5-9 % on town drives. 0: all at stop_s
     mass_change_full_s: float = 60.0
-    # at most this share of the mass per update: the mass changes at stops, and is
-    # re-learned over many updates; one big step is a model error (a hill start's
-    # converter, a shift), not information
-    max_mass_step: float = 0.02
+    # at most this share of the mass per update (a larger step is taken as a less certain
+    # measurement): the mass changes at stops, and is re-learned over many updates; one
+    # big step is a model error (a hill start's converter, a shift, an accessory
+    # switching), not information. 0.005 per 0.5 s still learns 15 % within 15 s of
+    # excited driving; 0.02 let a single launch move the mass by 3-4 %
+    max_mass_step: float = 0.005
     # the mass learns only from a large known force or a change of it (|phi| or |phi -
     # its running mean over mass_excitation_time_constant_s| at least this, m/s^2; 0:
     # always): under a small steady force th phi is one more constant, which a model
@@ -186,6 +195,11 @@ class FusionOptions:
     # its part growing with speed (a headwind w adds C (2 v w + w^2)): d beta / d v
     bias_speed_std_per_s: float = 0.005
     bias_speed_drift_per_s_sqrt_s: float = 0.0001
+    # power drawn by accessories the torque signal leaves out (a force P / v at the
+    # wheels, beyond the driveline's accessory_power_w): prior one-sigma and how fast it
+    # changes (an A/C compressor of 2-3 kW clutches in and out within seconds)
+    accessory_power_std_w: float = 1500.0
+    accessory_power_drift_w_per_sqrt_s: float = 300.0
     # how fast the gradient changes along the road: g sin(theta) per sqrt(metre)
     grade_walk_mps2_per_sqrt_m: float = 0.02
     # one-sigma errors of the two lag-matched measurements
@@ -256,6 +270,8 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "bias_drift_mps2_per_sqrt_s": (0.0, 1.0, False),
     "bias_speed_std_per_s": (0.0, 1.0, True),
     "bias_speed_drift_per_s_sqrt_s": (0.0, 1.0, False),
+    "accessory_power_std_w": (0.0, 20000.0, True),
+    "accessory_power_drift_w_per_sqrt_s": (0.0, 10000.0, False),
     "grade_walk_mps2_per_sqrt_m": (0.0, 1.0, True),
     "accel_noise_mps2": (0.0, 2.0, True),
     "accel_noise_per_mps": (0.0, 0.1, False),
@@ -316,6 +332,7 @@ class FusionMethod:
         "_kf",
         "_kf_ready",
         "_kin",
+        "_kp",
         "_lead_last",
         "_m0",
         "_max_accel",
@@ -399,6 +416,7 @@ class FusionMethod:
             (opt.accel_delay_s, opt.accel_delay_std_s**2),
             (opt.tyre_slip_per_mps2, opt.tyre_slip_std_per_mps2**2),
             (0.0, opt.bias_speed_std_per_s**2),
+            (0.0, opt.accessory_power_std_w**2),
         )
         # random-walk noise per second (the gradient's is per metre)
         self._q = (
@@ -410,6 +428,7 @@ class FusionMethod:
             0.0,
             0.0,
             opt.bias_speed_drift_per_s_sqrt_s**2,
+            opt.accessory_power_drift_w_per_sqrt_s**2,
         )
         self._front: Estimator | None = None
         # calibration only (gradientd.estimation.fusion_calibrate): the road is level
@@ -442,6 +461,7 @@ class FusionMethod:
         self._lead_last = 0.0
         self._var_last = math.inf
         self._stops.reset()
+        self._kp = 0.0
         self._seen_accel = False
         self.k_updates = 0
         self.f_updates = 0
@@ -484,6 +504,10 @@ class FusionMethod:
     def tyre_slip_per_mps2(self) -> float:
         return self._kf.x[_EPS]
 
+    @property
+    def accessory_power_w(self) -> float:
+        return self._kf.x[_P]
+
     # what gradientd.state keeps: value and variance per learned quantity
     _KEPT = (
         ("accel_offset_mps2", "accel_offset_var", _O, 1.0),
@@ -492,8 +516,9 @@ class FusionMethod:
         ("tyre_slip_per_mps2", "tyre_slip_var", _EPS, 1.0),
         ("bias_mps2", "bias_var", _B, 1.0),
         ("bias_speed_per_s", "bias_speed_var", _B1, 1.0),
+        ("accessory_power_w", "accessory_power_var", _P, 1.0),
     )
-    _LOAD = frozenset({_B, _B1})  # what a long absence re-opens, with the mass
+    _LOAD = frozenset({_B, _B1, _P})  # what a long absence re-opens, with the mass
 
     def learned(self) -> dict[str, float]:
         """The learned values and variances (plain numbers, for gradientd.state)."""
@@ -555,7 +580,8 @@ class FusionMethod:
         return (drive - bp * self._kb) / self._m0
 
     def _force(self, row: FrontRow) -> tuple[float, float]:
-        """(phi, its variance): the known force per unit mass m0, F - dM a, of a valid row."""
+        """(phi, its variance): the known force per unit mass m0, F - dM a, of a valid row;
+        sets self._kp, d phi / d P of the accessory power the torque signal leaves out."""
         m0 = self._m0
         g = row.model_gear
         v = row.speed_mps
@@ -573,6 +599,9 @@ class FusionMethod:
             force = m0 * af + self._ca
             ideal = force + kb_bp
             extra = 0.0
+        # an accessory's power P, taken from the engine while geared: -P / v at the wheels
+        # (capped at low speed as the driveline's own accessory_power_w)
+        self._kp = -1.0 / (m0 * max(abs(v), MIN_SPEED_FOR_POWER_LOSS_MPS)) if dl.ratio[g] else 0.0
         sig = opt.force_noise_mps2
         eb = opt.brake_force_error * kb_bp / m0
         # the driveline's efficiency per gear is known to a few per cent
@@ -630,6 +659,7 @@ class FusionMethod:
             and not self._brake_moving(t, row.brake_bar)
         )
         phi = var_f = 0.0
+        self._kp = 0.0
         if f_ok:
             phi, var_f = self._force(row)
             self._excite(t, phi)
@@ -642,9 +672,10 @@ class FusionMethod:
             x = self._kf.x
             kf = self._kf
             s_k = zk - x[_O] - kin.pitch_reg * x[_K] + kin.slip_reg * x[_EPS]
-            s_f = x[_TH] * phi - self._a0 - x[_B] - x[_B1] * v - row.accel_measured_mps2
+            s_f = x[_TH] * self._phi_p(phi) - self._a0 - x[_B] - x[_B1] * v
+            s_f -= row.accel_measured_mps2
             spread = kf.variance(h_k) + self._r_k(v) + var_f
-            spread += kf.variance(((_B, -1.0), (_TH, phi), (_B1, -v)))
+            spread += kf.variance(self._h_bias(phi, v))
             thr = max(opt.max_disagreement_mps2, 5.0 * math.sqrt(spread))
             if abs(s_k - s_f) > thr:
                 if self._t_apart == math.inf:
@@ -693,7 +724,7 @@ class FusionMethod:
             # accelerometer's delay ago (the wheel speeds are delayed to match it)
             lag = kin.lag_s + self._kin.delay_s
             if f_ok:
-                s_f = x[_TH] * phi - self._a0 - x[_B] - x[_B1] * v - am_f
+                s_f = x[_TH] * self._phi_p(phi) - self._a0 - x[_B] - x[_B1] * v - am_f
                 w = r_k / (r_k + var_f)
                 s += w * (s_f - s)
                 var *= 1.0 - w
@@ -719,16 +750,14 @@ class FusionMethod:
             walk = opt.grade_walk_mps2_per_sqrt_m
             var = self._var_last + walk * walk * self._dist
             if var <= opt.hold_max_std_mps2**2:
-                return self._estimate(
-                    t, v, am_f, af, self._s_last, var, KINEMATIC, self._lead_last
-                )
+                return self._estimate(t, v, am_f, af, self._s_last, var, KINEMATIC, self._lead_last)
         if f_ok and self._seen_accel:
             # the force balance with what the accelerometer taught (mass, bias) while that
             # is better known than the sensorless method's mass and its unlearned bias
             # (the learned bias drifts while the accelerometer is away)
             th = x[_TH]
-            s_f = th * phi - self._a0 - x[_B] - x[_B1] * v - am_f
-            var_p = self._kf.variance(((_B, -1.0), (_TH, phi), (_B1, -v)))
+            s_f = th * self._phi_p(phi) - self._a0 - x[_B] - x[_B1] * v - am_f
+            var_p = self._kf.variance(self._h_bias(phi, v))
             lrn = self._robust.learner
             rob_var = (th * phi * self._m0 / lrn.m) ** 2 * lrn.p_m / (lrn.m * lrn.m)
             if var_p < rob_var + self._bias_prior_var(v):
@@ -806,7 +835,7 @@ class FusionMethod:
         q = self._q
         walk = opt.grade_walk_mps2_per_sqrt_m
         kf.add_noise(_S, walk * walk * self._dist_upd(t))
-        for i in (_O, _B, _TH, _B1):
+        for i in (_O, _B, _TH, _B1, _P):
             kf.add_noise(i, q[i] * dtu)
         x = kf.x
         pred = x[_O]
@@ -822,8 +851,8 @@ class FusionMethod:
         if kf.update(((_S, 1.0), *h_k), zk - x[_S] - pred, r_k, gate):
             self.k_updates += 1
         if f_ok:
-            nu = am - (x[_TH] * phi - self._a0 - x[_B] - x[_B1] * v - x[_S])
-            h_f = ((_S, -1.0), (_B, -1.0), (_TH, phi), (_B1, -v))
+            nu = am - (x[_TH] * self._phi_p(phi) - self._a0 - x[_B] - x[_B1] * v - x[_S])
+            h_f = ((_S, -1.0), *self._h_bias(phi, v))
             # without excitation since the last update the mass is only considered
             # (Schmidt): the measurement teaches the gradient and the bias, not the mass
             hold = -1 if self._phi_excited else _TH
@@ -835,6 +864,15 @@ class FusionMethod:
         if not kf.healthy() or not 0.4 < th < 2.5:
             self._new_filter()
         self._kin.set_delay(self._kf.x[_TAU])
+
+    def _phi_p(self, phi: float) -> float:
+        """phi less the learned accessory power's force (the row's, from `_force`)."""
+        return phi + self._kp * self._kf.x[_P]
+
+    def _h_bias(self, phi: float, v: float) -> tuple[tuple[int, float], ...]:
+        """The force balance's sparse row in what it learns: bias, mass, accessory power."""
+        kf = self._kf
+        return ((_B, -1.0), (_TH, self._phi_p(phi)), (_B1, -v), (_P, kf.x[_TH] * self._kp))
 
     def _dist_upd(self, t: float) -> float:
         """Distance since the last filter update (the gradient's random walk is per metre)."""

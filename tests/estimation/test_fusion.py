@@ -26,6 +26,7 @@ from gradientd.estimation.fusion import (
 from gradientd.params import parse_estimator
 from gradientd.samples import Sample, Signal, Status
 from gradientd.validate import ConfigError, parse_yaml
+from gradientd.vehicle import gear_ratio_table
 
 OFFSET = 0.06  # the synthetic accelerometer's offset (mounting angle + bias), m/s^2
 DELAY = 0.03  # and its delay behind the wheel speeds, s
@@ -360,11 +361,13 @@ def test_lead_deg_is_what_the_trend_added() -> None:
 def test_a_model_error_under_a_steady_force_is_not_taken_as_mass() -> None:
     """Throttle steps for 2 min (the mass is learned), then a steady cruise while the torque
     signal reads 8 N*m high (an engine map poor at light load). Under a steady force
-    th * phi is one more constant: without excitation the force balance teaches the bias,
-    not the mass, and the bias may drift fast enough to follow such a change. Without
-    either (mass_excitation_mps2 0, the bias drifting at 0.003 m/s^2 per sqrt(s)), the same
-    error moves the mass about six times as far (0.56 vs 0.09 %; in the simulator's
-    long_mixed drive, at a smaller phi and for longer, 2083 -> 2574 kg)."""
+    th * phi is one more constant: without excitation the force balance teaches the bias
+    (and the accessory power, a constant at a steady speed), not the mass, and the bias may
+    drift fast enough to follow such a change. Without any of these (mass_excitation_mps2 0,
+    the bias drifting at 0.003 m/s^2 per sqrt(s), no accessory-power state), the same error
+    moves the mass about six times as far (0.56 vs 0.09 %; in the simulator's long_mixed
+    drive, at a smaller phi and for longer, 2083 -> 2574 kg). The accessory power alone
+    keeps it to 0.16 %."""
     drive = synth_drive(
         LOADED, duration_s=300.0, seed=3, grade_deg=gentle_road, torque_noise_nm=1.0,
         target=lambda t: step_target(t) if t < 120.0 else 16.0,
@@ -376,7 +379,12 @@ def test_a_model_error_under_a_steady_force_is_not_taken_as_mass() -> None:
         for s in drive.samples
     ]
     accel = accel_samples(drive, seed=3, offset_mps2=OFFSET, delay_s=DELAY)
-    unprotected = {"mass_excitation_mps2": 0.0, "bias_drift_mps2_per_sqrt_s": 0.003}
+    unprotected = {
+        "mass_excitation_mps2": 0.0,
+        "bias_drift_mps2_per_sqrt_s": 0.003,
+        "accessory_power_std_w": 1e-3,
+        "accessory_power_drift_w_per_sqrt_s": 0.0,
+    }
     moved = {}
     for name, change in (("default", {}), ("unprotected", unprotected)):
         opts = dataclasses.replace(FUSION.options, **change)
@@ -392,7 +400,18 @@ def test_a_model_error_under_a_steady_force_is_not_taken_as_mass() -> None:
 
 def _mass_sd_added_by_a_stop(stand_s: float, settings=FUSION) -> tuple[float, float]:
     """(sqrt of what a stop adds to the mass's variance, kg at the configured mass; the
-    time the car had stood when it was read, s) for a stop of about stand_s."""
+    time the car had stood when it was read, s) for a stop of about stand_s: the variance
+    at the stop's end less that of the same drive with nothing re-opened (the updates at
+    rest shrink what the mass shares with the gradient and the biases, in both alike)."""
+    shut = dataclasses.replace(settings.options, mass_change_std_kg=0.0)
+    closed, _ = _mass_var_after_a_stop(stand_s, dataclasses.replace(settings, options=shut))
+    opened, standing_s = _mass_var_after_a_stop(stand_s, settings)
+    return math.sqrt(max(opened - closed, 0.0)), standing_s
+
+
+def _mass_var_after_a_stop(stand_s: float, settings) -> tuple[float, float]:
+    """(the mass's variance 0.5 s before the end of a stop of about stand_s, kg^2 at the
+    configured mass; the time the car had stood then, s)."""
     halt_s = 30.0 + 10.0 / 1.5  # braking at 1.5 m/s^2 from 10 m/s
 
     def target(t: float) -> float:
@@ -404,19 +423,18 @@ def _mass_sd_added_by_a_stop(stand_s: float, settings=FUSION) -> tuple[float, fl
                     target=target)  # fmt: skip
     samples = merged(d.samples, accel_samples(d, seed=4, offset_mps2=OFFSET, delay_s=DELAY))
     est = make_estimator(VEHICLE, settings)
-    var = {}
+    var = math.nan
     for s in samples:
         est.push(s)
-        for name, at in (("before", halt_s + 2.0), ("after", halt_s + stand_s - 0.5)):
-            if name not in var and s.t_s >= at:
-                # in the filter's state th = m0 / m, where the stop's variance is added
-                kept = est.method.learned()
-                th = 1.0 / kept["mass_ratio"]
-                var[name] = kept["mass_var_kg2"] * th**4
+        if math.isnan(var) and s.t_s >= halt_s + stand_s - 0.5:
+            # in the filter's state th = m0 / m, where the stop's variance is added
+            kept = est.method.learned()
+            th = 1.0 / kept["mass_ratio"]
+            var = kept["mass_var_kg2"] * th**4
     t = d.truth.t_s
     still = (np.abs(d.truth.speed_mps[1:]) < 0.3) & (t[1:] <= halt_s + stand_s - 0.5)
     standing_s = float(np.sum(np.diff(t)[still]))
-    return math.sqrt(max(var["after"] - var["before"], 0.0)), standing_s
+    return var, standing_s
 
 
 def test_a_stop_reopens_the_mass_by_its_length() -> None:
@@ -429,11 +447,60 @@ def test_a_stop_reopens_the_mass_by_its_length() -> None:
     short, standing_s = _mass_sd_added_by_a_stop(12.0)
     assert 6.0 < standing_s < 12.0
     expected = 150.0 * math.sqrt((standing_s - 3.0) / 60.0)  # 40-60 kg
-    assert 0.8 * expected < short < 1.2 * expected
+    assert 0.97 * expected < short < 1.03 * expected
     long, standing_s = _mass_sd_added_by_a_stop(90.0)
     assert standing_s > 63.0
-    assert 0.9 * 150.0 < long < 1.1 * 150.0
+    assert 0.97 * 150.0 < long < 1.03 * 150.0
     # mass_change_full_s 0: all of it once the car has stood stop_s
     at_once = dataclasses.replace(opt, mass_change_full_s=0.0)
     short, _ = _mass_sd_added_by_a_stop(12.0, dataclasses.replace(FUSION, options=at_once))
-    assert 0.9 * 150.0 < short < 1.1 * 150.0
+    assert 0.97 * 150.0 < short < 1.03 * 150.0
+
+
+def _stop_and_go_with_accessory(power_w: float, options: FusionOptions) -> tuple[float, float]:
+    """(worst mass error after 2 min, share; the learned accessory power at the end, W) on
+    a stop-and-go drive (launches to 16 m/s, 12 s stops) of the loaded car whose torque
+    signal leaves out an accessory drawing power_w from the engine (it reads P / w_e
+    high: a force P / v too much at the wheels)."""
+    d = synth_drive(LOADED, duration_s=300.0, seed=6, grade_deg=gentle_road,
+                    torque_noise_nm=1.0, v0_mps=0.0,
+                    target=lambda t: 16.0 if t % 45.0 < 33.0 else 0.0)  # fmt: skip
+    tr = d.truth
+    ratios = gear_ratio_table(VEHICLE)
+    k = VEHICLE.final_drive_ratio / VEHICLE.tyre_radius_m
+
+    def reads_high(s: Sample) -> Sample:
+        i = min(int(np.searchsorted(tr.t_s, s.t_s)), len(tr.t_s) - 1)
+        g = int(tr.gear[i])
+        if s.signal is not Signal.ENGINE_TORQUE or not 1 <= g <= VEHICLE.forward_gears:
+            return s
+        w_e = max(abs(float(tr.speed_mps[i])), 3.0) * ratios[g] * k
+        return dataclasses.replace(s, value=s.value + power_w / w_e)
+
+    samples = merged([reads_high(s) for s in d.samples],
+                     accel_samples(d, seed=6, offset_mps2=OFFSET, delay_s=DELAY))  # fmt: skip
+    est = make_estimator(VEHICLE, dataclasses.replace(FUSION, options=options))
+    worst = 0.0
+    for s in samples:
+        e = est.push(s)
+        if e is not None and e.t_s >= 120.0:
+            worst = max(worst, abs(e.mass_kg / LOADED.mass_kg - 1.0))
+    return worst, est.method.accessory_power_w
+
+
+def test_an_accessory_the_torque_leaves_out_is_learned_as_power_not_mass() -> None:
+    """A 3 kW accessory (an A/C compressor, a heated screen) the torque signal leaves out
+    is a force P / v: large at the launches that teach the mass, small at cruise. The
+    accessory-power state takes part of it (its prior one-sigma is 1500 W; the constant
+    and speed-proportional biases share the rest) and the mass misses by a quarter less
+    than without the state. Without the accessory the state still learns ~1 kW here: it
+    is the bias's 1/v part, whatever its cause."""
+    off = dataclasses.replace(
+        FUSION.options, accessory_power_std_w=1e-3, accessory_power_drift_w_per_sqrt_s=0.0
+    )
+    mass_err, learned = _stop_and_go_with_accessory(3000.0, FUSION.options)
+    mass_err_off, _ = _stop_and_go_with_accessory(3000.0, off)
+    _, learned_none = _stop_and_go_with_accessory(0.0, FUSION.options)
+    assert mass_err < 0.02
+    assert mass_err_off > 1.25 * mass_err
+    assert learned > learned_none + 400.0
