@@ -659,7 +659,6 @@ class FusionMethod:
             and not self._brake_moving(t, row.brake_bar)
         )
         phi = var_f = 0.0
-        self._kp = 0.0
         if f_ok:
             phi, var_f = self._force(row)
             self._excite(t, phi)
@@ -672,10 +671,10 @@ class FusionMethod:
             x = self._kf.x
             kf = self._kf
             s_k = zk - x[_O] - kin.pitch_reg * x[_K] + kin.slip_reg * x[_EPS]
-            s_f = x[_TH] * self._phi_p(phi) - self._a0 - x[_B] - x[_B1] * v
-            s_f -= row.accel_measured_mps2
+            phi_p = self._phi_p(phi)
+            s_f = self._force_pred(phi_p, v) - row.accel_measured_mps2
             spread = kf.variance(h_k) + self._r_k(v) + var_f
-            spread += kf.variance(self._h_bias(phi, v))
+            spread += kf.variance(self._h_bias(phi_p, v))
             thr = max(opt.max_disagreement_mps2, 5.0 * math.sqrt(spread))
             if abs(s_k - s_f) > thr:
                 if self._t_apart == math.inf:
@@ -724,7 +723,7 @@ class FusionMethod:
             # accelerometer's delay ago (the wheel speeds are delayed to match it)
             lag = kin.lag_s + self._kin.delay_s
             if f_ok:
-                s_f = x[_TH] * self._phi_p(phi) - self._a0 - x[_B] - x[_B1] * v - am_f
+                s_f = self._force_pred(self._phi_p(phi), v) - am_f
                 w = r_k / (r_k + var_f)
                 s += w * (s_f - s)
                 var *= 1.0 - w
@@ -756,8 +755,9 @@ class FusionMethod:
             # is better known than the sensorless method's mass and its unlearned bias
             # (the learned bias drifts while the accelerometer is away)
             th = x[_TH]
-            s_f = th * self._phi_p(phi) - self._a0 - x[_B] - x[_B1] * v - am_f
-            var_p = self._kf.variance(self._h_bias(phi, v))
+            phi_p = self._phi_p(phi)
+            s_f = self._force_pred(phi_p, v) - am_f
+            var_p = self._kf.variance(self._h_bias(phi_p, v))
             lrn = self._robust.learner
             rob_var = (th * phi * self._m0 / lrn.m) ** 2 * lrn.p_m / (lrn.m * lrn.m)
             if var_p < rob_var + self._bias_prior_var(v):
@@ -851,8 +851,9 @@ class FusionMethod:
         if kf.update(((_S, 1.0), *h_k), zk - x[_S] - pred, r_k, gate):
             self.k_updates += 1
         if f_ok:
-            nu = am - (x[_TH] * self._phi_p(phi) - self._a0 - x[_B] - x[_B1] * v - x[_S])
-            h_f = ((_S, -1.0), *self._h_bias(phi, v))
+            phi_p = self._phi_p(phi)
+            nu = am - (self._force_pred(phi_p, v) - x[_S])
+            h_f = ((_S, -1.0), *self._h_bias(phi_p, v))
             # without excitation since the last update the mass is only considered
             # (Schmidt): the measurement teaches the gradient and the bias, not the mass
             hold = -1 if self._phi_excited else _TH
@@ -869,10 +870,16 @@ class FusionMethod:
         """phi less the learned accessory power's force (the row's, from `_force`)."""
         return phi + self._kp * self._kf.x[_P]
 
-    def _h_bias(self, phi: float, v: float) -> tuple[tuple[int, float], ...]:
-        """The force balance's sparse row in what it learns: bias, mass, accessory power."""
-        kf = self._kf
-        return ((_B, -1.0), (_TH, self._phi_p(phi)), (_B1, -v), (_P, kf.x[_TH] * self._kp))
+    def _force_pred(self, phi_p: float, v: float) -> float:
+        """What the force balance says a_meas + s is, th phi_p - A / m0 - beta - beta1 v
+        (phi_p from `_phi_p`): less a_meas, its gradient; less s, its a_meas."""
+        x = self._kf.x
+        return x[_TH] * phi_p - self._a0 - x[_B] - x[_B1] * v
+
+    def _h_bias(self, phi_p: float, v: float) -> tuple[tuple[int, float], ...]:
+        """The force balance's sparse row in what it learns: bias, mass, accessory power
+        (phi_p from `_phi_p`)."""
+        return ((_B, -1.0), (_TH, phi_p), (_B1, -v), (_P, self._kf.x[_TH] * self._kp))
 
     def _dist_upd(self, t: float) -> float:
         """Distance since the last filter update (the gradient's random walk is per metre)."""
