@@ -8,12 +8,13 @@ import math
 import numpy as np
 import pytest
 from accel_synth import accel_samples, merged, wheel_threshold
-from est_synth import synth_drive, truth_at
+from est_synth import SynthDrive, synth_drive, truth_at
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_paper import EXAMPLES, sample_sequences
 from test_robust import ROBUST, VEHICLE, gentle_road, step_target, stream
 
+from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS
 from gradientd.estimation import estimate_batch, make_estimator
 from gradientd.estimation.fusion import (
     FORCE_BALANCE,
@@ -403,16 +404,8 @@ def _mass_sd_added_by_a_stop(stand_s: float, settings=FUSION) -> tuple[float, fl
     time the car had stood when it was read, s) for a stop of about stand_s: the variance
     at the stop's end less that of the same drive with nothing re-opened (the updates at
     rest shrink what the mass shares with the gradient and the biases, in both alike)."""
-    shut = dataclasses.replace(settings.options, mass_change_std_kg=0.0)
-    closed, _ = _mass_var_after_a_stop(stand_s, dataclasses.replace(settings, options=shut))
-    opened, standing_s = _mass_var_after_a_stop(stand_s, settings)
-    return math.sqrt(max(opened - closed, 0.0)), standing_s
-
-
-def _mass_var_after_a_stop(stand_s: float, settings) -> tuple[float, float]:
-    """(the mass's variance 0.5 s before the end of a stop of about stand_s, kg^2 at the
-    configured mass; the time the car had stood then, s)."""
     halt_s = 30.0 + 10.0 / 1.5  # braking at 1.5 m/s^2 from 10 m/s
+    read_s = halt_s + stand_s - 0.5
 
     def target(t: float) -> float:
         if t < 30.0 or t > halt_s + stand_s:
@@ -422,19 +415,26 @@ def _mass_var_after_a_stop(stand_s: float, settings) -> tuple[float, float]:
     d = synth_drive(VEHICLE, duration_s=halt_s + stand_s + 1.0, seed=4, v0_mps=10.0,
                     target=target)  # fmt: skip
     samples = merged(d.samples, accel_samples(d, seed=4, offset_mps2=OFFSET, delay_s=DELAY))
+    shut = dataclasses.replace(settings.options, mass_change_std_kg=0.0)
+    closed = _mass_var_at(samples, read_s, dataclasses.replace(settings, options=shut))
+    opened = _mass_var_at(samples, read_s, settings)
+    t = d.truth.t_s
+    still = (np.abs(d.truth.speed_mps[1:]) < 0.3) & (t[1:] <= read_s)
+    standing_s = float(np.sum(np.diff(t)[still]))
+    return math.sqrt(max(opened - closed, 0.0)), standing_s
+
+
+def _mass_var_at(samples: list[Sample], read_s: float, settings) -> float:
+    """The fusion filter's mass variance at read_s, kg^2 at the configured mass."""
     est = make_estimator(VEHICLE, settings)
-    var = math.nan
     for s in samples:
         est.push(s)
-        if math.isnan(var) and s.t_s >= halt_s + stand_s - 0.5:
+        if s.t_s >= read_s:
             # in the filter's state th = m0 / m, where the stop's variance is added
             kept = est.method.learned()
             th = 1.0 / kept["mass_ratio"]
-            var = kept["mass_var_kg2"] * th**4
-    t = d.truth.t_s
-    still = (np.abs(d.truth.speed_mps[1:]) < 0.3) & (t[1:] <= halt_s + stand_s - 0.5)
-    standing_s = float(np.sum(np.diff(t)[still]))
-    return var, standing_s
+            return kept["mass_var_kg2"] * th**4
+    raise AssertionError(f"the drive ends before {read_s} s")
 
 
 def test_a_stop_reopens_the_mass_by_its_length() -> None:
@@ -457,14 +457,13 @@ def test_a_stop_reopens_the_mass_by_its_length() -> None:
     assert 0.97 * 150.0 < short < 1.03 * 150.0
 
 
-def _stop_and_go_with_accessory(power_w: float, options: FusionOptions) -> tuple[float, float]:
+def _stop_and_go_with_accessory(
+    d: SynthDrive, power_w: float, options: FusionOptions
+) -> tuple[float, float]:
     """(worst mass error after 2 min, share; the learned accessory power at the end, W) on
-    a stop-and-go drive (launches to 16 m/s, 12 s stops) of the loaded car whose torque
-    signal leaves out an accessory drawing power_w from the engine (it reads P / w_e
-    high: a force P / v too much at the wheels)."""
-    d = synth_drive(LOADED, duration_s=300.0, seed=6, grade_deg=gentle_road,
-                    torque_noise_nm=1.0, v0_mps=0.0,
-                    target=lambda t: 16.0 if t % 45.0 < 33.0 else 0.0)  # fmt: skip
+    the stop-and-go drive d of the loaded car whose torque signal leaves out an accessory
+    drawing power_w from the engine (it reads P / w_e high: a force P / v too much at the
+    wheels)."""
     tr = d.truth
     ratios = gear_ratio_table(VEHICLE)
     k = VEHICLE.final_drive_ratio / VEHICLE.tyre_radius_m
@@ -474,7 +473,7 @@ def _stop_and_go_with_accessory(power_w: float, options: FusionOptions) -> tuple
         g = int(tr.gear[i])
         if s.signal is not Signal.ENGINE_TORQUE or not 1 <= g <= VEHICLE.forward_gears:
             return s
-        w_e = max(abs(float(tr.speed_mps[i])), 3.0) * ratios[g] * k
+        w_e = max(abs(float(tr.speed_mps[i])), MIN_SPEED_FOR_POWER_LOSS_MPS) * ratios[g] * k
         return dataclasses.replace(s, value=s.value + power_w / w_e)
 
     samples = merged([reads_high(s) for s in d.samples],
@@ -498,9 +497,13 @@ def test_an_accessory_the_torque_leaves_out_is_learned_as_power_not_mass() -> No
     off = dataclasses.replace(
         FUSION.options, accessory_power_std_w=1e-3, accessory_power_drift_w_per_sqrt_s=0.0
     )
-    mass_err, learned = _stop_and_go_with_accessory(3000.0, FUSION.options)
-    mass_err_off, _ = _stop_and_go_with_accessory(3000.0, off)
-    _, learned_none = _stop_and_go_with_accessory(0.0, FUSION.options)
+    # launches to 16 m/s, 12 s stops
+    d = synth_drive(LOADED, duration_s=300.0, seed=6, grade_deg=gentle_road,
+                    torque_noise_nm=1.0, v0_mps=0.0,
+                    target=lambda t: 16.0 if t % 45.0 < 33.0 else 0.0)  # fmt: skip
+    mass_err, learned = _stop_and_go_with_accessory(d, 3000.0, FUSION.options)
+    mass_err_off, _ = _stop_and_go_with_accessory(d, 3000.0, off)
+    _, learned_none = _stop_and_go_with_accessory(d, 0.0, FUSION.options)
     assert mass_err < 0.02
     assert mass_err_off > 1.25 * mass_err
     assert learned > learned_none + 400.0
