@@ -55,6 +55,9 @@ What it models (the estimator's flat-road model has none of the starred items):
 - GNSS (gnss.py): 10 Hz position, altitude, fix quality, satellites and accuracy with a
   wandering metre-level error (altitude worse), loss of fix holding the last position.
 
+The parameters of a car and its gearbox (CarParams, DctParams, CvtParams), the drive's
+Environment and the per-step Record are in types.py, which every loop imports.
+
 Random streams: the original drives' streams (plan, driver, car, sensors, weather) never
 change; the geographic trace, each added message (CVT, ESC, GNSS) and a repeated run's
 variation have streams of their own (scenarios.py), so adding them left every existing

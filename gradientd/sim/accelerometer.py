@@ -27,8 +27,8 @@ import math
 
 import numpy as np
 
-from gradientd.sim.car import CarParams, G, Record
 from gradientd.sim.powertrain import RPM
+from gradientd.sim.types import CarParams, G, Record
 
 SATURATION_MPS2 = 19.99
 

@@ -11,11 +11,11 @@ import math
 
 import numpy as np
 
-from gradientd.sim.car import CarParams, Environment, G
 from gradientd.sim.powertrain import RPM, EngineParams, drag_torque, full_load_torque
 from gradientd.sim.road import Road
+from gradientd.sim.types import CarParams, Environment, G
 
-# the columns every simulation loop records (car.Record.arrays), one row per step
+# the columns every simulation loop records (types.Record.arrays), one row per step
 COLUMNS = (
     "t_s",
     "v_mps",

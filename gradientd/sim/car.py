@@ -11,15 +11,13 @@ flow is booked so tests can check the energy balance.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gradientd.sim.cvt import simulate_cvt
+from gradientd.sim.dct import simulate_dct
 from gradientd.sim.powertrain import (
     RPM,
-    ConverterParams,
-    EngineParams,
     GearboxParams,
     choose_gear,
     converter_torques,
@@ -28,86 +26,20 @@ from gradientd.sim.powertrain import (
     upshift_speed_kph,
 )
 from gradientd.sim.road import Road
-
-if TYPE_CHECKING:
-    from gradientd.sim.cvt import CvtParams
-    from gradientd.sim.dct import DctParams
-
-G = 9.80665
+from gradientd.sim.types import (
+    LU_ENGAGING,
+    LU_LOCKED,
+    LU_OPEN,
+    CarParams,
+    CvtParams,
+    DctParams,
+    Environment,
+    G,
+    Record,
+)
 
 # transmission modes
 GEAR, SHIFT, NEUTRAL, ENGAGE = 0, 1, 2, 3
-# lock-up clutch states
-LU_OPEN, LU_ENGAGING, LU_LOCKED = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class CarParams:
-    """Body, wheels, resistances, brakes and powertrain of a simulated car ("true" values).
-
-    Defaults: the XKR.  `gearbox` is a GearboxParams (stepped automatic with the torque
-    converter `converter`), a DctParams (dual clutch; `converter` unused) or a CvtParams
-    (belt CVT behind `converter`); gradientd.sim.cars names the cars.
-    """
-
-    mass_kg: float = 1950.0
-    wheel_inertia_kgm2: float = 4.6  # four wheels, tyres, discs
-    propshaft_inertia_kgm2: float = 0.025  # at gearbox output speed
-    rolling_radius_m: float = 0.3318  # effective dynamic radius (nominal tyre 0.335)
-    abs_radius_m: float = 0.335  # radius the ABS module assumes for wheel speeds
-    wheel_radius_dev: tuple[float, float, float, float] = (0.0012, -0.0009, 0.0021, -0.0016)
-    # rolling resistance f = f0 + f2 v^2 (N per N of normal load)
-    f0: float = 0.0102
-    f2_s2pm2: float = 5.2e-6
-    air_density: float = 1.19
-    drag_coefficient: float = 0.378
-    frontal_area_m2: float = 2.2
-    # wheel-side mechanical drag: bearings, pad drag, final-drive churning
-    mech_drag_n: float = 14.0
-    mech_drag_n_per_mps: float = 2.05
-    # brakes: F = k (p - p0) (1 + k2 (p - p0)) (1 - kv v) when p > p0
-    brake_gain_n_per_bar: float = 262.0
-    brake_pushout_bar: float = 0.35
-    brake_progression_per_bar: float = 0.0025
-    brake_speed_fade_per_mps: float = 0.0012
-    brake_lag_s: float = 0.10
-    brake_front_share: float = 0.68
-    tyre_slip_stiffness_n: float = 115000.0  # per tyre, N per unit slip
-    pitch_deg_per_mps2: float = 0.32  # body pitch under acceleration (squat / dive)
-    pitch_freq_hz: float = 1.4
-    pitch_damping: float = 0.45
-    driven_axle: str = "rear"  # which wheels carry the drive force (tyre slip per axle)
-    # the TCM sends GearPosition in the paper's codes (the XKR); other cars send 15
-    # (invalid) there and their gear only in GearEngaged
-    paper_gear_position: bool = True
-    engine: EngineParams = field(default_factory=EngineParams)
-    converter: ConverterParams = field(default_factory=ConverterParams)
-    gearbox: GearboxParams | DctParams | CvtParams = field(default_factory=GearboxParams)
-
-
-@dataclass(frozen=True)
-class Environment:
-    """Wind and accessory use for one drive."""
-
-    headwind_mps: float = 0.0  # mean wind component against the direction of travel
-    gust_sigma_mps: float = 1.0
-    gust_tau_s: float = 4.0
-    # A/C compressor: "variable" (modern swash-plate compressor: a slowly varying load),
-    # "cycling" (clutched fixed-displacement compressor: on/off), or "off"
-    ac_mode: str = "variable"
-    ac_torque_nm: float = 7.0  # mean load of the variable compressor
-    ac_sigma_nm: float = 2.5
-    ac_tau_s: float = 60.0
-    ac_duty: float = 0.6
-    ac_period_s: float = 35.0
-
-
-@dataclass
-class Record:
-    """Per-step arrays of one simulation (physics rate)."""
-
-    arrays: dict[str, np.ndarray]
-    energy: dict[str, float]
 
 
 def choose_gear_speed(gb: GearboxParams, gear: int) -> float:
@@ -138,9 +70,6 @@ def simulate(
     Every gearbox records the same columns (see `_finish_automatic` for the ones that
     describe the transmission: gear_code, input_rads, ratio, clutch).
     """
-    from gradientd.sim.cvt import CvtParams, simulate_cvt
-    from gradientd.sim.dct import DctParams, simulate_dct
-
     if isinstance(car.gearbox, DctParams):
         return simulate_dct(car, road, driver, env, duration_s, rng, dt_s, initial_speed_mps)
     if isinstance(car.gearbox, CvtParams):

@@ -21,11 +21,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from gradientd.sim.car import CarParams
-from gradientd.sim.cvt import CvtParams
-from gradientd.sim.dct import DctParams
 from gradientd.sim.driver import DriverModel
 from gradientd.sim.powertrain import ConverterParams, EngineParams, GearboxParams, rpm_schedule
+from gradientd.sim.types import CarParams, CvtParams, DctParams
 
 DEFAULT_CAR = "xkr"
 
@@ -73,7 +71,7 @@ _XKR = CarSpec(
     "automatic",
     CarParams(),
     DriverModel(),
-    "the simulator's original car (gradientd.sim.car.CarParams defaults, see the README)",
+    "the simulator's original car (gradientd.sim.types.CarParams defaults, see the README)",
     {},
 )
 

@@ -18,47 +18,21 @@ direction at the pulleys' ratio.  The reported gear is drive (1), neutral (0) or
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from gradientd.sim.body import COLUMNS, Engine, Pitch, Surroundings, friction_step
-from gradientd.sim.car import LU_ENGAGING, LU_LOCKED, LU_OPEN, CarParams, Environment, Record
 from gradientd.sim.powertrain import RPM, converter_torques
 from gradientd.sim.road import Road
-
-
-@dataclass(frozen=True)
-class CvtParams:
-    """Ratio range, ratio control, efficiencies and lock-up of a belt CVT."""
-
-    ratio_range: tuple[float, float]  # (top / overdrive, lowest / launch)
-    final_drive: float
-    reverse_gear: float = 1.0  # planetary reverse, times the pulley ratio
-    # the primary speed aimed at: target_rpm[0] up to a pedal of target_pedal_deadband,
-    # rising to target_rpm[1] at full pedal (power-based shift map: economy at light load),
-    # plus a little with road speed
-    target_rpm: tuple[float, float] = (1100.0, 5800.0)
-    target_pedal_deadband: float = 0.3
-    target_exponent: float = 1.6
-    target_rpm_per_mps: float = 8.0
-    ratio_tau_s: float = 0.35  # pulley response to the target
-    ratio_rate_up_per_s: float = 0.6  # towards a lower ratio (a higher speed), per second
-    ratio_rate_down_per_s: float = 2.2  # towards a higher ratio (kickdown, slowing down)
-    pulley_inertia_kgm2: float = 0.035  # primary pulley and input shaft, at primary speed
-    secondary_inertia_kgm2: float = 0.05  # secondary pulley, at secondary speed
-    belt_eff_peak: float = 0.95  # belt efficiency at ratio 1, falling off to both ends
-    belt_eff_curvature: float = 0.03  # eta = peak - c ln(ratio)^2
-    final_drive_eff: float = 0.975
-    reverse_eff: float = 0.93
-    input_drag_a_nm: float = 1.0
-    input_drag_b_nm_per_rads: float = 0.004
-    turbine_inertia_kgm2: float = 0.05
-    lockup_kph: float = 22.0  # lock-up on above this (pedal below lockup_max_pedal), off 8 below
-    lockup_max_pedal: float = 0.8
-    engage_s: float = 0.45  # N -> D/R: forward clutch / reverse brake pressure ramp
-    fill_capacity_nm: float = 120.0
-
+from gradientd.sim.types import (
+    LU_ENGAGING,
+    LU_LOCKED,
+    LU_OPEN,
+    CarParams,
+    CvtParams,
+    Environment,
+    Record,
+)
 
 # forward clutch / reverse brake
 OPEN, FILL, LOCK = 0, 1, 2

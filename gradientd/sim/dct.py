@@ -23,62 +23,18 @@ the wheels through their gears (their inertia is part of the car's equivalent ma
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from gradientd.sim.body import COLUMNS, Engine, Pitch, Surroundings, friction_step, smoothstep
-from gradientd.sim.car import CarParams, Environment, Record
 from gradientd.sim.powertrain import RPM, choose_gear, upshift_speed_kph
 from gradientd.sim.road import Road
+from gradientd.sim.types import CarParams, DctParams, Environment, Record
 
 # modes of the dual-clutch gearbox
 NEUTRAL, ENGAGE, SLIP, LOCKED, SHIFT = 0, 1, 2, 3, 4
 # clutch states as recorded (same meaning as the converter lock-up's)
 OPEN, SLIPPING, CLOSED = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class DctParams:
-    """Ratios, clutches and shift behaviour of a dual-clutch gearbox.
-
-    `ratios` are from the input shaft to the final drive's pinion; a gearbox with two
-    output shafts and two final drives (every DSG) is folded onto one `final_drive`.
-    """
-
-    ratios: tuple[float, ...]
-    reverse_ratio: float
-    final_drive: float
-    mesh_eff: tuple[float, ...]
-    upshift_kph: tuple[tuple[float, float], ...]  # as GearboxParams (powertrain.rpm_schedule)
-    downshift_gap_kph: tuple[float, ...]
-    reverse_eff: float = 0.955
-    final_drive_eff: float = 0.975
-    shaft_inertia_kgm2: float = 0.011  # each input shaft with its gears, at shaft speed
-    clutch_capacity_nm: float = 320.0
-    input_drag_a_nm: float = 0.5  # bearings, churning, synchroniser drag at the input
-    input_drag_b_nm_per_rads: float = 0.002
-    launch_rpm: tuple[float, float] = (1100.0, 2600.0)  # engine speed held slipping, pedal 0/1
-    creep_nm: float = 22.0  # clutch torque at zero pedal, brake released
-    creep_brake_nm: float = 5.0  # ... with the brake pressed
-    slip_gain_nm_per_rads: float = 1.5  # engine-speed control through the slipping clutch
-    launch_rate_rads2: float = 80.0  # how fast the engine-speed target rises pulling away
-    open_below_idle: float = 0.93  # a locked clutch opens when the engine falls below this
-    engage_s: float = 0.25  # N -> D/R: preselecting the gear before the clutch acts
-    torque_phase_s: float = 0.10
-    inertia_phase_s: float = 0.22
-    upshift_torque_cut: float = 0.6  # ECU torque reduction in the upshift inertia phase
-    kickdown_pedal: float = 0.9
-    min_dwell_s: float = 0.8
-    skip_downshifts: bool = True
-    shift_pedal_exponent: float = 1.6
-    downshift_hysteresis: float = 0.3
-    downshift_floor_kph: tuple[float, ...] = ()
-    gear_signal: str = "engaged"  # engaged | target | flag
-
-    @property
-    def n_forward(self) -> int:
-        return len(self.ratios)
 
 
 def _other_gear(gear: int, n: int) -> int:

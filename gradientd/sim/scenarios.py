@@ -25,7 +25,7 @@ import numpy as np
 
 from gradientd.sim import geo as geo_styles
 from gradientd.sim.accelerometer import specific_force
-from gradientd.sim.car import Environment, simulate
+from gradientd.sim.car import simulate
 from gradientd.sim.cars import DEFAULT_CAR, CarSpec, get_car
 from gradientd.sim.drive import Drive, Truth
 from gradientd.sim.driver import (
@@ -42,6 +42,7 @@ from gradientd.sim.driver import (
 from gradientd.sim.geo import GeoStyle, make_geo
 from gradientd.sim.road import Road, RoadBuilder, level_road, random_hilly_road
 from gradientd.sim.sensors import SensorSpec, make_added_messages, make_messages
+from gradientd.sim.types import Environment
 
 DT_S = 0.005
 TRUTH_DT_S = 0.01

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gradientd.sim.car import CarParams, G, Record
 from gradientd.sim.drive import MessageTrace
 from gradientd.sim.powertrain import RPM
 from gradientd.sim.road import Road
+from gradientd.sim.types import CarParams, CvtParams, G, Record
 
 
 @dataclass(frozen=True)
@@ -345,7 +345,6 @@ def make_added_messages(
     frames lost at `dropout_rate`, and `dropout_bursts` gaps drawn over all messages, old
     and new, of which those that fall on a new message are applied here."""
     from gradientd.sim.accelerometer import accelerometer_signal
-    from gradientd.sim.cvt import CvtParams
     from gradientd.sim.gnss import gnss_signals
 
     a = rec.arrays

@@ -5,10 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from gradientd.sim.car import CarParams, Environment, simulate
+from gradientd.sim.car import simulate
 from gradientd.sim.driver import Coastdown, Driver, Route
 from gradientd.sim.powertrain import converter_mu
 from gradientd.sim.road import RoadBuilder, level_road
+from gradientd.sim.types import CarParams, Environment
 
 CAR = CarParams()
 CALM = Environment(headwind_mps=0.0, gust_sigma_mps=0.0)
@@ -120,7 +121,7 @@ def test_coastdown_in_neutral_loses_kinetic_energy_to_resistance_only():
 
 
 def test_brake_force_is_not_exactly_the_papers_kb():
-    from gradientd.sim.car import CarParams as P
+    from gradientd.sim.types import CarParams as P
 
     p = P()
     pb = 20.0 - p.brake_pushout_bar

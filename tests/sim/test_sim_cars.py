@@ -6,12 +6,11 @@ import numpy as np
 import pytest
 
 from gradientd.sim import CARS, build_drive, get_car
-from gradientd.sim.car import Environment, simulate
-from gradientd.sim.cvt import CvtParams
-from gradientd.sim.dct import DctParams
+from gradientd.sim.car import simulate
 from gradientd.sim.driver import Driver, Route, Wait
 from gradientd.sim.powertrain import RPM, GearboxParams
 from gradientd.sim.road import RoadBuilder, level_road
+from gradientd.sim.types import CvtParams, DctParams, Environment
 
 CALM = Environment(headwind_mps=0.0, gust_sigma_mps=0.0)
 
