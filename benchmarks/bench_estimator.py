@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from gradientd.config import load_config
     from gradientd.estimation import estimate_batch, make_estimator
-    from gradientd.params import METHODS
+    from gradientd.model.params import METHODS
     from gradientd.sim import build_drive
 
     config = load_default_config()

@@ -21,7 +21,7 @@ import runpy
 import sys
 import time
 
-import gradientd.daemon as daemon
+import gradientd.service.daemon as daemon
 
 try:
     import gradientd.can.socket_reader as socket_reader

@@ -1,7 +1,7 @@
 # gradientd config for the paper's test car, a Jaguar XKR (Mangan & Wang 2007),
 # on the example powertrain database dbc/gradientd.dbc.
 #
-# Sections: vehicle, estimator (gradientd.params), can, signals (gradientd.can.mapping),
+# Sections: vehicle, estimator (gradientd.model.params), can, signals (gradientd.can.mapping),
 # daemon, metrics (gradientd.settings). Units are in the key names.
 #
 # = configs/sim-xkr-driveline.yaml with estimator.model: driveline (the paper's method
@@ -32,7 +32,7 @@ vehicle:
   # supercharged V8, 298 kW at 6100 rpm, 541 N*m at 3500 rpm (Jaguar's published figures).
   engine: {max_torque_nm: 541, max_power_kw: 298, max_rpm: 6250}
   eta_mps2: {1: 0.1, 2: 0.2441, 3: 0.169, 4: 0.1286, 5: 0.1235, reverse: 0.1, shifting: 0.1043}
-  driveline:  # fitted by gradientd.calibrate_driveline from the calibration drives
+  driveline:  # fitted by gradientd.calibration.driveline from the calibration drives
     engine_inertia_kgm2: 0.2746  # engine + gear input
     turbine_inertia_kgm2: 0.0000
     wheel_inertia_kgm2: 2.015

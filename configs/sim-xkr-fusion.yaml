@@ -2,7 +2,7 @@
 # on the example powertrain database dbc/gradientd.dbc: method fusion (issue #13).
 #
 # = configs/sim-xkr-driveline.yaml with estimator.method fusion and the estimator.fusion
-#   block printed by python -m gradientd.estimation.fusion_calibrate (the accelerometer
+#   block printed by python -m gradientd.calibration.fusion (the accelerometer
 #   calibrated on the level-road calibration drives' CAN logs). Made by
 #   scripts/sim-calibrate-fusion.sh.
 
@@ -29,7 +29,7 @@ vehicle:
   # supercharged V8, 298 kW at 6100 rpm, 541 N*m at 3500 rpm (Jaguar's published figures).
   engine: {max_torque_nm: 541, max_power_kw: 298, max_rpm: 6250}
   eta_mps2: {1: 0.1, 2: 0.2441, 3: 0.169, 4: 0.1286, 5: 0.1235, reverse: 0.1, shifting: 0.1043}
-  driveline:  # fitted by gradientd.calibrate_driveline from the calibration drives
+  driveline:  # fitted by gradientd.calibration.driveline from the calibration drives
     engine_inertia_kgm2: 0.2746  # engine + gear input
     turbine_inertia_kgm2: 0.0000
     wheel_inertia_kgm2: 2.015

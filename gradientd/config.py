@@ -1,9 +1,9 @@
 """Load and validate a gradientd config once, at start-up, into frozen dataclasses.
 
 A config file has these sections; each is parsed by the module that owns it:
-``vehicle`` and ``estimator`` (gradientd.params), ``can`` and ``signals``
-(gradientd.can.mapping), ``daemon`` and ``metrics`` (gradientd.settings), ``state``
-(gradientd.state: where the learned mass and offsets are kept across restarts).
+``vehicle`` and ``estimator`` (gradientd.model.params), ``can`` and ``signals``
+(gradientd.can.mapping), ``daemon``, ``metrics`` and ``state`` (gradientd.settings; the
+state section says where gradientd.service.state keeps the learned mass and offsets).
 Any error is a `ConfigError` naming the file, line and key.
 """
 
@@ -16,15 +16,16 @@ from pathlib import Path
 
 from gradientd import bundled
 from gradientd.can.mapping import CanSettings, SignalMap, parse_can
-from gradientd.params import EstimatorSettings, VehicleParams, parse_estimator, parse_vehicle
+from gradientd.model.params import EstimatorSettings, VehicleParams, parse_estimator, parse_vehicle
 from gradientd.settings import (
     DaemonSettings,
     MetricsSettings,
+    StateSettings,
     check_interface,
     parse_daemon,
     parse_metrics,
+    parse_state,
 )
-from gradientd.state import StateSettings, parse_state
 from gradientd.validate import ConfigError, Section, load_yaml, parse_yaml
 
 __all__ = [

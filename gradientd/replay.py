@@ -179,7 +179,7 @@ def _make_estimator(config: Any) -> Any:
 
 def _make_benchmark() -> Any:
     try:
-        from gradientd.benchmark import GradientBenchmark
+        from gradientd.estimation.benchmark import GradientBenchmark
     except ImportError:  # pragma: no cover - the module is part of the package
         return None
     return GradientBenchmark()
@@ -200,7 +200,7 @@ def replay(
 
     `on_estimate(estimate, inclinometer_deg, gear, reference_deg)` gets each estimate with
     the latest inclinometer reading, the gear code and the paper's benchmark gradient
-    (gradientd.benchmark: inclinometer with acceleration correction) at that speed sample
+    (gradientd.estimation.benchmark: inclinometer with acceleration correction) at that speed sample
     (each NaN while there is none); `on_output_frame(t_s,
     payload)` each output frame on the output-period grid; `on_position(sample)` each
     decoded sample of POSITION_SIGNALS (GNSS; the estimator ignores them, issue #16).

@@ -46,7 +46,7 @@ class Gear(enum.IntEnum):
     """The gear codes that are not forward gears (forward gears are plain ints 1..16).
 
     Negative on purpose: tables by gear code are laid out [neutral, g1 .. gN, shifting,
-    reverse] (gradientd.vehicle.gear_table), so that table[-1] is reverse and table[-2]
+    reverse] (gradientd.model.vehicle.gear_table), so that table[-1] is reverse and table[-2]
     shifting for Python and numpy alike. The paper's codes (1-5, 6 reverse, 7 shifting)
     are the config preset ``gears: paper`` (gradientd.can.mapping).
     """

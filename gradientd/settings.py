@@ -1,19 +1,27 @@
-"""Daemon and metrics settings: the `daemon:` and `metrics:` config sections.
+"""The service's settings: the `daemon:`, `metrics:` and `state:` config sections.
 
-Both sections may be empty or absent; every key has a default that suits a car.
+Each section may be empty or absent; every key has a default that suits a car.
 Values are validated once here so the daemon never meets a bad number at run time.
+They live here, below gradientd.config (which reads every section) and not in
+gradientd.service (which runs on them), so that config does not import the service.
 """
 
 from __future__ import annotations
 
 import difflib
 import ipaddress
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 from gradientd.validate import ConfigError, Section
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
 QUEUE_OVERFLOW = ("drop_oldest", "drop_newest")
+# where the learned state lives when state.file is not given (gradientd.service.state)
+STATE_FILE_NAME = "learned-state.json"
+STATE_DIRECTORY_ENV = "STATE_DIRECTORY"  # set by systemd for the unit's StateDirectory=
 
 
 @dataclass(frozen=True)
@@ -130,3 +138,46 @@ def parse_metrics(section: Section) -> MetricsSettings:
     port = section.integer("port", d.port, ge=0, le=65535)
     section.finish()
     return MetricsSettings(enabled=enabled, address=address, port=port)
+
+
+@dataclass(frozen=True)
+class StateSettings:
+    """The ``state:`` config section (every key optional)."""
+
+    enabled: bool = True
+    file: Path | None = None  # None: $STATE_DIRECTORY/learned-state.json, if set
+    save_interval_s: float = 60.0
+    resume_within_s: float = 30.0  # a longer gap re-opens the load and the bias
+    max_age_s: float = 30 * 86400.0  # older than this: ignored
+
+    def path(self, environ: Mapping[str, str] | None = None) -> Path | None:
+        """Where the state lives, or None (not kept)."""
+        if not self.enabled:
+            return None
+        if self.file is not None:
+            return self.file
+        env = os.environ if environ is None else environ
+        d = env.get(STATE_DIRECTORY_ENV, "").split(":")[0].strip()
+        return Path(d) / STATE_FILE_NAME if d else None
+
+
+def parse_state(section: Section, config_dir: Path) -> StateSettings:
+    """Parse ``state:`` (may be empty or absent); a relative file is from the config's dir."""
+    d = StateSettings()
+    enabled = section.boolean("enabled", d.enabled)
+    raw = section.raw("file", None)
+    file = None
+    if raw is not None:
+        text = section.string("file")
+        if not text.strip():
+            raise section.error("file", "expected a file path")
+        file = Path(text) if Path(text).is_absolute() else config_dir / text
+    out = StateSettings(
+        enabled=enabled,
+        file=file,
+        save_interval_s=section.number("save_interval_s", d.save_interval_s, ge=1.0, le=86400.0),
+        resume_within_s=section.number("resume_within_s", d.resume_within_s, ge=0.0, le=86400.0),
+        max_age_s=section.number("max_age_s", d.max_age_s, gt=0.0, le=10 * 365 * 86400.0),
+    )
+    section.finish()
+    return out

@@ -4,7 +4,7 @@
     .venv/bin/python scripts/accel-offset-check.py [--seeds 0-2] [--config FILE]
 
 Per seed: the XKR's three level-road calibration drives (cal_coastdown, cal_braking,
-cal_level_mixed) are simulated, and `fusion_calibrate.calibrate_accelerometer` (what
+cal_level_mixed) are simulated, and `calibration.fusion.calibrate_accelerometer` (what
 `gradientd calibrate` runs) fits the offset on the level drive alone and on all three.
 Printed against two truths: the SensorSpec's offset, g sin(mount) (1 + scale error) +
 bias, which is the car's (every drive's turn-on bias is drawn around it, one-sigma
@@ -26,9 +26,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from gradientd.calibration.fusion import calibrate_accelerometer  # noqa: E402
 from gradientd.config import load_config  # noqa: E402
-from gradientd.estimation.fusion_calibrate import calibrate_accelerometer  # noqa: E402
-from gradientd.params import GRAVITY_MPS2  # noqa: E402
+from gradientd.model.params import GRAVITY_MPS2  # noqa: E402
 from gradientd.sim import build_drive  # noqa: E402
 from gradientd.sim.scenarios import SCENARIOS  # noqa: E402
 

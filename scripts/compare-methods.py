@@ -11,7 +11,7 @@ coverage of the time at >= 8 m/s, recovery = longest stretch with |error| > 1 de
 the robust method's mass error (after two minutes of driving, and two minutes after a
 mass change). Both methods run the same streaming code the daemon runs, on the
 simulator's arrays (the same samples `gradientd replay` gets from the CAN log).
-Scores come from gradientd.evaluate when it provides `score_estimates`; otherwise the
+Scores come from gradientd.evaluation.suite when it provides `score_estimates`; otherwise the
 minimal local scoring below (same definitions) is used.
 
 `LABEL=@CONFIG` runs the config's own method. `--car` simulates another of the
@@ -80,9 +80,10 @@ def longest_run_s(t: np.ndarray, bad: np.ndarray) -> float:
 
 
 def score(name: str, out: dict[str, np.ndarray], drive, gate_mps: float = 8.0) -> dict:
-    """Issue #3's scores of one run, by gradientd.evaluate (a minimal local copy if absent)."""
+    """Issue #3's scores of one run, by gradientd.evaluation.suite (a minimal local copy if
+    absent)."""
     try:
-        from gradientd.evaluate import score_estimates
+        from gradientd.evaluation.suite import score_estimates
     except ImportError:
         return _score_local(out, drive.truth, gate_mps)
     s = score_estimates(name, drive, out["t_s"], out["grade_deg"], out["valid"], None, gate_mps)
@@ -101,7 +102,7 @@ def score(name: str, out: dict[str, np.ndarray], drive, gate_mps: float = 8.0) -
 
 
 def _score_local(out: dict[str, np.ndarray], truth, gate_mps: float) -> dict[str, float]:
-    """The same definitions as gradientd.evaluate.score_result, for when it is missing."""
+    """The same definitions as gradientd.evaluation.suite.score_result, for when it is missing."""
     t = out["t_s"]
     true_grade = np.interp(t, truth.t_s, truth.grade_deg)
     true_speed = np.abs(np.interp(t, truth.t_s, truth.speed_mps))

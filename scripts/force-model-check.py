@@ -12,8 +12,8 @@ brakes off and no torque multiplication: the least-squares fit
 
     modelled force = k x true force + c
 
-where the modelled force is the config's driveline (gradientd.driveline.wheel_force_n) of the ideal
-Te mu i_g i_d / r minus the engine-side rotating mass times the measured acceleration
+where the modelled force is the config's driveline (gradientd.model.driveline.wheel_force_n) of
+the ideal Te mu i_g i_d / r minus the engine-side rotating mass times the measured acceleration
 (what the methods use, without the wheels' own inertia), and the true force is the
 simulator's driveline force at the wheels (Truth.wheel_torque_nm / r), averaged over the
 front end's window and taken at its lag. k - 1 in % is the mass error that gear's force
@@ -32,10 +32,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gradientd.config import load_config  # noqa: E402
-from gradientd.driveline import DrivelineModel, wheel_force_n  # noqa: E402
 from gradientd.estimation import front_end_batch  # noqa: E402
+from gradientd.model.driveline import DrivelineModel, wheel_force_n  # noqa: E402
+from gradientd.model.vehicle import FlatRoadModel, ideal_force_n  # noqa: E402
 from gradientd.samples import Status  # noqa: E402
-from gradientd.vehicle import FlatRoadModel, ideal_force_n  # noqa: E402
 
 LOCKED_SLIP_RPM = 50.0
 MAX_BRAKE_BAR = 0.3

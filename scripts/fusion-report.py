@@ -13,7 +13,7 @@ samples `gradientd replay` gets from the CAN log of the drive):
   robust          method robust on configs/sim-xkr-driveline.yaml (issue #6's best: robust
                   + driveline; it does not use the accelerometer)
 
-Scores (gradientd.evaluate): MAE, % within +/-1 deg, recovery (longest stretch with
+Scores (gradientd.evaluation.suite): MAE, % within +/-1 deg, recovery (longest stretch with
 |error| > 1 deg) and coverage of the time at >= 8 m/s on the valid estimates at or above
 the speed gate; the low-speed row (valid estimates below it, standstill included); the
 share of errors within the reported 1 and 2 sigma; the mass error two minutes of
@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gradientd.config import load_config  # noqa: E402
-from gradientd.evaluate import score_estimates  # noqa: E402
+from gradientd.evaluation.suite import score_estimates  # noqa: E402
 from gradientd.samples import Signal  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("compare", ROOT / "scripts" / "compare-methods.py")

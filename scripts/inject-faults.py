@@ -9,7 +9,7 @@ them (and of the second after it) are more than 1 deg off because of the fault (
 > 1 deg from the truth and > 1 deg from the clean run's estimate), the largest such
 error, the largest deviation from the clean run, the VALID rows > 1 deg off where the
 clean run was within 1 deg, and the statuses in the window. The faults and the
-scoring are gradientd.evaluate_faults'. Exit status 1 if any fault escaped.
+scoring are gradientd.evaluation.faults'. Exit status 1 if any fault escaped.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gradientd.config import load_config  # noqa: E402
-from gradientd.evaluate_faults import FAULTS, _stream, run_fault, with_wheel_values  # noqa: E402
+from gradientd.evaluation.faults import FAULTS, _stream, run_fault, with_wheel_values  # noqa: E402
 
 
 def _scenario(args: tuple[str, str, int, str | None]) -> list[dict]:

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gradientd.params import GRAVITY_MPS2, VehicleParams
+from gradientd.model.params import GRAVITY_MPS2, VehicleParams
+from gradientd.model.vehicle import resistance_coefficients
 from gradientd.samples import Gear, Sample, Signal
-from gradientd.vehicle import resistance_coefficients
 
 KMH = 1 / 3.6
 

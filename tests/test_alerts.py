@@ -74,7 +74,7 @@ def test_promtool_unit_tests_of_the_rules_pass_and_cover_every_alert() -> None:
 
 
 def test_rules_use_only_metrics_the_daemon_exports() -> None:
-    from gradientd.metrics import DaemonMetrics
+    from gradientd.service.metrics import DaemonMetrics
 
     metrics = DaemonMetrics()
     exported = set()

@@ -102,7 +102,7 @@ def test_every_logger_goes_through_the_journald_formatter(tmp_path: Path) -> Non
         "from gradientd.commands.run import setup_logging\n"
         "setup_logging('info')\n"
         "logging.getLogger('gradientd').info('own info')\n"
-        "logging.getLogger('gradientd.metrics').error('own error')\n"
+        "logging.getLogger('gradientd.service.metrics').error('own error')\n"
         "logging.getLogger('can').warning('python-can warning')\n"
         "logging.getLogger('can.interfaces.socketcan').info('python-can info (dropped)')\n"
         "logging.getLogger('asyncio').error('asyncio error')\n"

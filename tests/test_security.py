@@ -90,7 +90,7 @@ def _closure(roots: list[str]) -> set[str]:
             for candidate in (imp, imp.rpartition(".")[0]):
                 if candidate in MODULES and candidate not in seen:
                     todo.append(candidate)
-        # a "module:attr" string resolved at run time (gradientd.params.METHODS)
+        # a "module:attr" string resolved at run time (gradientd.model.params.METHODS)
         for node in ast.walk(tree):
             if isinstance(node, ast.Constant) and isinstance(node.value, str):
                 mod = node.value.partition(":")[0]
@@ -99,7 +99,7 @@ def _closure(roots: list[str]) -> set[str]:
     return seen
 
 
-RUN_TIME = _closure(["gradientd.cli", "gradientd.commands.run", "gradientd.daemon"])
+RUN_TIME = _closure(["gradientd.cli", "gradientd.commands.run", "gradientd.service.daemon"])
 
 
 def _spawns(path: Path) -> list[str]:
@@ -121,7 +121,7 @@ def _spawns(path: Path) -> list[str]:
 
 
 def test_the_run_time_closure_is_what_we_think():
-    assert {"gradientd.daemon", "gradientd.can.codec", "gradientd.estimation"} <= RUN_TIME
+    assert {"gradientd.service.daemon", "gradientd.can.codec", "gradientd.estimation"} <= RUN_TIME
     assert {"gradientd.estimation.frontend", "gradientd.estimation.paper"} <= RUN_TIME
     # reached through params.METHODS strings
     assert "gradientd.estimation.robust" in RUN_TIME

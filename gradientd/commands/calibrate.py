@@ -21,7 +21,7 @@ and the references a user has, never from a simulator:
 
 Then eta per gear, the exact minimiser of the paper's mean absolute error (4): per gear
 the median of a_flat - a_meas - g sin(theta_ref) (--eta-method ga: the paper's genetic
-algorithm; both: side by side); the driveline of gradientd.driveline (rotating inertia,
+algorithm; both: side by side); the driveline of gradientd.model.driveline (rotating inertia,
 efficiency and loss per gear, accessory power, the engine-side torque offset) on every
 drive whose gradient is known (the level-road tests included); and, where
 longitudinal_accel is mapped and a method of this build uses it, the accelerometer's
@@ -44,7 +44,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
@@ -54,7 +53,6 @@ from typing import Any
 import numpy as np
 
 from gradientd.cli import EX_DATAERR, EX_NOINPUT
-from gradientd.samples import Sample, Signal
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -134,47 +132,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the fit results as JSON")
 
 
-def _read_sample_csv(path: Path) -> list[Sample]:
-    out = []
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        if not reader.fieldnames or not {"t_s", "signal", "value"} <= set(reader.fieldnames):
-            raise ValueError(f"{path}: expected CSV columns t_s,signal,value")
-        for row in reader:
-            try:
-                out.append(Sample(float(row["t_s"]), Signal(row["signal"]), float(row["value"])))
-            except ValueError:
-                continue  # an unknown signal name or a bad number: skipped like a bad frame
-    out.sort(key=lambda s: s.t_s)
-    return out
-
-
-def load_drive(path: str | Path, config: Any) -> list[Sample]:
-    """Samples of one recorded drive: a sample CSV, or a CAN log through the config."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    if path.suffix.lower() == ".csv":
-        return _read_sample_csv(path)
-    from gradientd.replay import load_samples
-
-    return load_samples([path], config)
-
-
-def _read_reference(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        if not reader.fieldnames or not {"t_s", "grade_deg"} <= set(reader.fieldnames):
-            raise ValueError(f"{path}: expected CSV columns t_s and grade_deg")
-        rows = [(float(r["t_s"]), float(r["grade_deg"])) for r in reader]
-    arr = np.array(rows, float).reshape(-1, 2)
-    return arr[:, 0], arr[:, 1]
-
-
 def run(args: argparse.Namespace) -> int:
-    from gradientd import calibrate as cal
-    from gradientd.calibrate_driveline import driveline_yaml
-    from gradientd.calibration import CalibrationOptions, RecordedDrive, calibrate_car
+    from gradientd.calibration import paper as cal
+    from gradientd.calibration.car import CalibrationOptions, RecordedDrive, calibrate_car
+    from gradientd.calibration.driveline import driveline_yaml
+    from gradientd.calibration.drives import load_drive, read_reference
     from gradientd.config import ConfigError, default_config_path, load_config, parse_config
 
     config_path = args.config or default_config_path()
@@ -199,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
             for i, path in enumerate(getattr(args, kind)):
                 ref = None
                 if kind == "drive" and args.reference:
-                    ref = _read_reference(Path(args.reference[i]))
+                    ref = read_reference(Path(args.reference[i]))
                 drives.append(RecordedDrive(str(path), kind, load_drive(path, config), ref))
         result = calibrate_car(config.vehicle, config.estimator, drives, options)
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:

@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not 1.0 <= args.duration <= 86_400.0:
         raise UsageError(f"--duration must be 1-86400 s, got {args.duration:g}")
     from gradientd.config import load_config
-    from gradientd.evaluate import (
+    from gradientd.evaluation.suite import (
         default_scenarios,
         format_table,
         paper_check,

@@ -17,7 +17,7 @@ output frames stop after 1 s (--frames-out never runs away).
 Output: CSV with t_s,grade_deg,valid,status,speed_mps,accel_measured_mps2,accel_flat_mps2,
 one row per estimate; when the config maps an inclinometer also inclinometer_deg (raw)
 and reference_deg, the paper's benchmark (inclinometer corrected by the acceleration,
-gradientd.benchmark with its default gain and zero).
+gradientd.estimation.benchmark with its default gain and zero).
 Exit status: 0 done, 65 nothing could be decoded from the logs (no sample of any mapped
 input: the wrong config or DBC, or not a CAN log), 66 a log cannot be read (missing,
 a directory, FIFO or device), 78 config or DBC error.

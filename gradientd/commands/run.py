@@ -160,7 +160,7 @@ def setup_logging(level: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.daemon import Daemon, MetricsBindError, Overrides
+    from gradientd.service.daemon import Daemon, MetricsBindError, Overrides
     from gradientd.settings import check_interface_option
 
     if args.interface is not None:

@@ -7,7 +7,7 @@
 
 A method implements the small `Method` interface (bind, step, reset) on the front end's
 rows and never imports another method's names. `make_estimator` and `estimate_batch`
-pick the method by ``estimator.method`` through gradientd.params.METHODS, the registry
+pick the method by ``estimator.method`` through gradientd.model.params.METHODS, the registry
 that also lets a new method be added without touching the callers (daemon, replay,
 evaluate, calibrate).
 """
@@ -19,7 +19,7 @@ from typing import Any
 
 from gradientd.estimation.frontend import Estimator, FrontRow, Method
 from gradientd.estimation.frontend_batch import BatchResult, FrontBatch, front_end_batch
-from gradientd.params import METHODS, EstimatorSettings, MethodSpec, VehicleParams, resolve
+from gradientd.model.params import METHODS, EstimatorSettings, MethodSpec, VehicleParams, resolve
 from gradientd.samples import Sample
 
 __all__ = [

@@ -26,7 +26,7 @@ the car through the same front end, so validity is decided once and identically:
      (reason cvt_ratio); mu from the converter chart if the car has one;
 5. the flat-road prediction a_flat of eq. (3) (models (1), (2) or the driveline model)
    and the measured acceleration, both through the same least-squares window
-   (gradientd.filters) so that they carry the same lag;
+   (gradientd.estimation.filters) so that they carry the same lag;
 6. the status decision (first match wins): input missing/stale, below the speed gate,
    reverse or neutral, shift in progress (a shifting code, or a forward-gear change
    without one, and the hold-off after either), implausible input, clutch open, warming
@@ -44,10 +44,10 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-from gradientd.driveline import DrivelineModel
+from gradientd.estimation.filters import SlopeWindow
 from gradientd.estimation.plausibility import WheelCheck, check_row
-from gradientd.filters import SlopeWindow
-from gradientd.params import (
+from gradientd.model.driveline import DrivelineModel
+from gradientd.model.params import (
     BRAKE_SIGNALS,
     CLUTCH_TRANSMISSIONS,
     GRAVITY_MPS2,
@@ -55,8 +55,7 @@ from gradientd.params import (
     EstimatorSettings,
     VehicleParams,
 )
-from gradientd.samples import POSITION_SIGNALS, Estimate, Gear, Sample, Signal, Status
-from gradientd.vehicle import (
+from gradientd.model.vehicle import (
     FlatRoadModel,
     driveline_flat_road_accel_mps2,
     driveline_force_n,
@@ -66,6 +65,7 @@ from gradientd.vehicle import (
     turbine_rpm_from_speed,
     wheel_rpm,
 )
+from gradientd.samples import POSITION_SIGNALS, Estimate, Gear, Sample, Signal, Status
 
 __all__ = [
     "HELD_SIGNALS",

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from gradientd.driveline import DrivelineModel, wheel_force_n
+from gradientd.estimation.filters import slope_window_batch, window_starts
 from gradientd.estimation.frontend import (
     IGNORED_SIGNALS,
     LOCKUP,
@@ -35,10 +35,9 @@ from gradientd.estimation.frontend import (
     modes,
 )
 from gradientd.estimation.plausibility import WheelCheck, check_row
-from gradientd.filters import slope_window_batch, window_starts
-from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
-from gradientd.samples import Estimate, Gear, Sample, Signal, Status
-from gradientd.vehicle import (
+from gradientd.model.driveline import DrivelineModel, wheel_force_n
+from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
+from gradientd.model.vehicle import (
     MIN_ENGINE_RPM,
     FlatRoadModel,
     driveline_flat_road_accel_mps2,
@@ -48,6 +47,7 @@ from gradientd.vehicle import (
     turbine_rpm_from_speed,
     wheel_rpm,
 )
+from gradientd.samples import Estimate, Gear, Sample, Signal, Status
 
 __all__ = ["BatchResult", "FrontBatch", "front_end_arrays", "front_end_batch", "sample_arrays"]
 

@@ -10,7 +10,7 @@ Two relations hold between the road gradient theta and what the bus carries:
   road (squat under drive, dive under braking; a damped second-order response to the
   acceleration, ~1-1.5 Hz), and the sensor's filter delay. It does not care about mass,
   wind, rolling resistance or torque errors;
-- the force balance (the paper's eq. (2) with the driveline of gradientd.driveline),
+- the force balance (the paper's eq. (2) with the driveline of gradientd.model.driveline),
 
       (m + dM) dv/dt + m g sin(theta) = F - A m / m0 - b,
 
@@ -35,7 +35,7 @@ transients) and b from the rest. A Kalman filter (`gradientd.estimation.kalman`)
 takes two lag-matched measurements per update: the kinematic one
 z_k = slope(integral f_x) - slope(v) = s + o + kappa P - tau J and the force balance
 a_meas = th phi - A/m0 - beta - s, phi = (F - dM a_meas) / m0. Both sides of each go
-through the same least-squares window (gradientd.filters: lag ~window/2), so every
+through the same least-squares window (gradientd.estimation.filters: lag ~window/2), so every
 term carries the same lag and none of them reads a transient as gradient; P is the
 pitch filter driven by the lag-matched acceleration (a linear filter commutes with the
 window), J = d z_k/dt the regressor of the accelerometer's delay against the wheel
@@ -46,7 +46,7 @@ What the signals cannot tell apart stays a prior: o and beta enter only as o - b
 (a constant force per unit mass and a constant accelerometer offset are the same
 reading), so o comes from the config (``accel_offset_mps2``, measured standing on a
 level floor or by ``gradientd calibrate``) with its one-sigma, and what is learned
-online is kept across restarts (gradientd.state). Torque scale and mass are one
+online is kept across restarts (gradientd.service.state). Torque scale and mass are one
 product in every force the torque makes: a torque signal k % high reads as a mass
 k % high (it is the mass that makes the gradient right with that torque).
 
@@ -82,7 +82,6 @@ from operator import mul
 
 import numpy as np
 
-from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineModel
 from gradientd.estimation.frontend import SLOT, Estimator, FrontRow, limits
 from gradientd.estimation.frontend_batch import (
     MethodBatchResult,
@@ -94,10 +93,11 @@ from gradientd.estimation.kalman import Kalman
 from gradientd.estimation.kinematics import KinematicPath
 from gradientd.estimation.robust import RobustMethod, RobustOptions, parse_robust
 from gradientd.estimation.standstill import StopClock
-from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
+from gradientd.model.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineModel
+from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
+from gradientd.model.vehicle import FlatRoadModel, ideal_force_n
 from gradientd.samples import Estimate, Gear, Sample, Signal, Status
 from gradientd.validate import Section
-from gradientd.vehicle import FlatRoadModel, ideal_force_n
 
 __all__ = [
     "FORCE_BALANCE",
@@ -431,7 +431,7 @@ class FusionMethod:
             opt.accessory_power_drift_w_per_sqrt_s**2,
         )
         self._front: Estimator | None = None
-        # calibration only (gradientd.estimation.fusion_calibrate): the road is level
+        # calibration only (gradientd.calibration.fusion): the road is level
         self.level_road = False
         self.reset()
 
@@ -478,7 +478,7 @@ class FusionMethod:
         self._kf_ready = False
         self._kin.set_delay(self._kf.x[_TAU])
 
-    # -- what was learned (gradientd.state keeps it across restarts) -------------
+    # -- what was learned (gradientd.service.state keeps it across restarts) -------------
     @property
     def mass_kg(self) -> float:
         th = self._kf.x[_TH]
@@ -508,7 +508,7 @@ class FusionMethod:
     def accessory_power_w(self) -> float:
         return self._kf.x[_P]
 
-    # what gradientd.state keeps: value and variance per learned quantity
+    # what gradientd.service.state keeps: value and variance per learned quantity
     _KEPT = (
         ("accel_offset_mps2", "accel_offset_var", _O, 1.0),
         ("pitch_deg_per_mps2", "pitch_var", _K, 1.0 / (_G * _DEG)),
@@ -521,7 +521,7 @@ class FusionMethod:
     _LOAD = frozenset({_B, _B1, _P})  # what a long absence re-opens, with the mass
 
     def learned(self) -> dict[str, float]:
-        """The learned values and variances (plain numbers, for gradientd.state)."""
+        """The learned values and variances (plain numbers, for gradientd.service.state)."""
         kf = self._kf
         out: dict[str, float] = {}
         for name, var_name, i, scale in self._KEPT:
@@ -538,7 +538,7 @@ class FusionMethod:
         return out
 
     def restore(self, values: Mapping[str, float], *, reset_load: bool = False) -> None:
-        """Start from saved values (gradientd.state checked them). reset_load: the car may
+        """Start from saved values (gradientd.service.state checked them). reset_load: the car may
         have been loaded or moved elsewhere meanwhile: mass and bias from their priors."""
         kf = self._kf
         for name, var_name, i, scale in self._KEPT:

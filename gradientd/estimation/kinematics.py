@@ -7,7 +7,7 @@ lag-matched kinematic measurement and its regressors:
     z = slope(integral f_x) - slope(v) = s + o + kappa P - tau J - eps Q
 
 - both slopes come from one least-squares window over the same rows, with the weights
-  of gradientd.filters.SlopeWindow (the front end's), so z carries the front end's lag
+  of gradientd.estimation.filters.SlopeWindow (the front end's), so z carries the front end's lag
   and no acceleration transient reads as gradient; f_x is integrated with the trapezoid
   rule at the row times, exactly as the front end integrates its flat-road prediction;
 - P: body pitch, a damped second-order response (squat and dive) to the lag-matched
@@ -32,7 +32,7 @@ import math
 from collections import deque
 from operator import mul
 
-from gradientd.filters import MIN_SPAN_S
+from gradientd.estimation.filters import MIN_SPAN_S
 
 __all__ = ["KinematicPath", "KinematicRow"]
 
@@ -245,7 +245,7 @@ class KinematicPath:
             self._pitch_step(accel_hint, dt)
             out.valid = out.moving = False
             return out
-        # least-squares slopes, the weights of gradientd.filters.SlopeWindow
+        # least-squares slopes, the weights of gradientd.estimation.filters.SlopeWindow
         d = [x - t for x in ts]
         dbar = sum(d) / n
         e = [x - dbar for x in d]

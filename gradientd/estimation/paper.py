@@ -2,7 +2,7 @@
 
 Mangan & Wang (2007): g sin(theta) = a_flat - a_meas, a_flat the flat-road prediction of
 the coastdown (2) or standard (1) model with the per-gear offset of (3) (or, with
-``model: driveline``, of (2) with gradientd.driveline's equivalent mass per gear and its
+``model: driveline``, of (2) with gradientd.model.driveline's equivalent mass per gear and its
 losses), a_meas the derivative of the CAN speed, both through the same lag-matched
 window. The front end (gradientd.estimation.frontend) computes exactly that and decides
 validity; this method publishes it, 0 where the row is not valid.
@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from gradientd.estimation.frontend import Estimator, FrontRow
 from gradientd.estimation.frontend_batch import FrontBatch, front_end_batch
-from gradientd.params import EstimatorSettings, VehicleParams
+from gradientd.model.params import EstimatorSettings, VehicleParams
 from gradientd.samples import Estimate, Sample, Status
 
 __all__ = ["PaperMethod", "estimate_batch_paper", "paper_estimator"]

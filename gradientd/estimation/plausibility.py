@@ -22,7 +22,7 @@ inputs agree again): a contradicting input never gives a VALID estimate.
                      beyond -(0.35 max torque)
     cvt_ratio        (gradientd.estimation.frontend) a CVT's ratio outside cvt_ratio_range
 
-Thresholds: ``estimator.plausibility:`` (gradientd.params.PlausibilitySettings); the
+Thresholds: ``estimator.plausibility:`` (gradientd.model.params.PlausibilitySettings); the
 engine envelope: ``vehicle.engine`` (a generous default without it).
 """
 
@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from gradientd.params import EngineEnvelope, PlausibilitySettings
+from gradientd.model.params import EngineEnvelope, PlausibilitySettings
 
 __all__ = ["WheelCheck", "check_row", "torque_limits"]
 

@@ -2,7 +2,7 @@
 
 The paper's method fixes the mass and the resistances at their calibrated values; a
 loaded car, a headwind or a biased ECU torque then reads as gradient. Here the force
-balance of the paper's eq. (2), with the driveline of `gradientd.driveline`,
+balance of the paper's eq. (2), with the driveline of `gradientd.model.driveline`,
 
     (m + dM_gear) a = F - A m / m0 - b - m g sin(theta),   F = F_wheel - kb bp - B v - C v^2
 
@@ -29,12 +29,12 @@ The gradient is the paper's direct inversion with the learned m and b,
 
     sin(theta) = (F - b - A m / m0 - (m + dM) a) / (m g)
 
-so it keeps the paper's lag (that of the filters, documented in gradientd.filters), and
+so it keeps the paper's lag (that of the filters, documented in gradientd.estimation.filters), and
 with m = m0, b = 0 and no driveline calibration it equals the paper's gradient exactly.
 The gating, the inputs and the lag-matched filters are the shared front end's
 (gradientd.estimation.frontend), so validity is decided as for the paper's method.
 What is learned (m with its variance, b) is handed out and taken back as plain numbers
-(`learned` / `restore`), which the daemon keeps across restarts (gradientd.state).
+(`learned` / `restore`), which the daemon keeps across restarts (gradientd.service.state).
 """
 
 from __future__ import annotations
@@ -43,14 +43,14 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from gradientd.driveline import DrivelineModel
 from gradientd.estimation.frontend import Estimator, FrontRow
 from gradientd.estimation.frontend_batch import MethodBatchResult, front_end_batch, walk_rows
 from gradientd.estimation.standstill import StopClock
-from gradientd.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
+from gradientd.model.driveline import DrivelineModel
+from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
+from gradientd.model.vehicle import FlatRoadModel, ideal_force_n
 from gradientd.samples import MAX_FORWARD_GEARS, Estimate, Sample, Status
 from gradientd.validate import Section
-from gradientd.vehicle import FlatRoadModel, ideal_force_n
 
 __all__ = [
     "MassLearner",
@@ -300,10 +300,10 @@ class RobustMethod:
         self._shift_gear = -1
         self._stops.reset()
 
-    # -- what was learned (gradientd.state keeps it across restarts) -------------
+    # -- what was learned (gradientd.service.state keeps it across restarts) -------------
     def learned(self) -> dict[str, float]:
         """The learned mass (with its variance) and force bias, as plain numbers for
-        gradientd.state: the mass relative to the config's, the bias per unit of it
+        gradientd.service.state: the mass relative to the config's, the bias per unit of it
         (b / m0, m/s^2), and how long the car had been standing (a stop that goes on
         across the restart still re-opens the mass)."""
         lrn = self._learn
@@ -315,7 +315,7 @@ class RobustMethod:
         }
 
     def restore(self, values: Mapping[str, float], *, reset_load: bool = False) -> None:
-        """Start from saved values (gradientd.state checked them). reset_load: the car
+        """Start from saved values (gradientd.service.state checked them). reset_load: the car
         stood long enough to be loaded, or to be driven elsewhere (another wind, another
         road): mass and bias stay at their priors (the config's mass with mass_std_kg, no
         bias), which is all this method learns."""
@@ -352,7 +352,7 @@ class RobustMethod:
         opt = self._opt
         t, v = row.t_s, row.speed_mps
         # 1. the known force from the paper's lag-matched flat-road acceleration:
-        #    m0 (a_flat + eta) = F_ideal - kb bp - (A + B v + C v^2), see gradientd.vehicle
+        #    m0 (a_flat + eta) = F_ideal - kb bp - (A + B v + C v^2), see gradientd.model.vehicle
         m0 = self._m0
         dl = self._dl
         ca = self._coeffs[0]

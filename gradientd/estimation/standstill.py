@@ -3,7 +3,7 @@
 People get in or out only when the car stands: a stop of `stop_s` or longer re-opens the
 learned mass. `full_s` spreads the re-opening over the time standing: the share grows
 linearly beyond stop_s and is complete after full_s more (0: all of it at stop_s). The
-standing time is kept across a restart (gradientd.state), so a stop that goes on while
+standing time is kept across a restart (gradientd.service.state), so a stop that goes on while
 the daemon restarts still counts from its start.
 """
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from est_synth import SynthDrive
 
-from gradientd.params import GRAVITY_MPS2
+from gradientd.model.params import GRAVITY_MPS2
 from gradientd.samples import Sample, Signal
 
 G = GRAVITY_MPS2

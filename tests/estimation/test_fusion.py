@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 from test_paper import EXAMPLES, sample_sequences
 from test_robust import ROBUST, VEHICLE, gentle_road, step_target, stream
 
-from gradientd.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS
 from gradientd.estimation import estimate_batch, make_estimator
 from gradientd.estimation.fusion import (
     FORCE_BALANCE,
@@ -24,10 +23,11 @@ from gradientd.estimation.fusion import (
     FusionOptions,
     parse_fusion,
 )
-from gradientd.params import parse_estimator
+from gradientd.model.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS
+from gradientd.model.params import parse_estimator
+from gradientd.model.vehicle import gear_ratio_table
 from gradientd.samples import Sample, Signal, Status
 from gradientd.validate import ConfigError, parse_yaml
-from gradientd.vehicle import gear_ratio_table
 
 OFFSET = 0.06  # the synthetic accelerometer's offset (mounting angle + bias), m/s^2
 DELAY = 0.03  # and its delay behind the wheel speeds, s

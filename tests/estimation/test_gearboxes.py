@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from est_synth import synth_drive, truth_at
 
-from gradientd.calibrate import vehicle_yaml
+from gradientd.calibration.paper import vehicle_yaml
 from gradientd.estimation import estimate_batch, make_estimator
-from gradientd.params import parse_estimator, parse_vehicle
+from gradientd.model.params import parse_estimator, parse_vehicle
 from gradientd.samples import Gear, Sample, Signal, Status
 from gradientd.validate import ConfigError, parse_yaml
 

@@ -17,10 +17,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gradientd.config import parse_config
-from gradientd.driveline import DrivelineModel, DrivelineParams
 from gradientd.estimation import Estimator, estimate_batch, make_estimator
 from gradientd.estimation.paper import PaperMethod, paper_estimator
-from gradientd.params import METHODS, parse_estimator, parse_vehicle, register_method
+from gradientd.model.driveline import DrivelineModel, DrivelineParams
+from gradientd.model.params import METHODS, parse_estimator, parse_vehicle, register_method
 from gradientd.samples import Estimate, Sample, Signal, Status
 from gradientd.validate import ConfigError, parse_yaml
 
@@ -331,7 +331,7 @@ def test_property_streaming_equals_batch(samples, model, converter) -> None:
         assert np.all(np.isfinite(arr))
 
 
-# -- the driveline model (issue #6): eq. (2) + gradientd.driveline ------------------
+# -- the driveline model (issue #6): eq. (2) + gradientd.model.driveline ------------------
 
 DRIVELINE = DrivelineParams(
     engine_inertia_kgm2=0.27,
@@ -396,7 +396,7 @@ def test_driveline_flat_prediction_is_the_driveline_formula(gear, torque, calibr
     s = dataclasses.replace(SETTINGS, model="driveline")
     v = 15.0
     out, _ = stream(_steady(gear, torque, v), vehicle, s)
-    # by hand from gradientd.driveline's definitions (lock-up: mu = 1)
+    # by hand from gradientd.model.driveline's definitions (lock-up: mu = 1)
     k = VEHICLE.gear_ratio(gear) * VEHICLE.final_drive_ratio
     r = VEHICLE.tyre_radius_m
     ideal = torque * k / r

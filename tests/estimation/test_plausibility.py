@@ -1,6 +1,6 @@
 """Cross-signal plausibility (issue #15 item 2) on the project's simulated drives.
 
-Each single-signal fault of gradientd.evaluate_faults is injected into a simulated A-road
+Each single-signal fault of gradientd.evaluation.faults is injected into a simulated A-road
 drive: with the default checks no VALID estimate is more than 1 deg off because of it; for
 each check, the fault it exists for is caught by that check alone and escapes (VALID
 estimates > 1 deg off) once it is switched off too. scripts/inject-faults.py runs every
@@ -16,8 +16,8 @@ import pytest
 
 from gradientd.config import load_config
 from gradientd.estimation.plausibility import WheelCheck
-from gradientd.evaluate_faults import FAULTS, _stream, run_fault, with_wheel_values
-from gradientd.params import PlausibilitySettings
+from gradientd.evaluation.faults import FAULTS, _stream, run_fault, with_wheel_values
+from gradientd.model.params import PlausibilitySettings
 from gradientd.sim import build_drive
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "sim-xkr-calibrated.yaml"

@@ -20,7 +20,7 @@ from gradientd.estimation.robust import (
     estimate_batch_robust,
     robust_estimator,
 )
-from gradientd.params import parse_estimator, parse_vehicle
+from gradientd.model.params import parse_estimator, parse_vehicle
 from gradientd.samples import Estimate, Signal, Status
 from gradientd.validate import ConfigError, parse_yaml
 
@@ -302,7 +302,7 @@ def test_fast_brake_pressure_change_invalidates_for_one_window() -> None:
     assert all(e.status != Status.OUTSIDE_ENVELOPE for e in slow)
 
 
-# -- learned state (gradientd.state keeps it across restarts) -------------------------
+# -- learned state (gradientd.service.state keeps it across restarts) -------------------------
 
 BIAS_ON = dataclasses.replace(ROBUST, options=RobustOptions(bias_time_constant_s=30.0))
 SPLIT_S = 150.0  # the restart

@@ -478,7 +478,7 @@ if __name__ == "__main__":  # the daemon as `gradientd run`, plus the test-only 
     import sys
 
     from gradientd.cli import main
-    from gradientd.params import register_method
+    from gradientd.model.params import register_method
 
     register_method(TEST_METHOD, "faultkit:FaultyEstimator")
     sys.exit(main(sys.argv[1:]))

@@ -65,7 +65,7 @@ def test_restart_mid_drive_resumes_with_the_learned_mass(
     state_file.parent.mkdir()
     # resume_within_s: the restart (stop, start-up inside UML) must count as a short one
     # whatever the host's load; the default 30 s is a production choice, tested in
-    # tests/test_state.py
+    # tests/service/test_state.py
     config = hilkit.write_config(
         tmp_path / "gradientd.yaml", channel=vcan, metrics_port=metrics_port, base=CONFIG,
         overrides={"state": {"file": str(state_file), "resume_within_s": 300}},

@@ -1,0 +1,270 @@
+"""What the estimator learned online, kept across restarts (issue #13 item 5).
+
+The robust and fusion methods learn the mass, the resistance bias and (fusion) the
+accelerometer's offset, the body's pitch gain, the sensor's delay and the tyres' slip
+compliance while the car drives. Without this module all of it is lost at every start,
+and the first minutes of each drive run on the config's priors. Kept (`_PLAUSIBLE`):
+robust: mass_ratio (to the config's mass), mass_var_kg2, bias_mps2 (its force bias per
+unit of the config's mass), standing_s; fusion: its filter's values and variances, and
+its sensorless fallback's (a robust method) as fallback_mass_ratio, fallback_mass_var_kg2,
+fallback_bias_mps2. The two methods' files are told apart by the method in them.
+
+File: one small JSON document (`LearnedState`), written atomically (temporary file in
+the same directory, fsync, rename, fsync of the directory: a power cut leaves the old
+file or the new one, never half of one), every `state.save_interval_s` and when the
+daemon stops. Where: ``state.file`` in the config, else ``$STATE_DIRECTORY`` (set by
+systemd for the unit's ``StateDirectory=``) / learned-state.json, else nowhere (kept in
+memory only; said once at start).
+
+Restore at start, with checks; any failure ignores the file with ONE warning and the
+estimator starts from the config's priors:
+- the format and version are this module's, the file is under 64 KiB and parses;
+- it belongs to this car and method: `car_fingerprint` of the vehicle section (another
+  car's config, or a recalibrated one, does not take this car's mass or offsets);
+- every value is finite and physically plausible (`_PLAUSIBLE`);
+- the time since it was saved is not negative (clock stepped back) and under
+  ``state.max_age_s``.
+Then what the car may have changed while the daemon was not watching is re-opened: after
+more than ``state.resume_within_s`` the load (mass) and the resistance bias (wind, road,
+a trailer) go back to their priors, and the car's own constants (offset, pitch, delay,
+slip) are kept (the robust method learns only mass and bias: it starts from its priors);
+a short restart (a crash, an upgrade) resumes everything.
+
+The estimator stays pure: the daemon reads the wall clock and the file; the methods
+only give (`learned()`) and take (`restore()`) plain numbers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, is_dataclass
+from pathlib import Path
+from typing import Any
+
+from gradientd.settings import StateSettings
+
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "LearnedState",
+    "StateStore",
+    "car_fingerprint",
+]
+
+log = logging.getLogger(__name__)
+
+FORMAT = "gradientd learned state"
+VERSION = 1
+MAX_BYTES = 65536
+
+# Plausible ranges of what a method may hand back; mass is relative to the config's.
+_PLAUSIBLE: dict[str, tuple[float, float]] = {
+    "mass_ratio": (0.5, 2.0),
+    "mass_var_kg2": (0.0, 1e7),
+    "accel_offset_mps2": (-2.0, 2.0),
+    "accel_offset_var": (0.0, 4.0),
+    "bias_mps2": (-1.0, 1.0),
+    "bias_var": (0.0, 1.0),
+    "bias_speed_per_s": (-0.1, 0.1),
+    "bias_speed_var": (0.0, 0.01),
+    "pitch_deg_per_mps2": (-2.0, 2.0),
+    "pitch_var": (0.0, 1.0),
+    "accel_delay_s": (-0.2, 0.5),
+    "accel_delay_var": (0.0, 0.25),
+    "tyre_slip_per_mps2": (-0.05, 0.1),
+    "tyre_slip_var": (0.0, 0.01),
+    "accessory_power_w": (-20000.0, 20000.0),
+    "accessory_power_var": (0.0, 4e8),
+    "fallback_mass_ratio": (0.5, 2.0),
+    "fallback_mass_var_kg2": (0.0, 1e7),
+    "fallback_bias_mps2": (-1.0, 1.0),
+    "standing_s": (0.0, 1e9),
+}
+
+
+def car_fingerprint(vehicle: Any, method: str) -> str:
+    """A digest of the vehicle section and the method: the state's owner."""
+
+    def plain(x: Any) -> Any:
+        if is_dataclass(x) and not isinstance(x, type):
+            return {k: plain(v) for k, v in asdict(x).items()}
+        if isinstance(x, dict):
+            return {str(k): plain(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        if isinstance(x, float):
+            return repr(x)
+        return x if x is None or isinstance(x, (bool, int, str)) else repr(x)
+
+    blob = json.dumps({"vehicle": plain(vehicle), "method": method}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+@dataclass(frozen=True)
+class LearnedState:
+    """One saved state: whose it is, when it was saved, and the values."""
+
+    car: str
+    method: str
+    saved_unix_s: float
+    values: dict[str, float]
+
+    def to_json(self) -> str:
+        return json.dumps(
+            {
+                "format": FORMAT,
+                "version": VERSION,
+                "car": self.car,
+                "method": self.method,
+                "saved_unix_s": self.saved_unix_s,
+                "values": self.values,
+            },
+            indent=1,
+            sort_keys=True,
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> LearnedState:
+        """Parse and check a state document; ValueError says what is wrong."""
+        doc = json.loads(text)
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+            raise ValueError("not a gradientd learned-state file")
+        if doc.get("version") != VERSION:
+            raise ValueError(f"version {doc.get('version')!r}, this gradientd reads {VERSION}")
+        car, method, saved = doc.get("car"), doc.get("method"), doc.get("saved_unix_s")
+        values = doc.get("values")
+        if not (isinstance(car, str) and isinstance(method, str)):
+            raise ValueError("no car or method")
+        if not isinstance(saved, (int, float)) or not math.isfinite(saved):
+            raise ValueError("no valid save time")
+        if not isinstance(values, dict):
+            raise ValueError("no values")
+        clean: dict[str, float] = {}
+        for key, value in values.items():
+            if key not in _PLAUSIBLE:
+                raise ValueError(f"unknown value {key!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{key} is not a number")
+            lo, hi = _PLAUSIBLE[key]
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise ValueError(f"{key} = {value!r} is outside {lo:g}..{hi:g}")
+            clean[key] = float(value)
+        return cls(car, method, float(saved), clean)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write text to path so that a crash leaves the old file or the new one."""
+    directory = path.parent
+    directory.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    dfd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+class StateStore:
+    """Load and save one estimator's learned state (used by the daemon; no clock inside:
+    the caller passes the wall-clock time)."""
+
+    def __init__(self, settings: StateSettings, vehicle: Any, method: str,
+                 environ: Mapping[str, str] | None = None) -> None:  # fmt: skip
+        self.settings = settings
+        self.path = settings.path(environ)
+        self.car = car_fingerprint(vehicle, method)
+        self.method = method
+        self.saves = 0
+        self.save_errors = 0
+        self._warned_save = False
+
+    @staticmethod
+    def learns(estimator: Any) -> bool:
+        """Does the estimator's method have anything to keep?"""
+        m = getattr(estimator, "method", None)
+        return callable(getattr(m, "learned", None)) and callable(getattr(m, "restore", None))
+
+    def load(self, now_unix_s: float) -> tuple[dict[str, float], bool] | None:
+        """(values, reset_load) from the file, or None (no file, or ignored with a warning).
+
+        reset_load: the daemon was away longer than resume_within_s, so the load and the
+        bias may have changed."""
+        path = self.path
+        if path is None:
+            return None
+        try:
+            with open(path, "rb") as fh:
+                raw = fh.read(MAX_BYTES + 1)
+        except FileNotFoundError:
+            log.info("no learned state at %s yet: starting from the config's priors", path)
+            return None
+        except OSError as exc:
+            log.warning("learned state %s ignored: %s", path, exc.strerror or exc)
+            return None
+        try:
+            if len(raw) > MAX_BYTES:
+                raise ValueError(f"larger than {MAX_BYTES} bytes")
+            state = LearnedState.from_json(raw.decode("utf-8"))
+            if state.car != self.car or state.method != self.method:
+                raise ValueError(
+                    f"it is another car's or method's (saved for {state.method!r}, car "
+                    f"{state.car[:8]}; this is {self.method!r}, car {self.car[:8]})"
+                )
+            age = now_unix_s - state.saved_unix_s
+            if age < 0.0:
+                raise ValueError(f"saved {-age:.0f} s in the future (clock stepped back?)")
+            if age > self.settings.max_age_s:
+                raise ValueError(f"{age / 86400.0:.1f} days old")
+        except (ValueError, UnicodeDecodeError) as exc:
+            log.warning("learned state %s ignored: %s", path, exc)
+            return None
+        reset = age > self.settings.resume_within_s
+        log.info(
+            "learned state restored from %s (saved %.0f s ago%s)", path, age,
+            "; load and bias re-opened" if reset else "",
+        )  # fmt: skip
+        return state.values, reset
+
+    def restore(self, estimator: Any, now_unix_s: float) -> bool:
+        """Load the file into the estimator's method; True if something was restored."""
+        if not self.learns(estimator):
+            return False
+        got = self.load(now_unix_s)
+        if got is None:
+            return False
+        values, reset = got
+        estimator.method.restore(values, reset_load=reset)
+        return True
+
+    def save(self, estimator: Any, now_unix_s: float) -> bool:
+        """Write the estimator's learned values; a failure is logged (once) and counted."""
+        if self.path is None or not self.learns(estimator):
+            return False
+        state = LearnedState(self.car, self.method, now_unix_s, dict(estimator.method.learned()))
+        try:
+            _write_atomic(self.path, state.to_json())
+        except OSError as exc:
+            self.save_errors += 1
+            if not self._warned_save:
+                log.warning("cannot save the learned state to %s: %s", self.path, exc)
+                self._warned_save = True
+            return False
+        self.saves += 1
+        return True

@@ -1,0 +1,320 @@
+"""Tests for gradientd.service.state: the learned mass and offsets kept across restarts
+(issue #13)."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import logging
+import math
+import os
+import stat
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "estimation"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from gradientd.config import load_config
+from gradientd.estimation import make_estimator
+from gradientd.estimation.fusion import FusionOptions
+from gradientd.estimation.robust import RobustOptions
+from gradientd.service.state import LearnedState, StateStore, car_fingerprint
+from gradientd.settings import STATE_FILE_NAME, StateSettings, parse_state
+from gradientd.validate import ConfigError, parse_yaml
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "configs" / "jaguar-xkr.yaml"
+NOW = 1.8e9  # a wall-clock time, s
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_config(CONFIG)
+
+
+@pytest.fixture(scope="module")
+def fusion_settings(config):
+    return dataclasses.replace(config.estimator, method="fusion", options=FusionOptions())
+
+
+@pytest.fixture(scope="module")
+def learned(config, fusion_settings):
+    """Values a fusion estimator could have learned: 8 % heavier, an offset, a bias."""
+    est = make_estimator(config.vehicle, fusion_settings)
+    values = est.method.learned()
+    values.update(mass_ratio=1.08, mass_var_kg2=400.0, accel_offset_mps2=0.07,
+                  accel_offset_var=1e-4, bias_mps2=0.03, bias_var=4e-4)  # fmt: skip
+    return values
+
+
+def store(tmp_path: Path, config, **kw) -> StateStore:
+    settings = StateSettings(file=tmp_path / STATE_FILE_NAME, **kw)
+    return StateStore(settings, config.vehicle, "fusion")
+
+
+def saved_estimator(config, fusion_settings, values):
+    est = make_estimator(config.vehicle, fusion_settings)
+    est.method.restore(values)
+    return est
+
+
+def test_save_then_restore_resumes_what_was_learned(tmp_path, config, fusion_settings, learned):
+    s = store(tmp_path, config)
+    assert s.save(saved_estimator(config, fusion_settings, learned), NOW)
+    # written atomically: the file and nothing else (no temporary left), private
+    assert [p.name for p in tmp_path.iterdir()] == [STATE_FILE_NAME]
+    assert stat.S_IMODE(os.stat(tmp_path / STATE_FILE_NAME).st_mode) == 0o600
+    doc = json.loads((tmp_path / STATE_FILE_NAME).read_text())
+    assert doc["method"] == "fusion" and doc["car"] == car_fingerprint(config.vehicle, "fusion")
+    fresh = make_estimator(config.vehicle, fusion_settings)
+    assert s.restore(fresh, NOW + 5.0)
+    got = fresh.method.learned()
+    for key in ("mass_ratio", "accel_offset_mps2", "bias_mps2", "pitch_deg_per_mps2"):
+        assert got[key] == pytest.approx(learned[key])
+    assert fresh.method.mass_kg == pytest.approx(1.08 * config.vehicle.mass_kg)
+
+
+def test_a_long_absence_reopens_load_and_bias_keeps_the_car(
+    tmp_path, config, fusion_settings, learned
+) -> None:
+    s = store(tmp_path, config, resume_within_s=30.0)
+    s.save(saved_estimator(config, fusion_settings, learned), NOW)
+    fresh = make_estimator(config.vehicle, fusion_settings)
+    assert s.restore(fresh, NOW + 3600.0)  # parked for an hour: people may have got in
+    got = fresh.method.learned()
+    assert got["mass_ratio"] == 1.0 and got["bias_mps2"] == 0.0
+    assert got["accel_offset_mps2"] == pytest.approx(0.07)  # the car's own: kept
+
+
+def _write(tmp_path: Path, text: str) -> None:
+    (tmp_path / STATE_FILE_NAME).write_text(text)
+
+
+@pytest.mark.parametrize(
+    "mangle",
+    [
+        lambda doc: "not json at all {",
+        lambda doc: json.dumps(doc)[:40],  # truncated (power cut mid-write elsewhere)
+        lambda doc: json.dumps({**doc, "format": "something else"}),
+        lambda doc: json.dumps({**doc, "version": 99}),  # another gradientd version
+        lambda doc: json.dumps({**doc, "car": "0" * 32}),  # another car's config
+        lambda doc: json.dumps({**doc, "method": "robust"}),
+        lambda doc: json.dumps({**doc, "values": {**doc["values"], "mass_ratio": 7.0}}),
+        lambda doc: json.dumps({**doc, "values": {**doc["values"], "bias_mps2": "high"}}),
+        lambda doc: json.dumps({**doc, "values": {**doc["values"], "nonsense": 1.0}}),
+        lambda doc: json.dumps({**doc, "saved_unix_s": NOW + 100.0}),  # clock stepped back
+        lambda doc: json.dumps({**doc, "saved_unix_s": NOW - 400 * 86400.0}),  # too old
+        lambda doc: "x" * 70000,
+    ],
+)
+def test_corrupt_or_foreign_files_are_ignored_with_one_warning(
+    tmp_path, config, fusion_settings, learned, caplog, mangle
+) -> None:
+    s = store(tmp_path, config)
+    s.save(saved_estimator(config, fusion_settings, learned), NOW - 10.0)
+    doc = json.loads((tmp_path / STATE_FILE_NAME).read_text())
+    _write(tmp_path, mangle(doc))
+    fresh = make_estimator(config.vehicle, fusion_settings)
+    prior = fresh.method.learned()
+    with caplog.at_level(logging.INFO, logger="gradientd.service.state"):
+        assert not s.restore(fresh, NOW)
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "ignored" in warnings[0].getMessage()
+    assert fresh.method.learned() == prior  # the priors, untouched
+
+
+def test_no_file_yet_is_not_a_warning(tmp_path, config, fusion_settings, caplog) -> None:
+    s = store(tmp_path, config)
+    with caplog.at_level(logging.INFO, logger="gradientd.service.state"):
+        assert not s.restore(make_estimator(config.vehicle, fusion_settings), NOW)
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+def test_a_failing_save_is_logged_once_and_counted(
+    tmp_path, config, fusion_settings, learned, caplog
+) -> None:
+    (tmp_path / STATE_FILE_NAME).mkdir()  # the path is a directory: rename fails
+    s = store(tmp_path, config)
+    est = saved_estimator(config, fusion_settings, learned)
+    with caplog.at_level(logging.WARNING, logger="gradientd.service.state"):
+        assert not s.save(est, NOW)
+        assert not s.save(est, NOW + 60.0)
+    assert s.save_errors == 2
+    assert len([r for r in caplog.records if r.levelno == logging.WARNING]) == 1
+    assert [p.name for p in tmp_path.iterdir()] == [STATE_FILE_NAME]  # no temporary left
+
+
+def test_where_the_state_lives(tmp_path) -> None:
+    assert StateSettings().path({}) is None
+    env = {"STATE_DIRECTORY": "/var/lib/gradientd"}
+    assert StateSettings().path(env) == Path("/var/lib/gradientd") / STATE_FILE_NAME
+    assert StateSettings(enabled=False).path(env) is None
+    assert StateSettings(file=tmp_path / "x.json").path(env) == tmp_path / "x.json"
+    root = parse_yaml("state:\n  file: learned.json\n  save_interval_s: 30\n", tmp_path / "c.yaml")
+    parsed = parse_state(root.section("state"), tmp_path)
+    assert parsed.file == tmp_path / "learned.json" and parsed.save_interval_s == 30.0
+    for bad in ("  save_interval_s: 0\n", "  nonsense: 1\n", "  file: ''\n"):
+        with pytest.raises(ConfigError):
+            root = parse_yaml("state:\n" + bad, tmp_path / "c.yaml")
+            parse_state(root.section("state"), tmp_path)
+
+
+def test_the_values_are_checked_by_name_and_range() -> None:
+    good = {"format": "gradientd learned state", "version": 1, "car": "c", "method": "fusion",
+            "saved_unix_s": NOW, "values": {"mass_ratio": 1.1}}  # fmt: skip
+    assert LearnedState.from_json(json.dumps(good)).values == {"mass_ratio": 1.1}
+    for value in (math.inf, -3.0, True):
+        bad = {**good, "values": {"mass_ratio": value}}
+        with pytest.raises(ValueError):
+            LearnedState.from_json(json.dumps(bad))
+
+
+# -- the robust method (its mass and force bias) ----------------------------------------
+
+ROBUST_LEARNED = {"mass_ratio": 1.1, "mass_var_kg2": 900.0, "bias_mps2": 0.05, "standing_s": 0.0}
+
+
+@pytest.fixture(scope="module")
+def robust_settings(config):
+    return dataclasses.replace(
+        config.estimator, method="robust", options=RobustOptions(bias_time_constant_s=30.0)
+    )
+
+
+def _robust_saved(tmp_path: Path, config, robust_settings, **kw) -> StateStore:
+    s = StateStore(StateSettings(file=tmp_path / STATE_FILE_NAME, **kw), config.vehicle, "robust")
+    est = make_estimator(config.vehicle, robust_settings)
+    est.method.restore(ROBUST_LEARNED)
+    assert s.save(est, NOW)
+    return s
+
+
+def test_robust_save_then_restore_resumes_mass_and_bias(tmp_path, config, robust_settings):
+    s = _robust_saved(tmp_path, config, robust_settings)
+    doc = json.loads((tmp_path / STATE_FILE_NAME).read_text())
+    assert doc["method"] == "robust" and doc["car"] == car_fingerprint(config.vehicle, "robust")
+    assert doc["values"] == pytest.approx(ROBUST_LEARNED)
+    fresh = make_estimator(config.vehicle, robust_settings)
+    assert s.restore(fresh, NOW + 5.0)
+    assert fresh.method.mass_kg == pytest.approx(1.1 * config.vehicle.mass_kg)
+    assert fresh.method.learner.p_m == pytest.approx(900.0)
+    assert fresh.method.bias_n == pytest.approx(0.05 * config.vehicle.mass_kg)
+
+
+def test_robust_after_a_long_absence_starts_from_the_priors(tmp_path, config, robust_settings):
+    s = _robust_saved(tmp_path, config, robust_settings, resume_within_s=30.0)
+    fresh = make_estimator(config.vehicle, robust_settings)
+    assert s.restore(fresh, NOW + 3600.0)
+    prior = make_estimator(config.vehicle, robust_settings).method.learned()
+    assert fresh.method.learned() == prior
+
+
+@pytest.mark.parametrize(
+    "mangle",
+    [
+        lambda doc: json.dumps(doc)[:40],
+        lambda doc: json.dumps({**doc, "method": "fusion"}),  # the other method's file
+        lambda doc: json.dumps({**doc, "car": car_fingerprint({"mass_kg": 1.0}, "robust")}),
+        lambda doc: json.dumps({**doc, "values": {**doc["values"], "mass_ratio": 2.5}}),
+        lambda doc: json.dumps({**doc, "values": {**doc["values"], "bias_mps2": math.nan}}),
+    ],
+)
+def test_robust_ignores_a_corrupt_or_foreign_file_with_one_warning(
+    tmp_path, config, robust_settings, caplog, mangle
+) -> None:
+    s = _robust_saved(tmp_path, config, robust_settings)
+    doc = json.loads((tmp_path / STATE_FILE_NAME).read_text())
+    _write(tmp_path, mangle(doc))
+    fresh = make_estimator(config.vehicle, robust_settings)
+    prior = fresh.method.learned()
+    with caplog.at_level(logging.INFO, logger="gradientd.service.state"):
+        assert not s.restore(fresh, NOW + 5.0)
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "ignored" in warnings[0].getMessage()
+    assert fresh.method.learned() == prior
+
+
+def test_a_fusion_file_is_not_a_robust_one_and_the_other_way(
+    tmp_path, config, fusion_settings, robust_settings, learned, caplog
+) -> None:
+    """Both methods learn a mass_ratio: the method in the file keeps them apart."""
+    fusion_store = store(tmp_path, config)
+    fusion_store.save(saved_estimator(config, fusion_settings, learned), NOW)
+    robust_store = StateStore(fusion_store.settings, config.vehicle, "robust")
+    with caplog.at_level(logging.WARNING, logger="gradientd.service.state"):
+        assert not robust_store.restore(make_estimator(config.vehicle, robust_settings), NOW)
+        _robust_saved(tmp_path, config, robust_settings)
+        assert not fusion_store.restore(make_estimator(config.vehicle, fusion_settings), NOW)
+    assert len(caplog.records) == 2
+    assert all("another car's or method's" in r.getMessage() for r in caplog.records)
+
+
+def test_fusion_keeps_its_fallbacks_mass_and_bias(config) -> None:
+    """Fusion's sensorless fallback is a robust method: its mass and bias are kept too
+    (as fallback_*), and a long absence re-opens them with fusion's own."""
+    opts = FusionOptions(fallback=RobustOptions(bias_time_constant_s=30.0))
+    st = dataclasses.replace(config.estimator, method="fusion", options=opts)
+    est = make_estimator(config.vehicle, st)
+    est.method.restore({"fallback_mass_ratio": 1.2, "fallback_mass_var_kg2": 50.0,
+                        "fallback_bias_mps2": 0.04})  # fmt: skip
+    values = est.method.learned()
+    assert values["fallback_mass_ratio"] == pytest.approx(1.2)
+    assert values["fallback_bias_mps2"] == pytest.approx(0.04)
+    assert est.method.robust.bias_n == pytest.approx(0.04 * config.vehicle.mass_kg)
+    assert LearnedState.from_json(LearnedState("c", "fusion", NOW, values).to_json()).values
+    reset = make_estimator(config.vehicle, st)
+    reset.method.restore(values, reset_load=True)
+    assert reset.method.robust.mass_kg == config.vehicle.mass_kg
+    assert reset.method.robust.bias_n == 0.0
+
+
+def _daemon_config(tmp_path: Path, state_file: Path, method: str = "fusion") -> Path:
+    doc = yaml.safe_load(CONFIG.read_text())
+    if not str(doc["can"]["dbc"]).startswith("gradientd:"):
+        doc["can"]["dbc"] = str((CONFIG.parent / doc["can"]["dbc"]).resolve())
+    doc["estimator"]["method"] = method
+    doc["state"] = {"file": str(state_file)}
+    path = tmp_path / "gradientd.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@pytest.mark.parametrize("method", ["fusion", "robust"])
+def test_the_daemon_restores_at_start_and_saves_at_stop(tmp_path, method) -> None:
+    """The daemon's hooks: a state file written by one run is what the next starts from."""
+    from test_daemon import Harness, drive_frames
+
+    state_file = tmp_path / "state" / STATE_FILE_NAME
+    cfg = load_config(_daemon_config(tmp_path, state_file, method))
+    values = make_estimator(cfg.vehicle, cfg.estimator).method.learned()
+    values.update(mass_ratio=1.12, mass_var_kg2=100.0)
+    if method == "fusion":
+        values.update(fallback_mass_ratio=1.12, fallback_mass_var_kg2=100.0)
+    t_written = time.time() - 10.0  # a restart within state.resume_within_s
+    StateStore(cfg.state, cfg.vehicle, method).save(
+        saved_estimator(cfg, cfg.estimator, values), t_written
+    )
+
+    async def run(channel: str):
+        async with Harness(cfg, channel) as h:
+            await h.play(drive_frames(cfg, 3.0, h.t0))
+            await asyncio.sleep(0.1)
+        return h
+
+    h = asyncio.run(run(f"t-state-{method}"))
+    m = h.daemon.pipe.estimator.method
+    assert m.mass_kg == pytest.approx(1.12 * cfg.vehicle.mass_kg, rel=0.01)
+    masses = [e.mass_kg for e, _, _ in h.outputs if e.mass_kg > 0]
+    assert masses and abs(masses[0] / cfg.vehicle.mass_kg - 1.12) < 0.01  # from the start
+    saved = json.loads(state_file.read_text())
+    assert saved["method"] == method
+    assert saved["saved_unix_s"] > t_written + 9.0  # written again when it stopped
+    kept = m.robust if method == "fusion" else m
+    key = "fallback_mass_ratio" if method == "fusion" else "mass_ratio"
+    assert saved["values"][key] == pytest.approx(kept.mass_kg / cfg.vehicle.mass_kg)
