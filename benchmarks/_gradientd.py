@@ -2,7 +2,7 @@
 
 The CLI imports every subcommand to build its parser, so one module still being written
 stops all of them. The benchmarks fall back to this (and say so) only when
-`python -m gradientd --version` fails; it runs the very same `gradientd.cli.main`.
+`python -m gradientd --version` fails; it runs the very same `gradientd.commands.cli.main`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gradientd import cli
+from gradientd.commands import cli
 
 for name, module_name in list(cli.COMMANDS.items()):
     try:

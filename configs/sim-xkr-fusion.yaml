@@ -2,7 +2,7 @@
 # on the example powertrain database dbc/gradientd.dbc: method fusion (issue #13).
 #
 # = configs/sim-xkr-driveline.yaml with estimator.method fusion and the estimator.fusion
-#   block printed by python -m gradientd.calibration.fusion (the accelerometer
+#   block printed by python -m gradientd.commands.calibrate_fusion (the accelerometer
 #   calibrated on the level-road calibration drives' CAN logs). Made by
 #   scripts/sim-calibrate-fusion.sh.
 

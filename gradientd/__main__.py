@@ -1,5 +1,5 @@
 import sys
 
-from gradientd.cli import main
+from gradientd.commands.cli import main
 
 sys.exit(main())

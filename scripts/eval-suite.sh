@@ -12,7 +12,7 @@ command -v taskset >/dev/null 2>&1 && PIN="taskset -c 0"
 start=$(date +%s)
 $PIN "$PY" -c '
 import resource, sys
-from gradientd.cli import main
+from gradientd.commands.cli import main
 rc = main(sys.argv[1:])
 r = resource.getrusage(resource.RUSAGE_SELF)
 print(f"cpu {r.ru_utime + r.ru_stime:.1f} s", file=sys.stderr)

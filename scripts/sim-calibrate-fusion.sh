@@ -28,7 +28,7 @@ text = (
     "# on the example powertrain database dbc/gradientd.dbc: method fusion (issue #13).\n"
     "#\n"
     "# = configs/sim-xkr-driveline.yaml with estimator.method fusion and the estimator.fusion\n"
-    "#   block printed by python -m gradientd.calibration.fusion (the accelerometer\n"
+    "#   block printed by python -m gradientd.commands.calibrate_fusion (the accelerometer\n"
     "#   calibrated on the level-road calibration drives' CAN logs). Made by\n"
     "#   scripts/sim-calibrate-fusion.sh.\n\n"
 ) + text[head:]
@@ -38,7 +38,7 @@ text = text.replace(old, "  method: fusion            # force balance + ESC acce
 open(sys.argv[1], "w").write(text)
 PYEOF
 
-BLOCK=$("$PY" -m gradientd.calibration.fusion --config "$OUT" \
+BLOCK=$("$PY" -m gradientd.commands.calibrate_fusion --config "$OUT" \
     --level "$DIR/cal_coastdown.log" "$DIR/cal_braking.log" "$DIR/cal_level_mixed.log")
 "$PY" - "$OUT" "$BLOCK" <<'PYEOF'
 import sys

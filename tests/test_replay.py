@@ -186,7 +186,7 @@ def test_lines_out_of_order_are_put_back_in_order(config, tmp_path: Path, drive_
 
 
 def test_through_the_gradientd_command(drive_log, tmp_path: Path, capsys) -> None:
-    from gradientd.cli import main
+    from gradientd.commands.cli import main
 
     assert main(["replay", str(drive_log), "--out", str(tmp_path / "a.csv")]) == 0
     bad = tmp_path / "bad.yaml"

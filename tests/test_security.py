@@ -99,7 +99,9 @@ def _closure(roots: list[str]) -> set[str]:
     return seen
 
 
-RUN_TIME = _closure(["gradientd.cli", "gradientd.commands.run", "gradientd.service.daemon"])
+RUN_TIME = _closure(
+    ["gradientd.commands.cli", "gradientd.commands.run", "gradientd.service.daemon"]
+)
 
 
 def _spawns(path: Path) -> list[str]:

@@ -22,7 +22,7 @@ the mean over all the level drives (a sensor's turn-on bias differs from drive t
 one drive alone is off by that), not the last minute's. What it learned is the
 `estimator.fusion:` block of the car's config:
 
-    python -m gradientd.calibration.fusion --config CAR.yaml --level LOG \
+    python -m gradientd.commands.calibrate_fusion --config CAR.yaml --level LOG \
         [--drive LOG ...]
 
 prints it (logs: candump/ASC/BLF/TRC through the config's DBC and signal map, or sample
@@ -32,19 +32,16 @@ CSV, as `gradientd calibrate` reads them). Never the simulator's truth. A later
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 from gradientd.estimation.fusion import FusionMethod, FusionOptions
 from gradientd.model.params import EstimatorSettings, VehicleParams
-from gradientd.samples import Sample, Signal
+from gradientd.samples import Sample
 
-__all__ = ["AccelCalibration", "calibrate_accelerometer", "main"]
+__all__ = ["AccelCalibration", "calibrate_accelerometer"]
 
 
 @dataclass(frozen=True)
@@ -152,56 +149,3 @@ def calibrate_accelerometer(
         updates,
         fused,
     )
-
-
-def main(argv: list[str] | None = None) -> int:
-    from gradientd.calibration.drives import load_drive
-    from gradientd.config import ConfigError, load_config
-
-    p = argparse.ArgumentParser(
-        prog="python -m gradientd.calibration.fusion",
-        description="Calibrate the ESC accelerometer's offset, the body's pitch gain, the "
-        "sensor's delay and the tyres' slip for method fusion from calibration drives "
-        "(still air, the weighed car); prints the estimator.fusion: block.",
-    )
-    p.add_argument("--config", required=True, help="the car's config (its DBC and signal map)")
-    p.add_argument(
-        "--level",
-        nargs="+",
-        default=[],
-        metavar="LOG",
-        help="drives on a road known to be level (the offset from these)",
-    )
-    p.add_argument(
-        "--drive",
-        nargs="*",
-        default=[],
-        metavar="LOG",
-        help="other calibration drives: still air, the calibrated resistance",
-    )
-    args = p.parse_args(argv)
-    try:
-        config = load_config(args.config)
-    except ConfigError as exc:
-        print(f"gradientd: {exc}", file=sys.stderr)
-        return 78
-    if Signal.LONGITUDINAL_ACCEL not in config.signals.mapped:
-        print(f"gradientd: {args.config}: signals.longitudinal_accel is not mapped",
-              file=sys.stderr)  # fmt: skip
-        return 78
-    drives: list[Any] = []
-    level: list[bool] = []
-    for path, is_level in [(x, False) for x in args.drive] + [(x, True) for x in args.level]:
-        try:
-            drives.append(load_drive(path, config))
-        except (OSError, ValueError) as exc:
-            print(f"gradientd: {path}: {exc}", file=sys.stderr)
-            return 66
-        level.append(is_level)
-    cal = calibrate_accelerometer(drives, config.vehicle, config.estimator, level)
-    print(cal.yaml())
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

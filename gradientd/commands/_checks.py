@@ -1,12 +1,12 @@
 """Checks the commands make before any work starts, each failing with one line that says
-what to do (gradientd.cli.UsageError -> exit 64, Unavailable -> exit 69)."""
+what to do (gradientd.commands.exits: UsageError -> exit 64, Unavailable -> exit 69)."""
 
 from __future__ import annotations
 
 import difflib
 import importlib.util
 
-from gradientd.cli import Unavailable, UsageError
+from gradientd.commands.exits import Unavailable, UsageError
 
 
 def require_matplotlib(flag: str = "--plot") -> None:

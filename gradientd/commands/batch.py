@@ -43,7 +43,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from gradientd.cli import EX_DATAERR, EX_NOINPUT
+from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

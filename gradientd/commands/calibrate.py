@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from gradientd.cli import EX_DATAERR, EX_NOINPUT
+from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

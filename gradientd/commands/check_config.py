@@ -171,13 +171,13 @@ def _all_inputs() -> set[Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.cli import UsageError
+    from gradientd.commands.exits import UsageError
     from gradientd.config import daemon_config_path, load_config
 
     if args.file and args.config_opt and args.file != args.config_opt:
         raise UsageError("give the config once: FILE or --config FILE")
     path = daemon_config_path(args.file or args.config_opt)
-    config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.cli)
+    config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.commands.cli)
     print(f"{path}: OK")
     if not args.quiet:
         for line in describe(config):

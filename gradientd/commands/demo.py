@@ -33,7 +33,7 @@ import can
 import numpy as np
 
 from gradientd import bundled
-from gradientd.cli import EX_DATAERR, Unavailable, UsageError
+from gradientd.commands.exits import EX_DATAERR, Unavailable, UsageError
 from gradientd.config import Config, demo_config_path, load_config
 
 VIRTUAL_SPEED = 6.0  # default playback speed on the virtual bus

@@ -83,8 +83,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.cli import UsageError
     from gradientd.commands._checks import format_scenarios, require_matplotlib, scenario_names
+    from gradientd.commands.exits import UsageError
 
     if args.list:
         print(format_scenarios())

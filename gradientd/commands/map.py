@@ -30,7 +30,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from gradientd.cli import EX_DATAERR, EX_NOINPUT
+from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -34,7 +34,7 @@ import sys
 from pathlib import Path
 from typing import IO, Any
 
-from gradientd.cli import EX_DATAERR, EX_NOINPUT
+from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
 from gradientd.samples import Estimate
 
 

@@ -28,7 +28,7 @@ import os
 import sys
 from typing import ClassVar
 
-from gradientd.cli import EX_OSERR, EX_SOFTWARE
+from gradientd.commands.exits import EX_OSERR, EX_SOFTWARE
 from gradientd.config import daemon_config_path, load_config
 from gradientd.settings import LOG_LEVELS
 from gradientd.validate import ConfigError
@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
         check_interface_option(args.interface)  # an unknown type: exit 78, never a retry loop
 
     path = daemon_config_path(args.config)  # never a bundled example by default
-    config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.cli)
+    config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.commands.cli)
     setup_logging(args.log_level or config.daemon.log_level)
     overrides = Overrides(
         interface=args.interface,
@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
     log.info("gradientd starting with %s", path)
     try:
         return asyncio.run(daemon.run())
-    except ConfigError:  # e.g. an interface python-can cannot load: exit 78 (gradientd.cli)
+    except ConfigError:  # e.g. an interface python-can cannot load: exit 78 (commands.cli)
         raise
     except MetricsBindError as exc:
         log.error("cannot serve metrics on %s", exc.strerror)

@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from gradientd.cli import EX_USAGE
+from gradientd.commands.exits import EX_USAGE
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

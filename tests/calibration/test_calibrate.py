@@ -224,7 +224,7 @@ def _write_samples(path: Path, samples) -> None:
 
 
 def _cli(*argv: str) -> int:
-    from gradientd.cli import main
+    from gradientd.commands.cli import main
 
     return main(list(argv))
 

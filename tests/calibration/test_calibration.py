@@ -35,7 +35,7 @@ DRIVES = {  # name: (scenario, seconds, kind)
 
 
 def _cli(*argv: str) -> int:
-    from gradientd.cli import main
+    from gradientd.commands.cli import main
 
     return main(list(argv))
 

@@ -35,7 +35,7 @@ REPLAY = ("country", 3, 120.0)
 
 
 def _cli(*argv: str) -> tuple[int, str]:
-    from gradientd.cli import main
+    from gradientd.commands.cli import main
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):

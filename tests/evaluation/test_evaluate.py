@@ -118,7 +118,7 @@ def test_a_short_scenario_end_to_end(tmp_path):
 def test_evaluate_command_json(capsys):
     import json
 
-    from gradientd.cli import main
+    from gradientd.commands.cli import main
 
     cfg = str(ROOT / "configs" / "jaguar-xkr.yaml")
     argv = ["evaluate", "--config", cfg, "--scenario", "dual_carriageway_acc"]

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from fleetkit import CLEAN, CONFIG, copy_logs, write_drive
 
-from gradientd.cli import main
+from gradientd.commands.cli import main
 from gradientd.config import load_config
 
 

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 from fleetkit import CONFIG, copy_logs
 
-from gradientd.cli import main
+from gradientd.commands.cli import main
 from gradientd.fleet.batch import finish, plan, run_batch
 from gradientd.fleet.drives import discover
 from gradientd.fleet.engines import LocalPool

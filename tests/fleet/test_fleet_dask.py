@@ -11,7 +11,7 @@ from pathlib import Path
 
 from fleetkit import check_fault_run, fault_manifest
 
-from gradientd.cli import main
+from gradientd.commands.cli import main
 
 
 def test_faults_on_a_dask_local_cluster(source_logs, clean_run, tmp_path: Path, capsys) -> None:

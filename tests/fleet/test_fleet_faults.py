@@ -8,7 +8,7 @@ from pathlib import Path
 
 from fleetkit import check_fault_run, fault_manifest
 
-from gradientd.cli import main
+from gradientd.commands.cli import main
 from gradientd.fleet.records import read_record
 from gradientd.fleet.worker import parquet_path, record_path
 

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 from fleetkit import CONFIG
 
-from gradientd.cli import main
+from gradientd.commands.cli import main
 from gradientd.fleet import mapmatch, roadmap
 
 ROUTE_S = 150.0

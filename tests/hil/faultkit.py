@@ -477,7 +477,7 @@ def launcher_argv(config: Path, *extra: str) -> list[str]:
 if __name__ == "__main__":  # the daemon as `gradientd run`, plus the test-only method
     import sys
 
-    from gradientd.cli import main
+    from gradientd.commands.cli import main
     from gradientd.model.params import register_method
 
     register_method(TEST_METHOD, "faultkit:FaultyEstimator")

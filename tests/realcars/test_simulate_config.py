@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from gradientd.cli import EX_CONFIG, EX_USAGE, main
+from gradientd.commands.cli import main
+from gradientd.commands.exits import EX_CONFIG, EX_USAGE
 
 
 def test_simulate_through_a_real_cars_config_replays_strictly(

@@ -722,7 +722,7 @@ def test_runs_without_writable_executable_memory():
         "    sys.exit('W+X mapping was allowed')\n"
         "except OSError:\n"
         "    pass\n"
-        "from gradientd.cli import main\n"
+        "from gradientd.commands.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
     e = dict(os.environ, PYTHONPATH=str(REPO), GRADIENTD_CONFIG=EXAMPLE)

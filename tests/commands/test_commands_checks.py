@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from gradientd.cli import main
 from gradientd.commands import demo
+from gradientd.commands.cli import main
 
 
 @pytest.fixture

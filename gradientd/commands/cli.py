@@ -12,28 +12,15 @@ import os
 import sys
 
 from gradientd import __version__
+from gradientd.commands.exits import (
+    EX_CONFIG,
+    EX_OK,
+    EX_UNAVAILABLE,
+    EX_USAGE,
+    Unavailable,
+    UsageError,
+)
 from gradientd.validate import ConfigError
-
-# sysexits.h
-EX_OK = 0
-EX_USAGE = 64
-EX_DATAERR = 65
-EX_NOINPUT = 66
-EX_UNAVAILABLE = 69
-EX_SOFTWARE = 70
-EX_OSERR = 71
-EX_IOERR = 74
-EX_CONFIG = 78
-
-
-class UsageError(Exception):
-    """A bad argument found before any work started: one line, exit 64 (EX_USAGE)."""
-
-
-class Unavailable(Exception):
-    """Something the command needs is not here (an optional package, a vcan interface):
-    one line that says how to get it, exit 69 (EX_UNAVAILABLE)."""
-
 
 # name -> module under gradientd.commands; each has add_arguments(parser) and run(args) -> int,
 # and a one-line module docstring used as the subcommand's help.

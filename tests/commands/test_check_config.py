@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from gradientd import config as config_mod
-from gradientd.cli import main
+from gradientd.commands.cli import main
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "configs" / "jaguar-xkr.yaml"
 
 
