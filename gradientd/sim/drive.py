@@ -1,7 +1,7 @@
 """The simulator's output: CAN message traces in DBC units plus the ground truth.
 
 A `Drive` is what `gradientd simulate` writes (through the CAN engineer's encoder) and
-what `gradientd evaluate` scores against; see docs/ARCHITECTURE.md.
+what `gradientd evaluate` scores against; see docs/architecture.md.
 """
 
 from __future__ import annotations
