@@ -400,6 +400,6 @@ def insert_driveline(config_text: str, block: str) -> str:
 
     An existing ``driveline:`` block under vehicle is replaced.
     """
-    from gradientd.calibration.paper import replace_subsection
+    from gradientd.calibration.config_text import replace_subsection
 
     return replace_subsection(config_text, "vehicle", block)

@@ -133,8 +133,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.calibration import paper as cal
     from gradientd.calibration.car import CalibrationOptions, RecordedDrive, calibrate_car
+    from gradientd.calibration.config_text import (
+        replace_subsection,
+        replace_vehicle_section,
+        set_section_keys,
+        vehicle_yaml,
+    )
     from gradientd.calibration.driveline import driveline_yaml
     from gradientd.calibration.drives import load_drive, read_reference
     from gradientd.config import ConfigError, default_config_path, load_config, parse_config
@@ -177,15 +182,15 @@ def run(args: argparse.Namespace) -> int:
     note = "calibrated with gradientd calibrate: " + ", ".join(result.fitted)
     note = note if result.fitted else ""
     if args.out:
-        text = cal.replace_vehicle_section(Path(config_path).read_text(), vehicle, note)
+        text = replace_vehicle_section(Path(config_path).read_text(), vehicle, note)
         if vehicle.driveline is not None and "driveline" in result.fitted:
-            text = cal.replace_subsection(text, "vehicle", driveline_yaml(vehicle.driveline))
+            text = replace_subsection(text, "vehicle", driveline_yaml(vehicle.driveline))
         if result.estimator:
-            text = cal.set_section_keys(
+            text = set_section_keys(
                 text, "estimator", result.estimator, "set by gradientd calibrate"
             )
         for block in result.estimator_blocks:
-            text = cal.replace_subsection(text, "estimator", block)
+            text = replace_subsection(text, "estimator", block)
         try:  # what we write must load (paths as in --config)
             parse_config(text, config_path)
         except ConfigError as exc:  # a fitted value outside params' physical ranges
@@ -211,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         print("\n".join(lines))
     if not args.out:
-        print(cal.vehicle_yaml(vehicle, note), end="")
+        print(vehicle_yaml(vehicle, note), end="")
         if vehicle.driveline is not None and "driveline" in result.fitted:
             print(driveline_yaml(vehicle.driveline))
     return 0

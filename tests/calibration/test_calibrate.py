@@ -1,4 +1,5 @@
-"""Tests for gradientd.calibration.paper: parameters are recovered from data generated with them."""
+"""Tests for gradientd.calibration.paper (parameters are recovered from data generated with
+them) and the config text it goes into (gradientd.calibration.config_text)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 from est_synth import synth_drive, truth_at
 
+from gradientd.calibration.config_text import replace_vehicle_section, vehicle_yaml
 from gradientd.calibration.paper import (
     eta_residuals,
     fit_brake,
@@ -18,11 +20,9 @@ from gradientd.calibration.paper import (
     fit_eta,
     fit_eta_ga,
     previous_eta,
-    replace_vehicle_section,
     series_from_samples,
     split_runs,
     update_vehicle,
-    vehicle_yaml,
 )
 from gradientd.estimation import front_end_batch
 from gradientd.model.params import parse_estimator, parse_vehicle

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from est_synth import synth_drive, truth_at
 
-from gradientd.calibration.paper import vehicle_yaml
+from gradientd.calibration.config_text import vehicle_yaml
 from gradientd.estimation import estimate_batch, make_estimator
 from gradientd.model.params import parse_estimator, parse_vehicle
 from gradientd.samples import Gear, Sample, Signal, Status
