@@ -65,3 +65,14 @@ def test_unit_is_type_notify_with_watchdog_and_config_exit_status() -> None:
     assert "78" in settings["RestartPreventExitStatus"].split()
     assert "AF_CAN" in settings["RestrictAddressFamilies"].split()
     assert "PrivateNetwork" not in settings or settings["PrivateNetwork"] == "no"
+
+
+def test_unit_documentation_is_gradientds_own() -> None:
+    """Documentation= names gradientd's man page (the package installs it) and the project's
+    docs, not systemd's own pages."""
+    docs = [
+        line.split("=", 1)[1].split()
+        for line in UNIT.read_text().splitlines()
+        if line.startswith("Documentation=")
+    ]
+    assert docs == [["man:gradientd(1)", "https://github.com/gradientd/gradientd#readme"]]
