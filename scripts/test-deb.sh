@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# Test the Debian package on this machine as an operator would use it: install it with apt,
-# run the installed gradientd (--version, check-config of the installed config, the daemon
-# itself for a moment), verify the installed unit with systemd-analyze, enable it, then purge
-# it and check that nothing of it is left. Needs root (apt-get, dpkg).
+# Test the Debian package on this machine as an operator would use it: check it with lintian
+# (no error but those packaging/debian/lintian-overrides accepts, with their reasons),
+# install it with apt, run the installed gradientd (--version, check-config of the installed
+# config, the daemon itself for a moment), verify the installed unit with systemd-analyze,
+# enable it, then purge it and check that nothing of it is left. Needs root (apt-get, dpkg)
+# and lintian (scripts/install-system-deps.sh installs both).
 #
 # Usage: scripts/test-deb.sh [DEB]   (default: build one with scripts/build-deb.sh)
 # Refuses to run where gradientd is already installed as a package (it would remove it).
@@ -12,6 +14,7 @@ step() { echo "test-deb: $*"; }
 fail() { echo "test-deb: FAILED: $*" >&2; exit 1; }
 
 [ "$(id -u)" = 0 ] || { echo "test-deb: needs root (apt-get install/purge)" >&2; exit 77; }
+command -v lintian >/dev/null || { echo "test-deb: lintian not found (apt-get install lintian)" >&2; exit 69; }
 if dpkg-query -W -f='${Status}' gradientd 2>/dev/null | grep -q "install ok installed"; then
 	echo "test-deb: gradientd is installed as a package here already; not touching it" >&2
 	exit 75
@@ -21,10 +24,21 @@ if [ -z "$DEB" ]; then
 	DEB=$(scripts/build-deb.sh "$(mktemp -d)" | tail -n 1)
 fi
 DEB=$(readlink -f "$DEB")
-VERSION=$(dpkg-deb -f "$DEB" Version)
+VERSION=$(dpkg-deb -f "$DEB" Version)   # 0.1.0-1+deb12: gradientd 0.1.0
+UPSTREAM=${VERSION%-*}
+
+step "lintian $(basename "$DEB") (any error fails; overrides only as packaging/debian/lintian-overrides gives them)"
+# The verdict is read from the tags: with --show-overrides (O: lines, to count them),
+# lintian's own --fail-on counts the overridden errors too. Exit 1 is lintian failing to run.
+lintian_out=$(lintian --fail-on none --show-overrides "$DEB" 2>&1) || fail "lintian did not run"
+count() { grep -c "^$1: " <<<"$lintian_out" || true; }
+echo "  $(count E) errors, $(count W) warnings, $(count O) overridden (the venv in /opt)"
+grep "^[EW]: " <<<"$lintian_out" | sed 's/^/  /' || true
+[ "$(count E)" = 0 ] || fail "lintian: $(count E) errors (above)"
 
 # What the package may touch, before: the same list must come back after the purge.
-WATCH="/opt /etc /usr/bin /usr/lib/systemd /usr/share/gradientd /usr/share/doc/gradientd /var/lib/systemd"
+WATCH="/opt /etc /usr/bin /usr/lib/systemd /usr/share/gradientd /usr/share/doc/gradientd /var/lib/systemd
+	/usr/share/man/man1 /usr/share/lintian/overrides"
 snapshot() {
 	# shellcheck disable=SC2086
 	{ find $WATCH -xdev \( -path /etc/ld.so.cache -o -path '/var/lib/systemd/*timer*' \) -prune \
@@ -50,8 +64,13 @@ DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "$D
 
 step "installed gradientd --version"
 got=$(/usr/bin/gradientd --version)
-[ "$got" = "gradientd $VERSION" ] || fail "--version said '$got', expected 'gradientd $VERSION'"
+[ "$got" = "gradientd $UPSTREAM" ] || fail "--version said '$got', expected 'gradientd $UPSTREAM'"
 echo "  $got"
+
+step "bytecode compiled on install (postinst), none shipped"
+ls /opt/gradientd/lib/python3.*/site-packages/gradientd/__pycache__/__init__.*.pyc >/dev/null 2>&1 \
+	|| fail "no bytecode of gradientd after the install"
+if dpkg-query -L gradientd | grep -q '\.pyc$'; then fail "the package ships bytecode"; fi
 
 step "gradientd check-config (the installed /etc/gradientd/gradientd.yaml)"
 (cd / && env -u GRADIENTD_CONFIG /usr/bin/gradientd check-config) | sed 's/^/  /' \
@@ -75,6 +94,14 @@ step "systemd-analyze verify /usr/lib/systemd/system/gradientd.service"
 out=$(systemd-analyze verify --man=no /usr/lib/systemd/system/gradientd.service 2>&1) \
 	|| fail "verify: $out"
 [ -z "$out" ] || fail "verify warned: $out"
+# Documentation=man:gradientd(1) resolves (verify --man=yes runs man on it), where this
+# system keeps man pages (Docker images often tell dpkg to drop them).
+if [ -e /usr/share/man/man1/gradientd.1.gz ] && command -v man >/dev/null; then
+	out=$(systemd-analyze verify --man=yes /usr/lib/systemd/system/gradientd.service 2>&1) \
+		|| fail "verify --man=yes: $out"
+	[ -z "$out" ] || fail "verify --man=yes warned: $out"
+	echo "  Documentation=: man:gradientd(1) found"
+fi
 grep -q '^ExecStart=/usr/bin/gradientd ' /usr/lib/systemd/system/gradientd.service \
 	|| fail "ExecStart is not /usr/bin/gradientd"
 score=$(systemd-analyze security --offline=true --no-pager /usr/lib/systemd/system/gradientd.service 2>&1 |
