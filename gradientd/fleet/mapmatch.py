@@ -151,7 +151,8 @@ def track_from_table(
 def _smooth_xy(
     d: np.ndarray, east: np.ndarray, north: np.ndarray, grid: np.ndarray, sigma_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Gaussian-weighted local linear fit of east/north over d, at grid points; weight sum."""
+    """Gaussian-weighted local linear fit of east/north over d, at grid points; weight sum.
+    NaN where the grid point is not among its fixes (no extrapolation)."""
     order = np.argsort(d)
     d, east, north = d[order], east[order], north[order]
     out_e = np.full(grid.size, np.nan)
@@ -164,6 +165,11 @@ def _smooth_xy(
         if b - a < 3:
             continue
         x = d[a:b] - g
+        if x[0] > 0.25 * sigma_m or x[-1] < -0.25 * sigma_m:
+            # fixes on one side only (a GNSS outage): a line fitted to them and carried
+            # beyond them goes where their noise points (once 75 m off the road, before
+            # a stop, where the slope came from fixes 0.3 m apart)
+            continue
         w = np.exp(-0.5 * (x / sigma_m) ** 2)
         sw = w.sum()
         if np.ptp(x) < 1e-3:  # standing: all fixes at one place
