@@ -7,11 +7,21 @@ road into segments of --segment-m, corrects each drive by its own GNSS altitude 
 offset; its scale too unless the drive is fused with the accelerometer) and combines
 the drives' valid estimates per segment: by inverse variance where the method reports a
 sigma (robust, fusion), else with equal weights (the paper's method; sigma = the spread
-between drives / sqrt(n)). Writes
+between drives / sqrt(n)).
+
+One bad drive does not move the map (gradientd.fleet.consensus; from 3 drives on):
+a drive whose estimates are off the other drives' by a bias beyond 3 of its sigmas (an
+accelerometer with an offset, a mass far off) is left out of the map, with one line on
+stderr naming it and its bias; in each segment a drive's mean more than 5 sigma from
+the drives' median (its sigma floored at 0.05 deg, so a reported 1e-9 weighs no more
+than a few good drives) is left out of that segment; the sigma widens where the kept
+drives disagree more than their sigmas say. Writes
 
   OUT/map.geojson   one LineString per segment with grade_deg, sigma_deg, spread_deg,
-                    n_drives, n_estimates (for a map viewer)
+                    n_drives, n_estimates, n_rejected (for a map viewer)
   OUT/map.parquet   one row per segment (also the truth with --truth)
+  OUT/map.json      the summary: the drives, each one's bias against the others, the
+                    drives left out and the segment means gated out
   OUT/map.png       with --plot: the map's gradient vs the truth vs one drive
 
 With --truth (a simulator truth CSV of the route: latitude_deg, longitude_deg,
@@ -113,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
     truth = roadmap.truth_by_segment(args.truth, rm) if args.truth else None
     roadmap.write_geojson(rm, args.out / "map.geojson")
     roadmap.write_parquet(rm, args.out / "map.parquet", truth)
+    roadmap.write_summary(rm, args.out / "map.json")
     on_road = [int(np.isfinite(t.s_m).sum()) for t in tracks if t.s_m is not None]
     print(
         f"map: {len(tracks)} drives on a {line.length_m / 1000:.2f} km road, "
@@ -120,6 +131,9 @@ def run(args: argparse.Namespace) -> int:
         f"{int(rm.covered.sum())} with data; estimates placed on the road: {sum(on_road):,}",
         file=sys.stderr,
     )
+    for v in rm.excluded:
+        print(v.line(), file=sys.stderr)
+    print(f"map: {roadmap.gate_line(rm)}", file=sys.stderr)
     if truth is not None:
         print(accuracy_table(tracks, line, projection, args.segment_m, truth, altitude))
     if args.plot:

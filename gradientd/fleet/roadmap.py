@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gradientd.fleet import consensus
 from gradientd.fleet.mapmatch import CentreLine, DriveTrack, Projection
 
 
@@ -56,6 +57,14 @@ class RoadMap:
     drive_means: np.ndarray  # (drives, segments) each drive's segment mean (NaN: none)
     drive_names: list[str]
     altitude_fits: list[tuple[float, float]] | None = None  # per drive (c, b), see altitude_fit
+    # (drives, segments): the segment means the gate left out (consensus.combine)
+    rejected: np.ndarray | None = None
+    verdicts: list[consensus.DriveVerdict] | None = None  # per drive (consensus.screen_drives)
+
+    @property
+    def excluded(self) -> list[consensus.DriveVerdict]:
+        """The drives left out of the map: they disagree with the others systematically."""
+        return [v for v in self.verdicts or [] if v.excluded]
 
     @property
     def covered(self) -> np.ndarray:
@@ -78,25 +87,6 @@ def drive_segment_means(
         mean = np.bincount(k, weights=g, minlength=n_segments) / count
         msig = np.bincount(k, weights=sig, minlength=n_segments) / count
     return mean, msig, count
-
-
-def _combine(g: np.ndarray, sg: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Per segment across drives (rows): grade, sigma, spread, n (see the module doc)."""
-    have = np.isfinite(g)
-    n = have.sum(axis=0)
-    robust = have & np.isfinite(sg) & (sg > 0)
-    # inverse variance where every contributing drive reports a sigma, else equal weights
-    use_sigma = (robust.sum(axis=0) == n) & (n > 0)
-    w = np.where(have, 1.0, 0.0)
-    w = np.where(use_sigma[None, :] & have, 1.0 / np.where(robust, sg, 1.0) ** 2, w)
-    gz = np.where(have, g, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        wsum = w.sum(axis=0)
-        grade = (w * gz).sum(axis=0) / wsum
-        var_between = (w * (gz - grade[None, :]) ** 2).sum(axis=0) / wsum
-        spread = np.where(n >= 2, np.sqrt(var_between * n / np.maximum(n - 1, 1)), np.nan)
-        sigma = np.where(use_sigma, 1.0 / np.sqrt(wsum), spread / np.sqrt(n))
-    return np.where(n > 0, grade, np.nan), np.where(n > 0, sigma, np.nan), spread, n
 
 
 def altitude_fit(
@@ -170,12 +160,17 @@ def build_map(
     segment_m: float = 10.0,
     min_estimates: int = 3,
     altitude: bool = False,
+    robust: bool = True,
 ) -> RoadMap:
     """Combine the (aligned) drives per segment; a drive counts in a segment where it has at
-    least `min_estimates` valid estimates. With `altitude`, each drive's estimates are first
-    corrected by its fit to its own GNSS altitude (`altitude_fit`): offset only for a fused
-    drive (`fused`: method fusion with the accelerometer), scale and offset for a force
-    balance (paper, robust: a mass or loss error scales the whole drive)."""
+    least `min_estimates` valid estimates. With `robust` (gradientd.fleet.consensus), the
+    drives that disagree with the others systematically are left out first (their verdicts
+    in `verdicts`), and each segment's outliers are gated out of it; False: every drive and
+    every segment mean as it is, the map before issue #25. With `altitude`, each drive's
+    estimates are then corrected by its fit to its own GNSS altitude (`altitude_fit`):
+    offset only for a fused drive (`fused`: method fusion with the accelerometer), scale
+    and offset for a force balance (paper, robust: a mass or loss error scales the whole
+    drive)."""
     n_seg = max(1, int(line.length_m // segment_m))
     means, sigmas, counts = [], [], []
     for t in tracks:
@@ -184,31 +179,39 @@ def build_map(
         means.append(m)
         sigmas.append(s)
         counts.append(np.where(c >= min_estimates, c, 0.0))
-    g = np.array(means)  # (drives, segments)
-    sg = np.array(sigmas)
-    grade, sigma, spread, n = _combine(g, sg)
+    g = np.array(means).reshape(len(tracks), n_seg)  # (drives, segments)
+    sg = np.array(sigmas).reshape(len(tracks), n_seg)
+    gate = consensus.SEGMENT_GATE if robust else None
+    verdicts = consensus.screen_drives(g, sg, [t.name for t in tracks]) if robust else None
+    keep = np.array([not (verdicts and verdicts[i].excluded) for i in range(len(tracks))])
+    comb = consensus.combine(g[keep], sg[keep], gate)
     fits = [(1.0, 0.0)] * len(tracks)
     if altitude:
         fits = [
-            altitude_fit(t, g[i], grade, segment_m, scale=not fused(t))
+            altitude_fit(t, g[i], comb.grade_deg, segment_m, scale=not fused(t))
             for i, t in enumerate(tracks)
         ]
-        g = np.array([_rescale(g[i], c, b) for i, (c, b) in enumerate(fits)])
-        grade, sigma, spread, n = _combine(g, sg)
+        g = np.array([_rescale(g[i], c, b) for i, (c, b) in enumerate(fits)]).reshape(g.shape)
+        comb = consensus.combine(g[keep], sg[keep], gate)
+    rejected = np.zeros(g.shape, bool)
+    rejected[keep] = comb.rejected
+    count = np.array(counts).reshape(g.shape)[keep]
     rm = RoadMap(
         line,
         projection,
         segment_m,
         np.arange(n_seg) * segment_m,
-        grade,
-        sigma,
-        spread,
-        n.astype(int),
-        np.array(counts).sum(axis=0).astype(int),
+        comb.grade_deg,
+        comb.sigma_deg,
+        comb.spread_deg,
+        comb.n_drives.astype(int),
+        np.where(comb.rejected, 0.0, count).sum(axis=0).astype(int),
         g,
         [t.name for t in tracks],
+        fits,
+        rejected,
+        verdicts,
     )
-    rm.altitude_fits = fits
     return rm
 
 
@@ -229,6 +232,7 @@ def _num(x: float, nd: int = 4) -> float | None:
 def write_geojson(rm: RoadMap, path: Path) -> None:
     """One LineString feature per covered segment (RFC 7946: lon, lat order)."""
     features = []
+    gated = _n_rejected(rm)
     for k in np.flatnonzero(rm.covered):
         lat, lon = _segment_points(rm, int(k))
         features.append(
@@ -249,6 +253,7 @@ def write_geojson(rm: RoadMap, path: Path) -> None:
                     "spread_deg": _num(rm.spread_deg[k]),
                     "n_drives": int(rm.n_drives[k]),
                     "n_estimates": int(rm.n_estimates[k]),
+                    "n_rejected": int(gated[k]),
                 },
             }
         )
@@ -256,6 +261,66 @@ def write_geojson(rm: RoadMap, path: Path) -> None:
     from gradientd.fleet.table import atomic_write_bytes
 
     atomic_write_bytes(path, (json.dumps(doc, separators=(",", ":")) + "\n").encode())
+
+
+def _n_rejected(rm: RoadMap) -> np.ndarray:
+    """Per segment: how many drives' means the gate left out."""
+    if rm.rejected is None:
+        return np.zeros(rm.s0_m.size, int)
+    return rm.rejected.sum(axis=0).astype(int)
+
+
+def gate_line(rm: RoadMap) -> str:
+    """One line: what the consensus left out (drives, segment means) of how many."""
+    if rm.verdicts is None:
+        return "consensus off: every drive and segment mean as it is"
+    have = int(np.isfinite(rm.drive_means).sum())
+    out = [v.name for v in rm.excluded]
+    gated = int(_n_rejected(rm).sum())
+    return (
+        f"drives left out: {len(out)} of {len(rm.drive_names)}"
+        + (f" ({', '.join(out)})" if out else "")
+        + f"; segment means gated out: {gated} of {have} "
+        f"(gate {consensus.SEGMENT_GATE:g} sigma, sigma floor {consensus.SIGMA_FLOOR_DEG} deg)"
+    )
+
+
+def write_summary(rm: RoadMap, path: Path) -> None:
+    """The map's summary as JSON: its road, its drives (each one's verdict against the
+    others, and whether it was left out), the segment means the gate left out."""
+    from gradientd.fleet.table import atomic_write_bytes
+
+    drives = []
+    for i, name in enumerate(rm.drive_names):
+        v = rm.verdicts[i] if rm.verdicts else None
+        c, b = (rm.altitude_fits or [(1.0, 0.0)] * len(rm.drive_names))[i]
+        gated = int(rm.rejected[i].sum()) if rm.rejected is not None else 0
+        drives.append({
+            "drive": name,
+            "segments": int(np.isfinite(rm.drive_means[i]).sum()),
+            "excluded": bool(v and v.excluded),
+            "bias_deg": _num(v.bias_deg) if v else None,
+            "bias_sigma_deg": _num(v.sigma_deg) if v else None,
+            "bias_z": _num(v.z, 2) if v else None,
+            "not_judged": (v.reason or None) if v else None,
+            "segments_gated_out": gated,
+            "altitude_fit": {"scale": _num(c, 5), "offset_deg": _num(math.degrees(b), 4)},
+        })  # fmt: skip
+    doc = {
+        "road_km": round(rm.line.length_m / 1000, 3),
+        "segment_m": rm.segment_m,
+        "segments": int(rm.s0_m.size),
+        "segments_with_data": int(rm.covered.sum()),
+        "consensus": rm.verdicts is not None,
+        "drive_bias_gate_sigma": consensus.DRIVE_BIAS_GATE,
+        "segment_gate_sigma": consensus.SEGMENT_GATE,
+        "sigma_floor_deg": consensus.SIGMA_FLOOR_DEG,
+        "excluded": [v.name for v in rm.excluded],
+        "segment_means": int(np.isfinite(rm.drive_means).sum()),
+        "segment_means_gated_out": int(_n_rejected(rm).sum()),
+        "drives": drives,
+    }
+    atomic_write_bytes(path, (json.dumps(doc, indent=1) + "\n").encode())
 
 
 def write_parquet(rm: RoadMap, path: Path, truth_deg: np.ndarray | None = None) -> None:
@@ -280,6 +345,7 @@ def write_parquet(rm: RoadMap, path: Path, truth_deg: np.ndarray | None = None) 
         "spread_deg": pa.array(rm.spread_deg, from_pandas=True),
         "n_drives": pa.array(rm.n_drives, pa.int32()),
         "n_estimates": pa.array(rm.n_estimates, pa.int64()),
+        "n_rejected": pa.array(_n_rejected(rm), pa.int32()),
     }
     if truth_deg is not None:
         cols["truth_grade_deg"] = pa.array(truth_deg, from_pandas=True)

@@ -94,9 +94,17 @@ def test_sigma_weights_and_equal_weights() -> None:
 
     line = mapmatch.CentreLine(np.arange(0.0, 11.0), np.arange(0.0, 11.0), np.zeros(11))
     proj = mapmatch.Projection(52.0, -1.5)
-    rm = roadmap.build_map([track(1.0, 0.1), track(2.0, 0.2)], line, proj, 10.0)
-    assert rm.grade_deg[0] == pytest.approx((1 / 0.01 + 2 / 0.04) / (1 / 0.01 + 1 / 0.04))
+    pair = [track(1.0, 0.1), track(2.0, 0.2)]
+    rm = roadmap.build_map(pair, line, proj, 10.0, robust=False)
+    mean = (1 / 0.01 + 2 / 0.04) / (1 / 0.01 + 1 / 0.04)
+    assert rm.grade_deg[0] == pytest.approx(mean)
     assert rm.sigma_deg[0] == pytest.approx(1 / np.sqrt(1 / 0.01 + 1 / 0.04))
+    # with the consensus (the default): the same mean, the sigma widened by the Birge ratio
+    # (two drives 1 deg apart do not know the grade to 0.09 deg)
+    rm = roadmap.build_map(pair, line, proj, 10.0)
+    chi2 = (1.0 - mean) ** 2 / 0.01 + (2.0 - mean) ** 2 / 0.04
+    assert rm.grade_deg[0] == pytest.approx(mean)
+    assert rm.sigma_deg[0] == pytest.approx(np.sqrt(chi2) / np.sqrt(1 / 0.01 + 1 / 0.04))
     rm = roadmap.build_map([track(1.0, 0.0), track(2.0, 0.0)], line, proj, 10.0)
     assert rm.grade_deg[0] == pytest.approx(1.5)
     assert rm.spread_deg[0] == pytest.approx(np.std([1.0, 2.0], ddof=1))
