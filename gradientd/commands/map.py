@@ -1,7 +1,7 @@
 """Build a road-gradient map from many drives: map-matched onto road segments, combined by sigma.
 
 Reads the per-drive Parquet files of `gradientd batch` (a batch output folder, or the
-files) whose config maps a GNSS position, matches every drive onto one road (the driven
+files) whose config maps a GNSS position, matches the drives onto their road (the driven
 trace: odometry for the shape, GNSS to anchor it; see gradientd.fleet.mapmatch), cuts the
 road into segments of --segment-m, corrects each drive by its own GNSS altitude (its
 offset; its scale too unless the drive is fused with the accelerometer) and combines
@@ -15,18 +15,27 @@ accelerometer with an offset, a mass far off) is left out of the map, with one l
 stderr naming it and its bias; in each segment a drive's mean more than 5 sigma from
 the drives' median (its sigma floored at 0.05 deg, so a reported 1e-9 weighs no more
 than a few good drives) is left out of that segment; the sigma widens where the kept
-drives disagree more than their sigmas say. Writes
+drives disagree more than their sigmas say.
 
-  OUT/map.geojson   one LineString per segment with grade_deg, sigma_deg, spread_deg,
-                    n_drives, n_estimates, n_rejected (for a map viewer)
-  OUT/map.parquet   one row per segment (also the truth with --truth)
-  OUT/map.json      the summary: the drives, each one's bias against the others, the
-                    drives left out and the segment means gated out
-  OUT/map.png       with --plot: the map's gradient vs the truth vs one drive
+Drives of different roads are not merged: a drive is on a road when its GNSS fixes lie
+on that road's trace (within 15 m) over at least half of its distance, and each road
+gets a map of its own, in OUT/road-1, OUT/road-2, ... (the roads with the most drives
+first; stderr names each road's drives), exit 0: a fleet's folder holds the drives of
+many roads, and sorting them is the matcher's job, not the operator's. A drive with
+fewer than 3 GNSS fixes is on no road (one line, left out). With one road the files are
+in OUT itself. Per road:
+
+  map.geojson   one LineString per segment with grade_deg, sigma_deg, spread_deg,
+                n_drives, n_estimates, n_rejected (for a map viewer)
+  map.parquet   one row per segment (also the truth with --truth)
+  map.json      the summary: the drives, each one's bias against the others, the drives
+                left out and the segment means gated out
+  map.png       with --plot: the map's gradient vs the truth vs one drive
 
 With --truth (a simulator truth CSV of the route: latitude_deg, longitude_deg,
 grade_deg) it prints the map's accuracy against the truth as a function of the number of
-drives (maps of the first 1, 2, ... N drives) and each single drive's.
+drives (maps of the first 1, 2, ... N drives) and each single drive's, for the road the
+truth lies on.
 
 Example:
   gradientd simulate --scenario hilly_route --route-seed 3 --runs 10 --out route/
@@ -86,10 +95,9 @@ def _parquet_files(inputs: list[str]) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
     import pyarrow.parquet as pq
 
-    from gradientd.fleet import mapmatch, roadmap
+    from gradientd.fleet import mapmatch
 
     try:
         files = _parquet_files(args.inputs)
@@ -116,29 +124,58 @@ def run(args: argparse.Namespace) -> int:
         print("gradientd: error: no drive with a GNSS position", file=sys.stderr)
         return EX_DATAERR
     assert projection is not None  # set by the first track
+    roads = mapmatch.split_roads(tracks, opt)
+    placed = {id(t) for road in roads for t in road}
+    for t in tracks:
+        if id(t) not in placed:
+            print(f"map: {t.name}: fewer than 3 GNSS fixes: left out", file=sys.stderr)
+    if not roads:
+        print("gradientd: error: no drive with 3 GNSS fixes", file=sys.stderr)
+        return EX_DATAERR
+    if len(roads) > 1:
+        print(f"map: the drives are on {len(roads)} roads (a drive is on a road where its GNSS "
+              f"trace follows it over half its distance): one map per road, in "
+              f"{args.out}/road-1 .. road-{len(roads)}", file=sys.stderr)  # fmt: skip
+    for k, road in enumerate(roads, 1):
+        out = args.out if len(roads) == 1 else args.out / f"road-{k}"
+        own = mapmatch.reproject(road, projection) if len(roads) > 1 else projection
+        _map_road(args, road, own, opt, out, "" if len(roads) == 1 else f"road-{k}: ")
+    return 0
+
+
+def _map_road(args, tracks, projection, opt, out: Path, label: str) -> None:
+    """One road's map: its centre line, the combination, the outputs, the report."""
+    import numpy as np
+
+    from gradientd.fleet import mapmatch, roadmap
+
     line = mapmatch.build_centre_line(tracks, opt)
     altitude = not args.no_altitude
     rm = roadmap.build_map(tracks, line, projection, args.segment_m, altitude=altitude)
-    args.out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
     truth = roadmap.truth_by_segment(args.truth, rm) if args.truth else None
-    roadmap.write_geojson(rm, args.out / "map.geojson")
-    roadmap.write_parquet(rm, args.out / "map.parquet", truth)
-    roadmap.write_summary(rm, args.out / "map.json")
+    if truth is not None and np.isfinite(truth[rm.covered]).mean() < 0.5:
+        print(f"map: {label}{args.truth.name} is not a truth of this road", file=sys.stderr)
+        truth = None
+    roadmap.write_geojson(rm, out / "map.geojson")
+    roadmap.write_parquet(rm, out / "map.parquet", truth)
+    roadmap.write_summary(rm, out / "map.json")
     on_road = [int(np.isfinite(t.s_m).sum()) for t in tracks if t.s_m is not None]
     print(
-        f"map: {len(tracks)} drives on a {line.length_m / 1000:.2f} km road, "
+        f"map: {label}{len(tracks)} drives on a {line.length_m / 1000:.2f} km road, "
         f"{rm.s0_m.size} segments of {args.segment_m:g} m, "
         f"{int(rm.covered.sum())} with data; estimates placed on the road: {sum(on_road):,}",
         file=sys.stderr,
     )
+    if label:
+        print(f"map: {label}drives {', '.join(t.name for t in tracks)}", file=sys.stderr)
     for v in rm.excluded:
         print(v.line(), file=sys.stderr)
-    print(f"map: {roadmap.gate_line(rm)}", file=sys.stderr)
+    print(f"map: {label}{roadmap.gate_line(rm)}", file=sys.stderr)
     if truth is not None:
         print(accuracy_table(tracks, line, projection, args.segment_m, truth, altitude))
     if args.plot:
-        roadmap.plot(rm, truth, args.out / "map.png")
-    return 0
+        roadmap.plot(rm, truth, out / "map.png")
 
 
 def accuracy_table(tracks, line, projection, segment_m: float, truth, altitude: bool) -> str:

@@ -26,6 +26,13 @@ map-matchers, odometry gives each drive's shape and GNSS anchors it:
    which want the road under the car now); a map can look back instead, so it takes the
    lag-matched estimate, grade_deg - lead_deg (less noise than the extrapolation).
 
+5. Roads (`split_roads`): drives of different roads must not be merged into one. Each
+   road is seeded by the longest drive not yet placed (its smoothed trace); a drive is on
+   that road when its GNSS fixes align onto the trace (step 3) over at least
+   `min_road_share` of its distance; the rest seed further roads. A drive that shares
+   less (another road that crosses or runs along it for a while) gets a road of its
+   own: without a road network, a map is of one driven trace.
+
 Coordinates: a local east/north plane at the first fix (spherical earth radius; the
 error is far below a metre over tens of km).
 """
@@ -50,6 +57,10 @@ class MatchSettings:
     window_m: float = 60.0  # search window around the predicted arc length
     max_offset_m: float = 15.0  # farther from the line: not on this road
     lag_s: float = 0.25  # the estimator's group delay (filter window / 2)
+    # a drive is on a road when this share of its distance is within max_offset_m of its line:
+    # "most of it"; measured on the simulated fleet: the runs of one route 0.999-1.000 on
+    # each other's trace, the runs of another route 0.000 (docs/fleet-map.md)
+    min_road_share: float = 0.5
 
 
 @dataclass
@@ -90,6 +101,24 @@ class Projection:
         lat = self.lat0_deg + np.degrees(np.asarray(north) / EARTH_RADIUS_M)
         lon = self.lon0_deg + np.degrees(np.asarray(east) / (EARTH_RADIUS_M * k))
         return lat, lon
+
+
+def reproject(tracks: list[DriveTrack], projection: Projection) -> Projection:
+    """The drives' fixes moved onto a plane of their own, at the first drive's first fix
+    (in place; the projection returned). A road 30 km from the plane's origin would be
+    0.7 % off in scale east-west (the plane keeps the origin's cos(latitude)): metres
+    per segment against the odometer. The same origin: nothing changes."""
+    first = next((t for t in tracks if t.fix_east_m.size), None)
+    if first is None:
+        return projection
+    lat, lon = projection.to_latlon(first.fix_east_m[:1], first.fix_north_m[:1])
+    new = Projection(float(lat[0]), float(lon[0]))
+    if (new.lat0_deg, new.lon0_deg) == (projection.lat0_deg, projection.lon0_deg):
+        return projection
+    for t in tracks:
+        lat, lon = projection.to_latlon(t.fix_east_m, t.fix_north_m)
+        t.fix_east_m, t.fix_north_m = new.to_en(lat, lon)
+    return new
 
 
 def odometer(t_s: np.ndarray, speed_mps: np.ndarray, max_step_s: float = 1.0) -> np.ndarray:
@@ -287,12 +316,55 @@ def positions_at(
     return e, n
 
 
+def trace_line(track: DriveTrack, opt: MatchSettings) -> CentreLine:
+    """The drive's own smoothed GNSS trace as a line (over its odometer)."""
+    grid = np.arange(track.fix_odo_m.min(), track.fix_odo_m.max(), opt.step_m)
+    e, n, _ = _smooth_xy(track.fix_odo_m, track.fix_east_m, track.fix_north_m, grid, opt.smooth_m)
+    return CentreLine.from_points(e, n, opt.step_m)
+
+
+def road_share(track: DriveTrack, line: CentreLine, opt: MatchSettings) -> float:
+    """The share of the drive's distance whose GNSS fixes align onto the line (step 3):
+    by distance, not by fixes (a car standing a minute past the line's end is 600 fixes
+    off it, and no metre of road)."""
+    if track.fix_odo_m.size < 2 or line.s_m.size < 2:
+        return 0.0
+    align(track, line, opt)
+    assert track.fix_s_m is not None
+    on = np.isfinite(track.fix_s_m)
+    step = np.gradient(track.fix_odo_m)  # the distance each fix stands for
+    if step.sum() <= 0:  # it never moved
+        return float(on.mean())
+    return float(step[on].sum() / step.sum())
+
+
+def split_roads(tracks: list[DriveTrack], opt: MatchSettings) -> list[list[DriveTrack]]:
+    """The drives grouped by road (step 5), in their given order within a road (its centre
+    line starts from its first, as build_centre_line does); the roads with the most
+    drives first. A drive with fewer than 3 GNSS fixes is on none."""
+
+    def length(t: DriveTrack) -> float:
+        return float(np.ptp(t.fix_odo_m)) if t.fix_odo_m.size else 0.0
+
+    left = sorted(range(len(tracks)), key=lambda i: (-length(tracks[i]), i))
+    roads: list[list[int]] = []
+    while left:
+        seed = left[0]
+        if tracks[seed].fix_odo_m.size < 3:  # no trace: on no road (the longest go first)
+            left = left[1:]
+            continue
+        line = trace_line(tracks[seed], opt)
+        on = [i for i in left[1:] if road_share(tracks[i], line, opt) >= opt.min_road_share]
+        members = sorted([seed, *on])
+        roads.append(members)
+        left = [i for i in left if i not in members]
+    roads.sort(key=lambda r: (-len(r), min(r)))
+    return [[tracks[i] for i in r] for r in roads]
+
+
 def build_centre_line(tracks: list[DriveTrack], opt: MatchSettings) -> CentreLine:
     """The first drive's smoothed trace, then the mean of every drive's trace on it."""
-    first = tracks[0]
-    grid = np.arange(first.fix_odo_m.min(), first.fix_odo_m.max(), opt.step_m)
-    e, n, _ = _smooth_xy(first.fix_odo_m, first.fix_east_m, first.fix_north_m, grid, opt.smooth_m)
-    line = CentreLine.from_points(e, n, opt.step_m)
+    line = trace_line(tracks[0], opt)
     for t in tracks:
         align(t, line, opt)
     if len(tracks) > 1:

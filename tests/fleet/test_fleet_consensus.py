@@ -1,5 +1,5 @@
 """The drives' consensus per segment (gradientd.fleet.consensus): the gate, the sigma floor,
-the honest sigma, the drives left out."""
+the honest sigma, the drives left out; and map matching's roads (mapmatch.split_roads)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gradientd.fleet import consensus
+from gradientd.fleet import consensus, mapmatch
 from gradientd.fleet.consensus import SIGMA_FLOOR_DEG, combine, screen_drives
 
 
@@ -140,3 +140,35 @@ def test_two_drives_are_not_judged() -> None:
     verdicts = screen_drives(g, sg, ["a", "b"])
     assert not any(v.excluded for v in verdicts)
     assert all("too few" in v.reason and math.isnan(v.z) for v in verdicts)
+
+
+def _line_track(name: str, north0_m: float, seed: int, length_m: float = 2000.0):
+    """A drive along a straight road east at north0_m: GNSS fixes every 2 m, 1.5 m noise."""
+    rng = np.random.default_rng(seed)
+    d = np.arange(0.0, length_m, 2.0)
+    n = d.size
+    t = d / 10.0
+    return mapmatch.DriveTrack(name, t, np.zeros(n), np.ones(n, bool), np.full(n, 0.1),
+                               np.full(n, 10.0), d, d, d + rng.normal(0, 1.5, n),
+                               north0_m + rng.normal(0, 1.5, n))  # fmt: skip
+
+
+def test_drives_of_different_roads_are_split_into_roads() -> None:
+    opt = mapmatch.MatchSettings()
+    a = [_line_track(f"a{i}", 0.0, i) for i in range(3)]
+    b = [_line_track(f"b{i}", 500.0, 10 + i) for i in range(2)]
+    roads = mapmatch.split_roads([b[0], a[0], a[1], b[1], a[2]], opt)
+    assert [[t.name for t in r] for r in roads] == [["a0", "a1", "a2"], ["b0", "b1"]]
+    assert mapmatch.road_share(b[0], mapmatch.trace_line(a[0], opt), opt) == 0.0
+    # a drive on the road for a third of its length, then off it: a road of its own
+    c = _line_track("c", 0.0, 20, length_m=1800.0)
+    c.fix_north_m = np.where(c.fix_odo_m < 600.0, c.fix_north_m, 300.0 + c.fix_north_m)
+    roads = mapmatch.split_roads([*a, c], opt)
+    assert [[t.name for t in r] for r in roads] == [["a0", "a1", "a2"], ["c"]]
+    # a longer drive that takes in the whole road and goes on: the drives lie on its road
+    d = _line_track("d", 0.0, 21, length_m=6000.0)
+    d.fix_north_m = np.where(d.fix_odo_m < 2000.0, d.fix_north_m, 300.0 + d.fix_north_m)
+    assert [len(r) for r in mapmatch.split_roads([*a, d], opt)] == [4]
+    # a drive with two GNSS fixes has no trace: it is on no road
+    e = _line_track("e", 0.0, 22, length_m=4.0)
+    assert [[t.name for t in r] for r in mapmatch.split_roads([e, *a], opt)] == [["a0", "a1", "a2"]]
