@@ -187,8 +187,11 @@ def build_map(
     comb = consensus.combine(g[keep], sg[keep], gate)
     fits = [(1.0, 0.0)] * len(tracks)
     if altitude:
+        # a segment the gate left out is fitted with the map's grade there, not its own
+        own = g.copy()
+        own[np.flatnonzero(keep)] = np.where(comb.rejected, np.nan, g[keep])
         fits = [
-            altitude_fit(t, g[i], comb.grade_deg, segment_m, scale=not fused(t))
+            altitude_fit(t, own[i], comb.grade_deg, segment_m, scale=not fused(t))
             for i, t in enumerate(tracks)
         ]
         g = np.array([_rescale(g[i], c, b) for i, (c, b) in enumerate(fits)]).reshape(g.shape)
