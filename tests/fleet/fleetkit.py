@@ -19,6 +19,7 @@ from gradientd.fleet.worker import parquet_path, record_path
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "configs" / "jaguar-xkr.yaml"
+FUSION_CONFIG = REPO / "configs" / "sim-xkr-fusion.yaml"
 DURATION_S = 20.0
 
 
@@ -31,6 +32,60 @@ def write_drive(path: Path, scenario: str, seed: int, duration_s: float = DURATI
     path.parent.mkdir(parents=True, exist_ok=True)
     write_drive_log(build_drive(scenario, seed, duration_s), config.can.db, path)
     return path
+
+
+def route_runs(
+    dest: Path,
+    route_seed: int,
+    seeds,
+    duration_s: float | None = None,
+    accel_bias_mps2: dict[int, float] | None = None,
+    scenario: str = "hilly_route",
+) -> dict[int, Path]:
+    """Runs of one route as `gradientd simulate --route-seed R` writes them (the log through
+    the bundled DBC and the truth CSV), by seed. A seed in `accel_bias_mps2` gets that bias
+    added to its ESC accelerometer (LongitudinalAccel, its valid bit set, counter and
+    checksum right: a sensor gone wrong, not a broken frame) and `-accel` in its name."""
+    from gradientd.can.dbc import bundled_dbc_path, load_dbc
+    from gradientd.can.logs import write_drive_log
+    from gradientd.commands.simulate import write_truth_csv
+    from gradientd.sim import build_drive
+
+    db = load_dbc(bundled_dbc_path())
+    dest.mkdir(parents=True, exist_ok=True)
+    out = {}
+    for seed in seeds:
+        drive = build_drive(scenario, seed, duration_s, route_seed=route_seed)
+        stem = f"{scenario}{route_seed}-run{seed}"
+        bias = (accel_bias_mps2 or {}).get(seed)
+        if bias is not None:
+            esc = drive.messages["ESC_DATA"].signals
+            esc["LongitudinalAccel"] = (esc["LongitudinalAccel"] + bias).clip(-20.0, 20.0)
+            stem += "-accel"
+        write_drive_log(drive, db, dest / f"{stem}.log")
+        write_truth_csv(drive, dest / f"{stem}.truth.csv")
+        out[seed] = dest / f"{stem}.log"
+    return out
+
+
+def gnss_config(source: Path, dest: Path) -> Path:
+    """The config with the GNSS position mapped as configs/jaguar-xkr.yaml maps it (the map
+    needs it; scripts/fleet-map-accuracy.sh does the same to sim-xkr-fusion.yaml)."""
+    text = source.read_text()
+    if "\n  latitude:" not in text:
+        gnss = "".join(
+            f"  {name}:\n    message: {msg}\n    signal: {sig}\n"
+            for name, msg, sig in (
+                ("latitude", "GNSS_POSITION", "Latitude"),
+                ("longitude", "GNSS_POSITION", "Longitude"),
+                ("altitude", "GNSS_STATUS", "Altitude"),
+                ("gnss_fix", "GNSS_STATUS", "FixQuality"),
+            )
+        )
+        assert text.count("\ndaemon:\n") == 1, "no daemon: section after signals:"
+        text = text.replace("\ndaemon:\n", "\n" + gnss + "\ndaemon:\n")
+    dest.write_text(text)
+    return dest
 
 
 def copy_logs(source: dict[str, Path], dest: Path, names=None) -> dict[str, Path]:
