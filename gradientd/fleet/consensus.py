@@ -9,9 +9,10 @@ other drives of the same road:
   all the drives there (robust: a minority cannot move it), normalised by the drive's own
   sigma (floored at SIGMA_FLOOR_DEG; without one, the paper's method, by the drives'
   robust spread) and the median's; a drive farther than SEGMENT_GATE sigmas is left out
-  of that segment. The kept drives are combined by inverse variance as
-  before, and the sigma is made honest: multiplied by the Birge ratio sqrt(chi^2 / (n-1))
-  when the kept drives scatter more than their sigmas say;
+  of that segment. The kept drives are combined by inverse variance as before, and the
+  sigma is made honest: multiplied by the Birge ratio sqrt(chi^2 / (n-1)) when the kept
+  drives scatter more than their sigmas say (without sigmas: their spread there, but
+  never less than their spread over the road, over sqrt(n));
 - **per drive** (`screen_drives`): each drive's residuals against the consensus of the
   others (leave-one-out), over every segment they share; their median is the drive's
   systematic bias. A bias beyond DRIVE_BIAS_GATE of its own sigma is one no estimate of
@@ -136,7 +137,8 @@ def combine(
     w = np.where(kept, 1.0, 0.0)
     w = np.where(use_sigma[None, :] & kept, 1.0 / np.where(reports, sg, 1.0) ** 2, w)
     gz = np.where(kept, g, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # no drive kept: NaN
         wsum = w.sum(axis=0)
         grade = (w * gz).sum(axis=0) / wsum
         dev2 = np.where(kept, (gz - grade[None, :]) ** 2, 0.0)
@@ -147,6 +149,13 @@ def combine(
             chi2 = (w * dev2).sum(axis=0)
             birge = np.where(n >= 2, np.sqrt(chi2 / np.maximum(n - 1, 1)), 1.0)
             sigma = np.where(use_sigma, sigma * np.maximum(birge, 1.0), sigma)
+            # without sigmas: two drives that happen to agree to 1e-4 deg do not know the
+            # grade to 1e-4; the kept drives' spread over the road is the least it is
+            assert spreads is not None
+            road = np.sqrt(np.nanmean(np.where(kept, spreads[:, None] ** 2, np.nan), axis=0))
+            least = np.fmax(np.fmax(np.nan_to_num(spread, nan=-1.0), road), floor)
+            least = np.where(np.isfinite(road) | (n >= 2), least, np.nan)
+            sigma = np.where(use_sigma, sigma, least / np.sqrt(n))
     grade = np.where(n > 0, grade, np.nan)
     sigma = np.where(n > 0, sigma, np.nan)
     return Combined(grade, sigma, spread, n, rejected)

@@ -78,7 +78,9 @@ def test_two_drives_that_disagree_widen_the_sigma() -> None:
 
 def test_without_sigmas_the_gate_uses_each_drives_spread() -> None:
     """The paper's method reports no sigma: the gate takes each drive's spread about the
-    other drives' median over the road; one drive's spike is gated, the rest kept."""
+    other drives' median over the road; one drive's spike is gated, the rest kept. The
+    sigma: the drives' spread in the segment over sqrt(n), never below their spread over
+    the road (two drives that agree by chance do not know the grade better)."""
     truth, g, _ = fleet(4, seed=5, sigma=0.4)
     sg = np.zeros(g.shape)
     g[2, 120] = truth[120] + 5.0
@@ -87,7 +89,15 @@ def test_without_sigmas_the_gate_uses_each_drives_spread() -> None:
     assert c.rejected.sum() <= 2  # 800 clean means, 5 sigma: a heavy tail at most
     assert c.grade_deg[120] == pytest.approx(np.mean(np.delete(g[:, 120], 2)))
     ok = ~c.rejected.any(axis=0)
-    np.testing.assert_allclose(c.sigma_deg[ok], (np.std(g, axis=0, ddof=1) / 2)[ok])
+    here = np.std(g, axis=0, ddof=1)
+    road = np.sqrt(np.mean(consensus.drive_spreads(g, sg) ** 2))
+    assert 0.4 < road < 0.4 * 1.3  # each drive's 0.4 and the others' median's error
+    np.testing.assert_allclose(c.sigma_deg[ok], (np.maximum(here, road) / 2)[ok])
+    g[:2, 60] = truth[60]  # two drives alone in a segment, agreeing exactly
+    g[2:, 60] = np.nan
+    c = combine(g, sg)
+    assert c.sigma_deg[60] == pytest.approx(road / np.sqrt(2), rel=0.05)
+    assert combine(g, sg, gate=None).sigma_deg[60] == 0.0  # as the map was
 
 
 @settings(max_examples=60, deadline=None)
