@@ -44,12 +44,12 @@ SIGMA_FLOOR_DEG = 0.05
 # the median's, in quadrature). A Gaussian error beyond 5 sigma is 6e-7; the drives'
 # errors have heavier tails (hard braking at the same bends): on 10 clean fused runs it
 # leaves out 0.14 % of the drives' segment means (docs/fleet-map.md), and the 5- and
-# 10-drive maps are 0.004 and 0.002 deg better for it.
+# 10-drive maps are 0.004 and 0.003 deg better for it.
 SEGMENT_GATE = 5.0
 # Gate of a drive's systematic bias against its own sigma: 3 sigma of a single estimate
 # (not of the mean of many: the errors are correlated along the road), 0.38 deg for a
 # fused drive (an accelerometer 0.065 m/s^2 off). Clean drives, every map of the first
-# 3..10 of 10 runs: |z| <= 0.34 (fusion), 0.31 (paper), 0.21 (robust) (docs/fleet-map.md).
+# 3..10 of 10 runs: |z| <= 0.34 (fusion), 0.29 (paper), 0.25 (robust) (docs/fleet-map.md).
 DRIVE_BIAS_GATE = 3.0
 MIN_DRIVES_TO_JUDGE = 3  # two that disagree cannot tell which one is wrong
 MIN_COMMON_SEGMENTS = 20  # 200 m of road shared with the consensus: enough to call a bias
