@@ -61,7 +61,8 @@ from gradientd.can.socket_reader import (
 )
 from gradientd.config import Config, load_config
 from gradientd.samples import Estimate, Signal, Status
-from gradientd.service.metrics import DaemonMetrics, MetricsServer
+from gradientd.service.metrics import DaemonMetrics
+from gradientd.service.metrics_http import MetricsServer
 from gradientd.service.notify import Notifier
 from gradientd.service.state import StateStore
 from gradientd.service.worker import Worker, WorkerUnavailable

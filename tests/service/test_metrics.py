@@ -11,7 +11,8 @@ import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
 from gradientd.samples import Status
-from gradientd.service.metrics import DaemonMetrics, MetricsServer
+from gradientd.service.metrics import DaemonMetrics
+from gradientd.service.metrics_http import MetricsServer
 
 
 def scrape(url: str) -> dict[tuple[str, tuple], float]:
