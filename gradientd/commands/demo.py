@@ -103,7 +103,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def vcan_problem(channel: str) -> str | None:
     """None if this kernel has AF_CAN and `channel` exists and is up, else what is missing
     and how to get it, in one line."""
-    from gradientd.service.daemon import link_state
+    from gradientd.service.bus import link_state
 
     try:
         s = socket.socket(socket.PF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
@@ -216,7 +216,9 @@ async def _demo(
     speed: float,
     args: argparse.Namespace,
 ) -> int:
-    from gradientd.service.daemon import Clock, Daemon, Overrides, ScaledClock
+    from gradientd.service.clock import Clock, ScaledClock
+    from gradientd.service.daemon import Daemon
+    from gradientd.service.pipeline import Overrides
 
     if use_vcan:
         interface = "socketcan"

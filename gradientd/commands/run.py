@@ -160,7 +160,9 @@ def setup_logging(level: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.service.daemon import Daemon, MetricsBindError, Overrides
+    from gradientd.service.daemon import Daemon
+    from gradientd.service.lifecycle import MetricsBindError
+    from gradientd.service.pipeline import Overrides
     from gradientd.settings import check_interface_option
 
     if args.interface is not None:

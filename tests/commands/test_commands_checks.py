@@ -107,10 +107,10 @@ def test_demo_on_vcan_without_the_interface_says_how(monkeypatch, capsys) -> Non
         def close(self):
             pass
 
-    import gradientd.service.daemon
+    import gradientd.service.bus
 
     monkeypatch.setattr(socket, "socket", FakeSocket)
-    monkeypatch.setattr(gradientd.service.daemon, "link_state", lambda channel: False)
+    monkeypatch.setattr(gradientd.service.bus, "link_state", lambda channel: False)
     assert _quick(["demo", "--bus", "vcan", "--channel", "vcan-nosuch9"]) == 69
     err = capsys.readouterr().err.strip()
     assert "there is no vcan-nosuch9" in err
@@ -125,8 +125,8 @@ def test_vcan_problem_is_none_where_vcan_is_up(monkeypatch) -> None:
         def close(self):
             pass
 
-    import gradientd.service.daemon
+    import gradientd.service.bus
 
     monkeypatch.setattr(socket, "socket", FakeSocket)
-    monkeypatch.setattr(gradientd.service.daemon, "link_state", lambda channel: True)
+    monkeypatch.setattr(gradientd.service.bus, "link_state", lambda channel: True)
     assert demo.vcan_problem("vcan0") is None

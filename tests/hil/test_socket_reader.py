@@ -12,7 +12,7 @@ import can
 import pytest
 
 from gradientd.can import socket_reader as sr
-from gradientd.service.daemon import open_bus
+from gradientd.service.bus import open_bus
 
 SPEED_ID = 0x0B0
 MAPPED = [0x0A0, 0x0B0, 0x0C0]

@@ -30,11 +30,14 @@ from prometheus_client import generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
 from gradientd.can.codec import FrameDecoder, MessagePacker
+from gradientd.can.socket_reader import CAN_ERR_FLAG
 from gradientd.config import load_config
 from gradientd.estimation import make_estimator
 from gradientd.samples import Signal, Status
-from gradientd.service.daemon import CAN_ERR_FLAG, Daemon, Overrides, ScaledClock
+from gradientd.service.clock import ScaledClock
+from gradientd.service.daemon import Daemon
 from gradientd.service.notify import Notifier
+from gradientd.service.pipeline import Overrides
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = str(REPO / "configs" / "jaguar-xkr.yaml")
