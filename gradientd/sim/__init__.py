@@ -15,12 +15,12 @@ What it models (the estimator's flat-road model has none of the starred items):
   without a shift flag) and a Honda Civic with a belt CVT, each from published data
   (mass, ratios, final drive, tyres, torque and power) plus estimates where no data sheet
   goes; every scenario runs with every car;
-- engine (powertrain.py, body.py): full-load curve, closed-throttle drag, torque lag, idle
+- engine (powertrain.py, engine.py): full-load curve, closed-throttle drag, torque lag, idle
   governor, accessory loads the ECU torque does not include* (alternator, A/C compressor
   variable or cycling, transmission pump);
 - torque converter: pump capacity k(SR) w_e^2, torque ratio falling to 1 at the coupling
   point, overrun, a slipping then locking lock-up clutch*;
-- stepped automatic (car.py), any number of gears: shift schedule with hysteresis,
+- stepped automatic (automatic.py), any number of gears: shift schedule with hysteresis,
   kickdown (skip downshifts on the 8-speed), shifts with a clutch fill / torque phase
   (shift in progress from the start, torque handed over) and an inertia phase under
   closed-loop clutch control with an ECU torque cut*, garage shifts N->D/R; mesh
@@ -55,8 +55,12 @@ What it models (the estimator's flat-road model has none of the starred items):
 - GNSS (gnss.py): 10 Hz position, altitude, fix quality, satellites and accuracy with a
   wandering metre-level error (altitude worse), loss of fix holding the last position.
 
-The parameters of a car and its gearbox (CarParams, DctParams, CvtParams), the drive's
-Environment and the per-step Record are in types.py, which every loop imports.
+One loop (car.py `simulate`) integrates every car: road, driver, brakes, engine, forces,
+pitch and the recorded row are written once; the gearbox is a `Transmission` (automatic.py
+`SteppedAutomatic`, dct.py `DualClutch`, cvt.py `Cvt`) chosen by the type of its
+parameters, so that a new gearbox is one class.  The parameters of a car and its gearbox
+(CarParams, DctParams, CvtParams), the drive's Environment and the per-step Record are in
+types.py.
 
 Random streams: the original drives' streams (plan, driver, car, sensors, weather) never
 change; the geographic trace, each added message (CVT, ESC, GNSS) and a repeated run's

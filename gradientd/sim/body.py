@@ -1,8 +1,5 @@
-"""Road, wind, resistances, brakes, engine and body pitch for the dual-clutch and CVT loops.
-
-The same physics as the stepped automatic's loop in car.py (which keeps its own inline
-copy, so that the XKR's drives stay bit-identical and fast), as small step objects that
-dct.py and cvt.py call once per integration step.
+"""Road, wind, resistances, brakes and body pitch: what every car's loop (car.py) steps
+whatever its gearbox, as small step objects called once per integration step.
 """
 
 from __future__ import annotations
@@ -11,7 +8,6 @@ import math
 
 import numpy as np
 
-from gradientd.sim.powertrain import RPM, EngineParams, drag_torque, full_load_torque
 from gradientd.sim.road import Road
 from gradientd.sim.types import CarParams, Environment, G
 
@@ -47,26 +43,35 @@ COLUMNS = (
 class Surroundings:
     """Gradient along the road, wind with gusts, rolling/aero/mechanical drag and brakes.
 
-    Draws its noise up front from `rng` in the same order as the automatic's loop: the
-    gusts, then the A/C phase and the variable compressor's load.
+    Draws its noise up front from `rng`, in this order: the gusts, the A/C phase, the
+    variable compressor's load.  `stepwise_noise`: scale the unit draws by sigma and then
+    by the Ornstein-Uhlenbeck factor (the stepped automatic's drives were pinned so)
+    rather than by their product (the dual-clutch and CVT drives'); the two differ in the
+    last bit.
     """
 
     def __init__(
         self, car: CarParams, road: Road, env: Environment, rng: np.random.Generator, n: int,
-        dt_s: float,
+        dt_s: float, stepwise_noise: bool = False,
     ) -> None:  # fmt: skip
         self.car = car
         self.env = env
         self.grade = road.grade_rad.tolist()
         self.step_m = road.step_m
         self.aero_k = 0.5 * car.air_density * car.drag_coefficient * car.frontal_area_m2
-        self.gust_a = math.exp(-dt_s / env.gust_tau_s)
-        sig = env.gust_sigma_mps * math.sqrt(1 - self.gust_a * self.gust_a)
-        self.gust_w = (rng.standard_normal(n) * sig).tolist()
+        self.gust_a = gust_a = math.exp(-dt_s / env.gust_tau_s)
+        ou = math.sqrt(1 - gust_a * gust_a)
+        if stepwise_noise:
+            self.gust_w = (rng.standard_normal(n) * env.gust_sigma_mps * ou).tolist()
+        else:
+            self.gust_w = (rng.standard_normal(n) * (env.gust_sigma_mps * ou)).tolist()
         self.ac_phase = float(rng.uniform(0, env.ac_period_s))
-        self.ac_a = math.exp(-dt_s / env.ac_tau_s)
-        sig_ac = env.ac_sigma_nm * math.sqrt(1 - self.ac_a * self.ac_a)
-        self.ac_w = (rng.standard_normal(n) * sig_ac).tolist()
+        self.ac_a = ac_a = math.exp(-dt_s / env.ac_tau_s)
+        ou = math.sqrt(1 - ac_a * ac_a)
+        if stepwise_noise:
+            self.ac_w = (rng.standard_normal(n) * env.ac_sigma_nm * ou).tolist()
+        else:
+            self.ac_w = (rng.standard_normal(n) * (env.ac_sigma_nm * ou)).tolist()
         self.gust = 0.0
 
     def theta(self, s: float) -> float:
@@ -111,64 +116,6 @@ class Surroundings:
         return -f_aero - f_grade - f_visc, f_fric, f_brake, f_aero, f_roll, f_visc, wind
 
 
-class Engine:
-    """Torque demand from the pedal, idle governor, rev limiter, manifold/boost lag, and
-    the accessory loads the ECU torque does not include (alternator, A/C, gearbox pump)."""
-
-    def __init__(self, eng: EngineParams, env: Environment, sur: Surroundings, dt_s: float):
-        self.p = eng
-        self.env = env
-        self.sur = sur
-        self.dt = dt_s
-        self.idle_w = eng.idle_rpm / RPM
-        self.te = 40.0
-        self.idle_int = 40.0
-        self.ac_var = 0.0
-
-    def step(
-        self, k: int, t: float, pedal: float, we: float, floor_nm: float = -1e9,
-        cut: float = 0.0,
-    ) -> tuple[float, float]:  # fmt: skip
-        """(te_gross, te_net) for this step: the ECU-side torque (after a shift torque cut
-        `cut`, a share) and the net torque the crank delivers after accessories.
-        `floor_nm` raises the demand (a rev-matching blip on a dual-clutch downshift)."""
-        p, dt = self.p, self.dt
-        env = self.env
-        # accessories: alternator, A/C compressor, the gearbox's oil pump
-        w_acc = we if we > 40.0 else 40.0
-        t_acc = p.alternator_w / p.alternator_eff / w_acc
-        if env.ac_mode == "variable":
-            self.ac_var = self.ac_var * self.sur.ac_a + self.sur.ac_w[k]
-            t_acc += max(0.0, env.ac_torque_nm + self.ac_var)
-        elif env.ac_mode == "cycling" and (t + self.sur.ac_phase) % env.ac_period_s < (
-            env.ac_duty * env.ac_period_s
-        ):
-            t_acc += p.ac_w / max(w_acc, 100.0)
-        t_acc += p.trans_pump_a_nm + p.trans_pump_b_nm_per_rads * we
-        rpm = we * RPM
-        t_max = full_load_torque(p, rpm)
-        t_drag = drag_torque(p, rpm)
-        # the pedal asks for a share of the torque range at this speed; with the pedal down
-        # the ECU adds what the accessories take (a demand for net torque)
-        t_dem = t_drag + pedal * (t_max - t_drag)
-        if pedal > 0.0:
-            t_dem += t_acc
-        # idle governor: PI on engine speed with gains for this engine's inertia (those of
-        # the XKR's loop for its 0.21 kg m^2); it acts through spark and throttle, faster
-        # than the manifold/boost lag of a pedal demand
-        err = self.idle_w - we
-        scale = p.inertia_kgm2 / 0.21
-        self.idle_int = min(250.0, max(0.0, self.idle_int + 60.0 * scale * err * dt))
-        t_gov = min(250.0, max(0.0, 4.0 * scale * err + self.idle_int))
-        lag = p.torque_lag_s if t_dem >= t_gov else min(p.torque_lag_s, 0.05)
-        t_dem = min(max(t_dem, t_gov, floor_nm), max(t_max, t_gov))
-        if rpm > p.max_rpm:
-            t_dem = t_drag
-        self.te += (t_dem - self.te) * dt / lag
-        te_gross = self.te * (1.0 - cut) if self.te > 0.0 else self.te
-        return te_gross, te_gross - t_acc
-
-
 class Pitch:
     """Body pitch (suspension squat and dive): a damped second-order response to the
     longitudinal acceleration, positive nose up when accelerating."""
@@ -196,6 +143,15 @@ def friction_step(f_drive: float, f_other: float, f_fric: float, v: float, m_eff
         return 0.0
     sgn = (1.0 if v > 0 else -1.0) if v != 0.0 else (1.0 if f_static > 0 else -1.0)
     return (f_static - sgn * f_fric) / m_eff
+
+
+def next_speed(v: float, acc: float, dt_s: float) -> float:
+    """The speed one step on: friction that stops the car brings it to rest within the
+    step, not through zero into the other direction."""
+    v_new = v + acc * dt_s
+    if v != 0.0 and v_new * v < 0.0:
+        return 0.0
+    return v_new
 
 
 def smoothstep(u: float) -> float:

@@ -19,20 +19,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from gradientd.sim.body import COLUMNS, Engine, Pitch, Surroundings, friction_step
+from gradientd.sim.body import friction_step, next_speed
+from gradientd.sim.engine import Engine
 from gradientd.sim.powertrain import RPM, converter_torques
-from gradientd.sim.road import Road
-from gradientd.sim.types import (
-    LU_ENGAGING,
-    LU_LOCKED,
-    LU_OPEN,
-    CarParams,
-    CvtParams,
-    Environment,
-    Record,
-)
+from gradientd.sim.types import LU_ENGAGING, LU_LOCKED, LU_OPEN, CarParams, CvtParams
 
 # forward clutch / reverse brake
 OPEN, FILL, LOCK = 0, 1, 2
@@ -43,96 +33,77 @@ def _belt_eff(p: CvtParams, ratio: float) -> float:
     return (p.belt_eff_peak - p.belt_eff_curvature * lr * lr) * p.final_drive_eff
 
 
-def simulate_cvt(
-    car: CarParams,
-    road: Road,
-    driver,
-    env: Environment,
-    duration_s: float,
-    rng: np.random.Generator,
-    dt_s: float,
-    initial_speed_mps: float = 0.0,
-) -> Record:
-    """Integrate a CVT car along `road` under `driver`; one row per step."""
-    gb: CvtParams = car.gearbox  # type: ignore[assignment]
-    cv = car.converter
-    eng_p = car.engine
-    r = car.rolling_radius_m
-    fd = gb.final_drive
-    i_min, i_max = gb.ratio_range
-    je, jt, jp = eng_p.inertia_kgm2, gb.turbine_inertia_kgm2, gb.pulley_inertia_kgm2
-    # wheel side: wheels, propshaft and the secondary pulley reflected through the final drive
-    m_wheels = (
-        car.wheel_inertia_kgm2 + (car.propshaft_inertia_kgm2 + gb.secondary_inertia_kgm2) * fd * fd
-    ) / (r * r)
-    lu_on = gb.lockup_kph
+class Cvt:
+    """Converter, lock-up, forward clutch and a belt; a `car.Transmission`."""
 
-    n = round(duration_s / dt_s) + 1
-    sur = Surroundings(car, road, env, rng, n, dt_s)
-    engine = Engine(eng_p, env, sur, dt_s)
-    pitch = Pitch(car)
-    idle_w = engine.idle_w
-    out = {c: np.empty(n) for c in COLUMNS}
-    rec = [out[c] for c in COLUMNS]
+    engine_model = Engine
+    stepwise_noise = False
 
-    s = 0.0
-    v = 0.0
-    we = idle_w
-    wt = 0.0
-    ratio = i_max
-    mass = car.mass_kg
-    fclutch = LOCK  # forward clutch (D) / reverse brake (R): the car starts in D
-    direction = 1.0
-    fill_t0 = 0.0
-    lu = LU_OPEN
-    t_lu0 = 0.0
-    p_brake = 20.0
-    if initial_speed_mps > 0.0:
-        v = initial_speed_mps
-        p_brake = 0.0
-        w_target = (gb.target_rpm[0] + gb.target_rpm_per_mps * v) / RPM
-        ratio = min(i_max, max(i_min, w_target / (fd / r * v)))
-        wt = ratio * fd / r * v
-        lu = LU_LOCKED
-        we = wt
-        engine.te = 60.0
-    selector = "D"
-    heading = 1.0
-    a_prev = 0.0
-    pedal = brake_cmd = 0.0
-    sel = "D"
-    driver_every = max(1, round(0.02 / dt_s))
-    driver.set_step(driver_every * dt_s)
-    e_engine = e_conv = e_lu = e_drag_in = e_mesh = e_brake = e_res = e_snap = 0.0
-    e0 = None
-    gk = ratio * fd / r
+    def __init__(self, car: CarParams, dt_s: float) -> None:
+        gb = car.gearbox
+        assert isinstance(gb, CvtParams)  # car.TRANSMISSIONS chose by this type
+        self.gb = gb
+        self.cv = car.converter
+        self.dt = dt_s
+        self.r = r = car.rolling_radius_m
+        self.fd = fd = gb.final_drive
+        self.i_min, self.i_max = gb.ratio_range
+        self.je, self.jt = car.engine.inertia_kgm2, gb.turbine_inertia_kgm2
+        self.jp = gb.pulley_inertia_kgm2
+        # wheel side: wheels, propshaft and the secondary pulley reflected through the final
+        # drive
+        self.m_wheels = (
+            car.wheel_inertia_kgm2
+            + (car.propshaft_inertia_kgm2 + gb.secondary_inertia_kgm2) * fd * fd
+        ) / (r * r)
+        self.e_engine = self.e_conv = self.e_lu = self.e_drag_in = 0.0
+        self.e_mesh = self.e_snap = 0.0
 
-    for k in range(n):
-        t = k * dt_s
-        theta = sur.theta(s)
-        sin_t, cos_t = math.sin(theta), math.cos(theta)
-        if k % driver_every == 0:
-            pedal, brake_cmd, sel = driver.step(
-                t, s, v, a_prev, theta, gk if fclutch == LOCK else 0.0, we
-            )
-            dm = driver.take_mass_change()
-            if dm:
-                mass += dm
-            heading = driver.heading
-        m_body = mass + m_wheels
-        if e0 is None:
-            e0 = 0.5 * (m_body + jp * gk * gk) * v * v + 0.5 * je * we * we + 0.5 * jt * wt * wt
-        p_brake += (brake_cmd - p_brake) * dt_s / car.brake_lag_s
-        speed_kph = abs(v) * 3.6
-        if sel != selector:
-            lu = LU_OPEN
+    def start(self, v_mps: float, idle_w: float) -> float:
+        gb, fd, r = self.gb, self.fd, self.r
+        i_min, i_max = self.i_min, self.i_max
+        self.wt = 0.0
+        self.ratio = i_max
+        self.fclutch = LOCK  # forward clutch (D) / reverse brake (R): the car starts in D
+        self.direction = 1.0
+        self.fill_t0 = 0.0
+        self.lu = LU_OPEN
+        self.t_lu0 = 0.0
+        self.selector = "D"
+        we = idle_w
+        if v_mps > 0.0:
+            w_target = (gb.target_rpm[0] + gb.target_rpm_per_mps * v_mps) / RPM
+            self.ratio = min(i_max, max(i_min, w_target / (fd / r * v_mps)))
+            self.wt = self.ratio * fd / r * v_mps
+            self.lu = LU_LOCKED
+            we = self.wt
+        self.gk = self.ratio * fd / r
+        return we
+
+    def driver_gain(self) -> float:
+        return self.gk if self.fclutch == LOCK else 0.0
+
+    def body_mass(self, mass_kg: float) -> float:
+        return mass_kg + self.m_wheels
+
+    def kinetic_j(self, m_body: float, v: float, we: float) -> float:
+        je, jt, gk, wt = self.je, self.jt, self.gk, self.wt
+        return 0.5 * (m_body + self.jp * gk * gk) * v * v + 0.5 * je * we * we + 0.5 * jt * wt * wt
+
+    def control(
+        self, t: float, sel: str, v: float, speed_kph: float, pedal: float, we: float
+    ) -> tuple[float, float]:
+        gb, fd, r, dt_s = self.gb, self.fd, self.r, self.dt
+        i_min, i_max, ratio = self.i_min, self.i_max, self.ratio
+        if sel != self.selector:
+            self.lu = LU_OPEN
             if sel == "N":
-                fclutch = OPEN
+                self.fclutch = OPEN
             else:
-                fclutch = FILL
-                fill_t0 = t
-                direction = -1.0 if sel == "R" else 1.0
-            selector = sel
+                self.fclutch = FILL
+                self.fill_t0 = t
+                self.direction = -1.0 if sel == "R" else 1.0
+            self.selector = sel
         # --- ratio control: aim the primary speed, follow with a lag and a rate limit
         w_out = fd / r * abs(v)  # secondary speed
         u = (min(1.0, max(0.0, pedal)) - gb.target_pedal_deadband) / (
@@ -143,26 +114,37 @@ def simulate_cvt(
             + (gb.target_rpm[1] - gb.target_rpm[0]) * max(0.0, u) ** gb.target_exponent
             + gb.target_rpm_per_mps * abs(v)
         ) / RPM
-        i_target = i_max if w_out < 1e-3 or direction < 0 else w_target / w_out
+        i_target = i_max if w_out < 1e-3 or self.direction < 0 else w_target / w_out
         i_target = min(i_max, max(i_min, i_target))
         rate = (i_target - ratio) / gb.ratio_tau_s
         rate = max(-gb.ratio_rate_up_per_s, min(gb.ratio_rate_down_per_s, rate))
         rate *= min(1.0, abs(v) / 1.5)  # the pulleys need to turn to move the belt
-        ratio_new = min(i_max, max(i_min, ratio + rate * dt_s))
-        i_dot = (ratio_new - ratio) / dt_s
+        self.ratio_new = ratio_new = min(i_max, max(i_min, ratio + rate * dt_s))
+        self.i_dot = (ratio_new - ratio) / dt_s
         # --- lock-up
-        if fclutch == LOCK and direction > 0:
+        lu, lu_on = self.lu, gb.lockup_kph
+        if self.fclutch == LOCK and self.direction > 0:
             if lu == LU_OPEN and speed_kph > lu_on and pedal < gb.lockup_max_pedal:
                 lu = LU_ENGAGING
-                t_lu0 = t
+                self.t_lu0 = t
             elif lu != LU_OPEN and (speed_kph < lu_on - 8.0 or pedal > gb.lockup_max_pedal + 0.1):
                 lu = LU_OPEN
         elif lu != LU_OPEN:
             lu = LU_OPEN
-        te_gross, te_net = engine.step(k, t, pedal, we)
-        f_other, f_fric, f_brake, f_aero, f_roll, f_visc, wind = sur.forces(
-            k, v, sin_t, cos_t, heading, mass, p_brake
-        )
+        self.lu = lu
+        return -1e9, 0.0
+
+    def drive(
+        self, t: float, v: float, we: float, pedal: float, brake_cmd: float, te_net: float,
+        f_other: float, f_fric: float, m_body: float,
+    ) -> tuple[float, float, float, float]:  # fmt: skip
+        gb, cv, fd, r, dt_s = self.gb, self.cv, self.fd, self.r, self.dt
+        je, jt, jp = self.je, self.jt, self.jp
+        ratio, ratio_new, i_dot, wt = self.ratio, self.ratio_new, self.i_dot, self.wt
+        fclutch, direction, lu = self.fclutch, self.direction, self.lu
+        t_lu0, fill_t0 = self.t_lu0, self.fill_t0
+        e_engine, e_conv, e_lu, e_drag_in = self.e_engine, self.e_conv, self.e_lu, self.e_drag_in
+        e_mesh, e_snap = self.e_mesh, self.e_snap
         # primary pulley speed per m/s of road speed, and its rate (signed in reverse)
         sign_g = -gb.reverse_gear if direction < 0 else 1.0
         gk = sign_g * ratio * fd / r
@@ -209,9 +191,7 @@ def simulate_cvt(
             acc = friction_step(t_pre * gk * ee, f_other, f_fric, v, m_eff)
             t_belt = t_pre - j_in * gk * acc
         f_dl = t_belt * gk * ee
-        v_new = v + acc * dt_s
-        if v != 0.0 and v_new * v < 0.0:
-            v_new = 0.0
+        v_new = next_speed(v, acc, dt_s)
         gk_new = sign_g * ratio_new * fd / r
         w_p_new = gk_new * v_new
         e_mesh += (t_belt * w_p - f_dl * v) * dt_s
@@ -238,39 +218,28 @@ def simulate_cvt(
                 fclutch = LOCK  # the clutch has caught the turbine: drive (or reverse)
                 e_snap += 0.5 * jt * (wt_new * wt_new - w_p_new * w_p_new)
                 wt_new = w_p_new
-        e_res += (f_aero + f_visc) * v * dt_s + (f_roll + car.mech_drag_n) * abs(v) * dt_s
-        e_brake += f_brake * abs(v) * dt_s
-        pitch_deg = pitch.step(acc, dt_s)
+        self.fclutch, self.lu = fclutch, lu
+        self.e_engine, self.e_conv, self.e_lu, self.e_drag_in = e_engine, e_conv, e_lu, e_drag_in
+        self.e_mesh, self.e_snap = e_mesh, e_snap
+        self.w_p, self.wt_new, self.gk_new = w_p, wt_new, gk_new
+        return acc, v_new, we_new, f_dl
+
+    def record(self, v: float) -> tuple[float, float, float, float, float, float, float, float]:
+        fclutch, direction, lu = self.fclutch, self.direction, self.lu
         # the gear reported: drive / reverse, neutral, or engagement in progress (filling)
         code = {LOCK: -1 if direction < 0 else 1, OPEN: 0, FILL: -2}[fclutch]
         gear_sig = {0: 0, 1: 1, -1: 2, -2: 3}[code]  # simulator codes: N, 1, N+1 = R, N+2
-        row = (
-            t, v, acc, s, we, wt, te_gross, te_net, gear_sig, pedal, p_brake, f_brake, f_dl,
-            wind, mass, pitch_deg, lu, 0 if fclutch == OPEN else (2 if direction < 0 else 1),
-            theta, 1.0, code, abs(w_p), ratio, lu,
-        )  # fmt: skip
-        for col, val in zip(rec, row, strict=True):
-            col[k] = val
-        s += v_new * dt_s
-        v = v_new
-        we = max(we_new, 0.0)
-        wt = wt_new
-        ratio = ratio_new
-        gk = gk_new
-        a_prev = acc
+        engaged = 0 if fclutch == OPEN else (2 if direction < 0 else 1)
+        row = (self.wt, gear_sig, lu, engaged, code, abs(self.w_p), self.ratio, lu)
+        self.wt, self.ratio, self.gk = self.wt_new, self.ratio_new, self.gk_new
+        return row
 
-    e_kin = 0.5 * (mass + m_wheels + jp * gk * gk) * v * v + 0.5 * je * we * we + 0.5 * jt * wt * wt
-    energy = {
-        "kinetic_start_j": float(e0 or 0.0),
-        "kinetic_end_j": e_kin,
-        "engine_j": e_engine,
-        "converter_loss_j": e_conv,
-        "lockup_loss_j": e_lu,
-        "input_drag_j": e_drag_in,
-        "mesh_clutch_loss_j": e_mesh,
-        "brake_j": e_brake,
-        "resistance_j": e_res,
-        "snap_j": e_snap,
-        "final_s_m": s,
-    }
-    return Record(out, energy)
+    def energy(self) -> dict[str, float]:
+        return {
+            "engine_j": self.e_engine,
+            "converter_loss_j": self.e_conv,
+            "lockup_loss_j": self.e_lu,
+            "input_drag_j": self.e_drag_in,
+            "mesh_clutch_loss_j": self.e_mesh,
+            "snap_j": self.e_snap,
+        }

@@ -24,12 +24,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from gradientd.sim.body import COLUMNS, Engine, Pitch, Surroundings, friction_step, smoothstep
+from gradientd.sim.body import friction_step, next_speed, smoothstep
+from gradientd.sim.engine import Engine
 from gradientd.sim.powertrain import RPM, choose_gear, upshift_speed_kph
-from gradientd.sim.road import Road
-from gradientd.sim.types import CarParams, DctParams, Environment, Record
+from gradientd.sim.types import CarParams, DctParams
 
 # modes of the dual-clutch gearbox
 NEUTRAL, ENGAGE, SLIP, LOCKED, SHIFT = 0, 1, 2, 3, 4
@@ -44,149 +42,142 @@ def _other_gear(gear: int, n: int) -> int:
     return gear + 1 if gear < n else gear - 1
 
 
-def simulate_dct(
-    car: CarParams,
-    road: Road,
-    driver,
-    env: Environment,
-    duration_s: float,
-    rng: np.random.Generator,
-    dt_s: float,
-    initial_speed_mps: float = 0.0,
-) -> Record:
-    """Integrate a dual-clutch car along `road` under `driver`; one row per step."""
-    gb: DctParams = car.gearbox  # type: ignore[assignment]
-    eng_p = car.engine
-    nf = gb.n_forward
-    rev = nf + 1
-    r = car.rolling_radius_m
-    fd = gb.final_drive
-    gks = [0.0, *(i * fd / r for i in gb.ratios), -gb.reverse_ratio * fd / r]  # rad/s per m/s
-    etas = [1.0, *(e * gb.final_drive_eff for e in gb.mesh_eff)]
-    etas.append(gb.reverse_eff * gb.final_drive_eff)
-    js = gb.shaft_inertia_kgm2
-    je = eng_p.inertia_kgm2
-    m_wheels = (car.wheel_inertia_kgm2 + car.propshaft_inertia_kgm2 * fd * fd) / (r * r)
-    cap = gb.clutch_capacity_nm
-    kp = gb.slip_gain_nm_per_rads
-    launch_lo, launch_hi = (x / RPM for x in gb.launch_rpm)
-    rate = gb.launch_rate_rads2
+class DualClutch:
+    """Launch, creep, powershifts on two clutches; a `car.Transmission`."""
 
-    n = round(duration_s / dt_s) + 1
-    sur = Surroundings(car, road, env, rng, n, dt_s)
-    engine = Engine(eng_p, env, sur, dt_s)
-    pitch = Pitch(car)
-    idle_w = engine.idle_w
-    out = {c: np.empty(n) for c in COLUMNS}
-    rec = [out[c] for c in COLUMNS]
+    engine_model = Engine
+    stepwise_noise = False
 
-    def shafts_mass(gear: int) -> float:
+    def __init__(self, car: CarParams, dt_s: float) -> None:
+        gb = car.gearbox
+        assert isinstance(gb, DctParams)  # car.TRANSMISSIONS chose by this type
+        self.gb = gb
+        self.dt = dt_s
+        self.nf = nf = gb.n_forward
+        self.rev = nf + 1
+        r = car.rolling_radius_m
+        fd = gb.final_drive
+        # rad/s per m/s, by gear (0 neutral, N+1 reverse)
+        self.gks = [0.0, *(i * fd / r for i in gb.ratios), -gb.reverse_ratio * fd / r]
+        etas = [1.0, *(e * gb.final_drive_eff for e in gb.mesh_eff)]
+        etas.append(gb.reverse_eff * gb.final_drive_eff)
+        self.etas = etas
+        self.js = gb.shaft_inertia_kgm2
+        self.je = car.engine.inertia_kgm2
+        self.m_wheels = (car.wheel_inertia_kgm2 + car.propshaft_inertia_kgm2 * fd * fd) / (r * r)
+        self.cap = gb.clutch_capacity_nm
+        self.kp = gb.slip_gain_nm_per_rads
+        self.launch_lo, self.launch_hi = (x / RPM for x in gb.launch_rpm)
+        self.rate = gb.launch_rate_rads2
+        self.e_engine = self.e_clutch = self.e_drag_in = self.e_mesh = self.e_snap = 0.0
+
+    def shafts_mass(self, gear: int) -> float:
         """Both input shafts turn with the wheels: active gear and the preselected one."""
-        g2 = _other_gear(gear, nf)
+        gks = self.gks
+        g2 = _other_gear(gear, self.nf)
         ga = gks[gear] if gear else gks[1]
-        return js * (ga * ga + gks[g2] * gks[g2])
+        return self.js * (ga * ga + gks[g2] * gks[g2])
 
-    def eff(gear: int, torque: float, dirn: float) -> float:
+    def eff(self, gear: int, torque: float, dirn: float) -> float:
         """Mesh efficiency by the direction of power flow (driving or overrun)."""
-        e = etas[gear]
+        e = self.etas[gear]
         return e if torque * dirn >= 0.0 else 1.0 / e
 
-    # state
-    s = 0.0
-    v = 0.0
-    we = idle_w
-    mass = car.mass_kg
-    mode = SLIP
-    gear = 1
-    g_to = 1
-    phase = ""
-    t0 = -10.0
-    t_last_shift = -10.0
-    t_ac = 0.0  # clutch torque at the start of a downshift's torque phase
-    w_ref = idle_w  # engine-speed target of the slipping clutch, rate limited
-    engine.te = 40.0
-    if initial_speed_mps > 0.0:
-        v = initial_speed_mps
-        while gear < nf and v * 3.6 > upshift_speed_kph(gb, gear, 0.15):
-            gear += 1
-        mode = LOCKED
-        we = max(gks[gear] * v, idle_w)
-        engine.te = 60.0
-    p_brake = 0.0 if initial_speed_mps > 0.0 else 20.0
-    m_sh = shafts_mass(gear)
-    selector = "D"
-    heading = 1.0
-    a_prev = 0.0
-    pedal = brake_cmd = 0.0
-    sel = "D"
-    driver_every = max(1, round(0.02 / dt_s))
-    driver.set_step(driver_every * dt_s)
-    e_engine = e_clutch = e_drag_in = e_mesh = e_brake = e_res = e_snap = 0.0
-    e0 = None
+    def start(self, v_mps: float, idle_w: float) -> float:
+        self.idle_w = idle_w
+        self.mode = SLIP
+        self.gear = 1
+        self.g_to = 1
+        self.phase = ""
+        self.t0 = -10.0
+        self.t_last_shift = -10.0
+        self.t_ac = 0.0  # clutch torque at the start of a downshift's torque phase
+        self.w_ref = idle_w  # engine-speed target of the slipping clutch, rate limited
+        self.selector = "D"
+        we = idle_w
+        if v_mps > 0.0:
+            while self.gear < self.nf and v_mps * 3.6 > upshift_speed_kph(self.gb, self.gear, 0.15):
+                self.gear += 1
+            self.mode = LOCKED
+            we = max(self.gks[self.gear] * v_mps, idle_w)
+        self.m_sh = self.shafts_mass(self.gear)
+        return we
 
-    for k in range(n):
-        t = k * dt_s
-        theta = sur.theta(s)
-        sin_t, cos_t = math.sin(theta), math.cos(theta)
-        dirn = -1.0 if gear == rev else 1.0
-        g_now = gks[gear] if mode in (SLIP, LOCKED) else 0.0
-        if k % driver_every == 0:
-            pedal, brake_cmd, sel = driver.step(t, s, v, a_prev, theta, g_now, we)
-            dm = driver.take_mass_change()
-            if dm:
-                mass += dm
-            heading = driver.heading
-        m_body = mass + m_wheels + m_sh
-        if e0 is None:
-            e0 = 0.5 * m_body * v * v + 0.5 * je * we * we
-        p_brake += (brake_cmd - p_brake) * dt_s / car.brake_lag_s
-        speed_kph = abs(v) * 3.6
+    def driver_gain(self) -> float:
+        return self.gks[self.gear] if self.mode in (SLIP, LOCKED) else 0.0
+
+    def body_mass(self, mass_kg: float) -> float:
+        return mass_kg + self.m_wheels + self.m_sh
+
+    def kinetic_j(self, m_body: float, v: float, we: float) -> float:
+        return 0.5 * m_body * v * v + 0.5 * self.je * we * we
+
+    def control(
+        self, t: float, sel: str, v: float, speed_kph: float, pedal: float, we: float
+    ) -> tuple[float, float]:
+        gb, nf, rev = self.gb, self.nf, self.rev
+        self.dirn = -1.0 if self.gear == rev else 1.0
         # --- selector: N opens both clutches; D/R preselect a gear, then the clutch acts
-        if sel != selector:
+        if sel != self.selector:
             if sel == "N":
-                mode = NEUTRAL
+                self.mode = NEUTRAL
             else:
                 g_new = rev if sel == "R" else 1
                 if sel == "D":
                     while g_new < nf and speed_kph > upshift_speed_kph(gb, g_new, 0.3):
                         g_new += 1
-                m_new = shafts_mass(g_new)
-                e_snap += 0.5 * (m_sh - m_new) * v * v  # synchronisers bring the shafts round
-                gear, m_sh = g_new, m_new
-                mode = ENGAGE
-                t0 = t
-            selector = sel
-        if mode == ENGAGE and t - t0 >= gb.engage_s:
-            mode = SLIP
+                m_new = self.shafts_mass(g_new)
+                self.e_snap += 0.5 * (self.m_sh - m_new) * v * v  # synchronisers: shafts round
+                self.gear, self.m_sh = g_new, m_new
+                self.mode = ENGAGE
+                self.t0 = t
+            self.selector = sel
+        if self.mode == ENGAGE and t - self.t0 >= gb.engage_s:
+            self.mode = SLIP
+        mode, gear = self.mode, self.gear
         if mode != SLIP:
-            w_ref = we  # a slipping phase starts from the engine's speed
+            self.w_ref = we  # a slipping phase starts from the engine's speed
         # --- TCU: shifts
-        if mode == LOCKED and selector == "D" and t - t_last_shift > gb.min_dwell_s:
+        if mode == LOCKED and self.selector == "D" and t - self.t_last_shift > gb.min_dwell_s:
             want = choose_gear(gb, gear, speed_kph, pedal)
             if want != gear:
-                mode, g_to, t0 = SHIFT, want, t
-                phase = "torque" if want > gear else "inertia"
-        elif mode == SLIP and selector == "D" and gear != rev and t - t_last_shift > gb.min_dwell_s:
+                self.mode, self.g_to, self.t0 = SHIFT, want, t
+                self.phase = "torque" if want > gear else "inertia"
+        elif (
+            mode == SLIP and self.selector == "D" and gear != rev
+            and t - self.t_last_shift > gb.min_dwell_s
+        ):  # fmt: skip
             # slipping at low speed: the TCU may change gear under slip (no handover needed)
             want = choose_gear(gb, gear, speed_kph, pedal)
             if want < gear:
-                m_new = shafts_mass(want)
-                e_snap += 0.5 * (m_sh - m_new) * v * v
-                gear, m_sh, t_last_shift = want, m_new, t
+                m_new = self.shafts_mass(want)
+                self.e_snap += 0.5 * (self.m_sh - m_new) * v * v
+                self.gear, self.m_sh, self.t_last_shift = want, m_new, t
         # --- engine (torque cut in an upshift's inertia phase, blip in a downshift's)
         cut = 0.0
         floor = -1e9
-        if mode == SHIFT and phase == "inertia":
-            u = (t - t0) / gb.inertia_phase_s
-            if g_to > gear:
+        if self.mode == SHIFT and self.phase == "inertia":
+            u = (t - self.t0) / gb.inertia_phase_s
+            gks = self.gks
+            if self.g_to > self.gear:
                 if u < 1.0:
                     cut = gb.upshift_torque_cut * math.sin(math.pi * min(max(u, 0.0), 1.0))
             else:
-                floor = je * (gks[g_to] - gks[gear]) * abs(v) / gb.inertia_phase_s + 30.0
-        te_gross, te_net = engine.step(k, t, pedal, we, floor, cut)
-        f_other, f_fric, f_brake, f_aero, f_roll, f_visc, wind = sur.forces(
-            k, v, sin_t, cos_t, heading, mass, p_brake
-        )
+                floor = self.je * (gks[self.g_to] - gks[self.gear]) * abs(v) / gb.inertia_phase_s
+                floor += 30.0
+        self.cut = cut
+        return floor, cut
+
+    def drive(
+        self, t: float, v: float, we: float, pedal: float, brake_cmd: float, te_net: float,
+        f_other: float, f_fric: float, m_body: float,
+    ) -> tuple[float, float, float, float]:  # fmt: skip
+        gb, gks, dt_s, je, idle_w = self.gb, self.gks, self.dt, self.je, self.idle_w
+        cap, kp, rate, dirn, eff = self.cap, self.kp, self.rate, self.dirn, self.eff
+        launch_lo, launch_hi, shafts_mass = self.launch_lo, self.launch_hi, self.shafts_mass
+        mode, gear, g_to, phase, t0 = self.mode, self.gear, self.g_to, self.phase, self.t0
+        t_ac, w_ref, m_sh, t_last_shift = self.t_ac, self.w_ref, self.m_sh, self.t_last_shift
+        e_engine, e_clutch, e_mesh, e_snap = self.e_engine, self.e_clutch, self.e_mesh, self.e_snap
         gk = gks[gear]
         w_in = gk * v
         t_drag = gb.input_drag_a_nm + gb.input_drag_b_nm_per_rads * abs(w_in)
@@ -198,9 +189,7 @@ def simulate_dct(
         f_dl = 0.0
         if mode in (NEUTRAL, ENGAGE):
             acc = friction_step(f_drag, f_other, f_fric, v, m_body)
-            v_new = v + acc * dt_s
-            if v != 0.0 and v_new * v < 0.0:
-                v_new = 0.0
+            v_new = next_speed(v, acc, dt_s)
             we_new = we + te_net / je * dt_s
             e_engine += te_net * we * dt_s
             f_dl = f_drag
@@ -233,9 +222,7 @@ def simulate_dct(
             ee = eff(gear, t_c, dirn)
             f_dl = t_c * gk * ee + f_drag
             acc = friction_step(f_dl, f_other, f_fric, v, m_body)
-            v_new = v + acc * dt_s
-            if v != 0.0 and v_new * v < 0.0:
-                v_new = 0.0
+            v_new = next_speed(v, acc, dt_s)
             we_new = we + (te_net - t_c) / je * dt_s
             e_engine += te_net * we * dt_s
             e_clutch += t_c * slip * dt_s
@@ -261,9 +248,7 @@ def simulate_dct(
                 acc = friction_step(t_in * gk * ee + f_drag, f_other, f_fric, v, m_eff)
                 t_c = t_in - je * gk * acc
             f_dl = t_c * gk * ee + f_drag
-            v_new = v + acc * dt_s
-            if v != 0.0 and v_new * v < 0.0:
-                v_new = 0.0
+            v_new = next_speed(v, acc, dt_s)
             we_new = gk * v_new
             e_engine += te_net * we * dt_s
             e_mesh += (t_c * w_in - t_c * gk * ee * v) * dt_s
@@ -291,9 +276,7 @@ def simulate_dct(
                 acc = friction_step(f_drive, f_other, f_fric, v, m_eff)
                 t_l = te_net - t_s - je * gk_l * acc
                 f_dl = t_l * gk_l * e_l + t_s * gk_s * e_s + f_drag
-                v_new = v + acc * dt_s
-                if v != 0.0 and v_new * v < 0.0:
-                    v_new = 0.0
+                v_new = next_speed(v, acc, dt_s)
                 we_new = gk_l * v_new
                 e_engine += te_net * we * dt_s
                 e_clutch += t_s * (we - gk_s * v) * dt_s
@@ -328,9 +311,7 @@ def simulate_dct(
                 ee = eff(g_clutch, t_c, dirn)
                 f_dl = t_c * gk_c * ee + f_drag
                 acc = friction_step(f_dl, f_other, f_fric, v, m_body)
-                v_new = v + acc * dt_s
-                if v != 0.0 and v_new * v < 0.0:
-                    v_new = 0.0
+                v_new = next_speed(v, acc, dt_s)
                 we_new = we + (te_net - t_c) / je * dt_s
                 e_engine += te_net * we * dt_s
                 e_clutch += t_c * slip * dt_s
@@ -350,10 +331,16 @@ def simulate_dct(
                         phase = "torque"  # the oncoming clutch closes; hand the torque over
                         t0 = t + dt_s
                         t_ac = max(t_c, 0.0)
-        e_drag_in += t_drag * w_in * dt_s
-        e_res += (f_aero + f_visc) * v * dt_s + (f_roll + car.mech_drag_n) * abs(v) * dt_s
-        e_brake += f_brake * abs(v) * dt_s
-        pitch_deg = pitch.step(acc, dt_s)
+        self.e_drag_in += t_drag * w_in * dt_s
+        self.mode, self.gear, self.g_to, self.phase, self.t0 = mode, gear, g_to, phase, t0
+        self.t_ac, self.w_ref, self.m_sh, self.t_last_shift = t_ac, w_ref, m_sh, t_last_shift
+        self.e_engine, self.e_clutch, self.e_mesh, self.e_snap = e_engine, e_clutch, e_mesh, e_snap
+        self.clutch, self.active = clutch, active
+        return acc, v_new, we_new, f_dl
+
+    def record(self, v: float) -> tuple[float, float, float, float, float, float, float, float]:
+        gb, nf, rev = self.gb, self.nf, self.rev
+        mode, active, g_to, clutch = self.mode, self.active, self.g_to, self.clutch
         # the gear the TCU reports and the input shaft speed it reports with it
         if mode == NEUTRAL:
             code = 0
@@ -370,33 +357,17 @@ def simulate_dct(
         if mode == ENGAGE:
             code, gsig = -2 if gb.gear_signal == "flag" else code, gsig
         ratio = (gb.reverse_ratio if active == rev else gb.ratios[active - 1]) if active else 0.0
-        row = (
-            t, v, acc, s, we, gks[active] * v, te_gross, te_net, gsig, pedal, p_brake,
-            f_brake, f_dl, wind, mass, pitch_deg, clutch, gear if mode != NEUTRAL else 0,
-            theta, (1.0 - cut), code, gks[active] * v, ratio if mode != NEUTRAL else 0.0,
-            clutch,
-        )  # fmt: skip
-        for col, val in zip(rec, row, strict=True):
-            col[k] = val
-        s += v_new * dt_s
-        v = v_new
-        we = max(we_new, 0.0)
-        a_prev = acc
+        w = self.gks[active] * v
+        engaged = self.gear if mode != NEUTRAL else 0
+        return w, gsig, clutch, engaged, code, w, ratio if mode != NEUTRAL else 0.0, clutch
 
-    m_body = mass + m_wheels + m_sh
-    e_kin = 0.5 * m_body * v * v + 0.5 * je * we * we
-    energy = {
-        "kinetic_start_j": float(e0 or 0.0),
-        "kinetic_end_j": e_kin,
-        "engine_j": e_engine,
-        "converter_loss_j": 0.0,
-        "lockup_loss_j": 0.0,
-        "clutch_loss_j": e_clutch,
-        "input_drag_j": e_drag_in,
-        "mesh_clutch_loss_j": e_mesh,
-        "brake_j": e_brake,
-        "resistance_j": e_res,
-        "snap_j": e_snap,
-        "final_s_m": s,
-    }
-    return Record(out, energy)
+    def energy(self) -> dict[str, float]:
+        return {
+            "engine_j": self.e_engine,
+            "converter_loss_j": 0.0,
+            "lockup_loss_j": 0.0,
+            "clutch_loss_j": self.e_clutch,
+            "input_drag_j": self.e_drag_in,
+            "mesh_clutch_loss_j": self.e_mesh,
+            "snap_j": self.e_snap,
+        }

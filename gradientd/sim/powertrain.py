@@ -5,8 +5,8 @@ speed-dependent engine torque and drag, a converter with a capacity factor and a
 torque ratio that falls to 1 at the coupling point, shift schedules with hysteresis,
 mesh efficiencies per gear, spin losses and accessory loads the ECU does not report.
 The defaults are the XKR's (4.2 l V8, 5-speed automatic); other cars (gradientd.sim.cars)
-give their own values, any number of forward gears.  The dual-clutch and CVT gearboxes
-are in dct.py and cvt.py.
+give their own values, any number of forward gears.  The gearboxes as the loop steps
+them are automatic.py, dct.py and cvt.py; the engine's ECU is engine.py.
 """
 
 from __future__ import annotations
@@ -48,8 +48,9 @@ class EngineParams:
     trans_pump_a_nm: float = 3.0  # transmission oil pump on the engine shaft
     trans_pump_b_nm_per_rads: float = 0.012
     cylinders: int = 8  # firing frequency = cylinders / 2 per revolution (vibration)
-    # the ECU adds the accessories' torque to the pedal's demand (the XKR's loop: no; the
-    # dual-clutch and CVT loops always do)
+    # the ECU adds the accessories' torque to the pedal's demand (read by the stepped
+    # automatic's engine model, engine.AutomaticEngine: no on the XKR; the dual-clutch and
+    # CVT cars' model, engine.Engine, always does)
     demand_includes_accessories: bool = False
 
 

@@ -1,8 +1,7 @@
 """The simulator's shared types: a car's parameters, its gearboxes', the environment, the record.
 
-car.py (the stepped automatic), dct.py, cvt.py and body.py all use these; they live here so
-that the loops import them and not each other (simulate() in car.py dispatches to the DCT
-and CVT loops).
+car.py (the loop), the gearboxes (automatic.py, dct.py, cvt.py), body.py and the sensors
+all use these; they live here so that those import them and not each other.
 """
 
 from __future__ import annotations
