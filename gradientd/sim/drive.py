@@ -1,14 +1,20 @@
 """The simulator's output: CAN message traces in DBC units plus the ground truth.
 
 A `Drive` is what `gradientd simulate` writes (through the CAN engineer's encoder) and
-what `gradientd evaluate` scores against; see docs/architecture.md.
+what `gradientd evaluate` scores against; see docs/architecture.md.  `truth_from_record`
+makes the Truth from the loop's per-step record (car.py).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from gradientd.sim.accelerometer import specific_force
+from gradientd.sim.road import Road
+from gradientd.sim.types import Record
 
 
 @dataclass(frozen=True)
@@ -84,3 +90,49 @@ class Drive:
     @property
     def duration_s(self) -> float:
         return float(self.truth.t_s[-1]) if self.truth.t_s.size else 0.0
+
+
+def truth_from_record(rec: Record, road: Road, r: float, dt_s: float, truth_dt_s: float) -> Truth:
+    """The ground truth on a `truth_dt_s` grid from the physics record at `dt_s` steps
+    (`r`: the rolling radius, for the wheel torque)."""
+    a = rec.arrays
+    stride = max(1, round(truth_dt_s / dt_s))
+    sl = slice(0, None, stride)
+    s = a["s_m"][sl]
+    extra = {
+        "pedal": a["pedal"][sl].copy(),
+        "brake_bar": a["brake_bar"][sl].copy(),
+        "engine_speed_rpm": a["we_rads"][sl] * 60 / (2 * math.pi),
+        "turbine_speed_rpm": a["wt_rads"][sl] * 60 / (2 * math.pi),
+        "lockup": a["lockup"][sl].copy(),
+        "pitch_deg": a["pitch_deg"][sl].copy(),
+        "ecu_side_torque_nm": a["te_gross_nm"][sl].copy(),
+        "gear_engaged": a["gear_engaged"][sl].copy(),
+        # added with the new cars, the accelerometer and GNSS
+        "gear_code": a["gear_code"][sl].copy(),
+        "gear_ratio": a["ratio"][sl].copy(),
+        "clutch_state": a["clutch"][sl].copy(),
+        "input_speed_rpm": np.abs(a["input_rads"][sl]) * 60 / (2 * math.pi),
+        "specific_force_mps2": specific_force(a, dt_s)[sl],
+    }
+    if road.geo is not None:
+        lat, lon = road.geo.position_at(s)
+        extra["latitude_deg"] = lat
+        extra["longitude_deg"] = lon
+        extra["altitude_m"] = road.geo.alt0_m + road.elevation_at(s)
+        extra["heading_deg"] = np.degrees(road.geo.heading_at(s)) % 360.0
+    return Truth(
+        t_s=a["t_s"][sl].copy(),
+        speed_mps=a["v_mps"][sl].copy(),
+        accel_mps2=a["a_mps2"][sl].copy(),
+        grade_deg=np.degrees(a["grade_rad"][sl]),
+        elevation_m=road.elevation_at(s),
+        distance_m=s.copy(),
+        mass_kg=a["mass_kg"][sl].copy(),
+        gear=a["gear_sig"][sl].astype(np.int64),
+        brake_force_n=a["brake_force_n"][sl].copy(),
+        engine_torque_nm=a["te_net_nm"][sl].copy(),
+        wheel_torque_nm=a["drive_force_n"][sl] * r,
+        wind_mps=a["wind_mps"][sl].copy(),
+        extra=extra,
+    )

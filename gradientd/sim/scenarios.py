@@ -12,65 +12,38 @@ Random streams: one SeedSequence per (scenario, seed) gives, in this order, the 
 (road, limits, stops), the driver, the car, the sensors, the weather -- the streams of
 the original drives, which never change -- and then the road's geographic trace, the
 added messages (CVT ratio, accelerometer, GNSS) and a run's variation.
+
+The plans (road, legs, style drawn from the plan stream) are in plans.py; the truth a
+Drive carries is made from the physics record in drive.py.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gradientd.sim import geo as geo_styles
-from gradientd.sim.accelerometer import specific_force
+from gradientd.sim import plans
 from gradientd.sim.car import simulate
 from gradientd.sim.cars import DEFAULT_CAR, CarSpec, get_car
-from gradientd.sim.drive import Drive, Truth
-from gradientd.sim.driver import (
-    AccFollow,
-    BrakeTest,
-    Coastdown,
-    Driver,
-    Reverse,
-    Route,
-    StopAndGo,
-    Style,
-    Wait,
-)
+from gradientd.sim.drive import Drive, truth_from_record
+from gradientd.sim.driver import Driver
 from gradientd.sim.geo import GeoStyle, make_geo
-from gradientd.sim.road import Road, RoadBuilder, level_road, random_hilly_road
+from gradientd.sim.plans import Plan, Variant, vary_run
 from gradientd.sim.sensors import SensorSpec, make_added_messages, make_messages
 from gradientd.sim.types import Environment
 
 DT_S = 0.005
 TRUTH_DT_S = 0.01
-MPH = 0.44704
-
-
-@dataclass(frozen=True)
-class Variant:
-    """Departures of the real car from the calibrated one (issue #6)."""
-
-    mass_offset_kg: float = 0.0
-    headwind_mps: float = 0.0
-    torque_bias: float = 0.0  # relative error added to the ECU torque signal, e.g. +0.05
-    rolling_factor: float = 1.0  # rolling resistance x this (wet road, tyres)
-    mass_change_kg: float = 0.0  # passengers getting in at a stop halfway through
-    ac_mode: str = "variable"  # A/C compressor: variable, cycling or off
-
-
-@dataclass(frozen=True)
-class Plan:
-    road: Road
-    legs: Sequence[object]
-    style: Style = field(default_factory=Style)
-    initial_speed_mps: float = 0.0  # 0: start at rest
 
 
 @dataclass(frozen=True)
 class Scenario:
+    """A named drive: its plan (plans.py), length, variant, sensors, weather and map style."""
+
     name: str
     kind: str  # "calibration", "evaluation" or "robustness"
     description: str
@@ -84,266 +57,7 @@ class Scenario:
     geo: GeoStyle = geo_styles.COUNTRY  # how the road bends on the map
 
 
-# ---------------------------------------------------------------- route helpers
-
-
-def _limits(rng: np.random.Generator, length_m: float, choices, seg=(250.0, 700.0), start=0.0):
-    out = []
-    s = start
-    while s < length_m:
-        out.append((s, float(rng.choice(choices))))
-        s += float(rng.uniform(*seg))
-    return out
-
-
-def _stops(rng, length_m, spacing, dwell, decel=2.0, start=200.0):
-    out = []
-    s = start + float(rng.uniform(*spacing))
-    while s < length_m:
-        out.append((s, float(rng.uniform(*dwell)), decel))
-        s += float(rng.uniform(*spacing))
-    return out
-
-
-def _with_mass_change(legs: list, v: Variant) -> list:
-    if v.mass_change_kg:
-        half = len(legs) // 2 or 1
-        legs = [*legs[:half], Wait(20.0, v.mass_change_kg), *legs[half:]]
-    return legs
-
-
-def _maybe_split(route: Route, v: Variant, duration_s: float, mean_speed_mps: float) -> list:
-    """The route as one leg, or two with a stop between them halfway through the drive
-    (expected distance = mean speed x duration / 2) when the variant has a mass change."""
-    if not v.mass_change_kg:
-        return [route]
-    s_split = 0.5 * mean_speed_mps * duration_s
-    first = dataclasses.replace(
-        route, end_m=s_split, stops=[x for x in route.stops if x[0] < s_split]
-    )
-    second = dataclasses.replace(route, stops=[x for x in route.stops if x[0] >= s_split])
-    return _with_mass_change([first, second], v)
-
-
-# ---------------------------------------------------------------- plans
-
-
-def _plan_coastdown(rng, duration_s, v):
-    return Plan(
-        level_road(30000.0),
-        [
-            Coastdown(33.0, 5.0, True),
-            Coastdown(33.0, 5.0, True),
-            Coastdown(30.0, 5.0, True),
-            Coastdown(30.0, 5.0, True),
-        ],
-    )
-
-
-def _plan_braking(rng, duration_s, v):
-    legs = [BrakeTest(p, 25.0, 6.0) for p in (6.0, 10.0, 14.0, 18.0, 24.0, 30.0, 8.0, 20.0)]
-    return Plan(level_road(30000.0), legs)
-
-
-def _plan_level_mixed(rng, duration_s, v):
-    length = 32.0 * duration_s + 1000
-    road = level_road(length)
-    limits = _limits(rng, length, [13.4, 17.9, 22.4, 26.8, 31.0], seg=(400, 1200))
-    stops = _stops(rng, length, (900, 2500), (4, 12))
-    return Plan(road, _with_mass_change([Route(length, limits, stops)], v))
-
-
-def _plan_mixed_hilly(rng, duration_s, v):
-    length = 26.0 * duration_s + 1000
-    road = random_hilly_road(rng, length, (-4.0, 4.0), segment_m=(200, 700))
-    limits = _limits(rng, length, [11.0, 13.4, 17.9, 22.4, 26.0], seg=(300, 900))
-    stops = _stops(rng, length, (1200, 3000), (3, 10), decel=2.5)
-    return Plan(road, _with_mass_change([Route(length, limits, stops)], v))
-
-
-def _plan_mixed_urban(rng, duration_s, v):
-    length = 14.0 * duration_s + 500
-    road = random_hilly_road(rng, length, (-3.0, 3.0), segment_m=(120, 400), bumps_per_km=0.5)
-    limits = _limits(rng, length, [8.9, 11.2, 13.4, 15.6], seg=(200, 600))
-    stops = _stops(rng, length, (250, 700), (4, 20))
-    return Plan(road, [Reverse(6.0), Route(length, limits, stops, bumps_m=road.bumps_m)])
-
-
-def _plan_urban(rng, duration_s, v):
-    length = 12.0 * duration_s + 500
-    road = random_hilly_road(rng, length, (-1.5, 1.5), segment_m=(150, 400), bumps_per_km=0.8)
-    limits = _limits(rng, length, [8.9, 11.2, 13.4, 13.4], seg=(250, 700))
-    stops = _stops(rng, length, (150, 420), (5, 25))
-    route = Route(length, limits, stops, bumps_m=road.bumps_m)
-    style = Style(accel_mps2=1.9, decel_mps2=2.2, noise_mps2=0.08)
-    return Plan(road, _maybe_split(route, v, duration_s, 7.7), style)
-
-
-def _plan_hilly_urban(rng, duration_s, v):
-    length = 12.0 * duration_s + 500
-    road = random_hilly_road(
-        rng, length, (-6.0, 6.0), segment_m=(100, 350), bumps_per_km=0.6, vertical_curve_m=30.0
-    )
-    limits = _limits(rng, length, [8.9, 11.2, 13.4], seg=(200, 600))
-    stops = _stops(rng, length, (250, 600), (4, 15))
-    route = Route(length, limits, stops, bumps_m=road.bumps_m)
-    return Plan(road, _maybe_split(route, v, duration_s, 7.7))
-
-
-def _plan_motorway(rng, duration_s, v):
-    length = 33.0 * duration_s + 1000
-    road = random_hilly_road(rng, length, (-1.2, 1.2), segment_m=(600, 1500), vertical_curve_m=150)
-    more = _limits(rng, length, [29.0, 30.5, 31.3, 32.0], seg=(1500, 3000), start=2000.0)
-    limits = [(0.0, 31.3), *more]
-    # joined from the slip road: already cruising
-    return Plan(road, [Route(length, limits)], Style(accel_mps2=1.4, noise_mps2=0.04), 30.0)
-
-
-def _plan_a_road(rng, duration_s, v):
-    """Fast hilly A-road: -2..+4 deg, 10 -> 20 m/s, a sharp stop at each crossroad."""
-    length = 21.0 * duration_s + 1000
-    b = RoadBuilder(vertical_curve_m=70.0).level(150.0)
-    pattern = [
-        ("hill", 4.0),
-        ("grade", -2.0),
-        ("grade", 1.5),
-        ("crest", 2.5),
-        ("grade", 3.5),
-        ("level", 0.0),
-        ("grade", -1.5),
-        ("hill", 3.0),
-        ("grade", 2.0),
-        ("grade", -2.0),
-    ]
-    while b.length_m < length:
-        for kind, g in [pattern[i] for i in rng.permutation(len(pattern))]:
-            seg = float(rng.uniform(250.0, 600.0))
-            getattr(b, kind)(*((seg,) if kind == "level" else (g, seg)))
-    road = b.undulate(rng, 0.12, 30.0).build()
-    limits, stops = [], []
-    s = 0.0
-    while s < length:
-        limits.append((s, 10.0))
-        limits.append((s + 250.0, 20.0))
-        leg = float(rng.uniform(1400.0, 2000.0))
-        stops.append((s + leg, float(rng.uniform(3.0, 8.0)), 4.5))
-        s += leg + 1.0
-    route = Route(length, limits, stops)
-    style = Style(accel_mps2=0.9, decel_mps2=4.5, noise_mps2=0.05)
-    # the paper's run starts at 10 m/s and accelerates slowly to 20 m/s
-    return Plan(road, _maybe_split(route, v, duration_s, 13.5), style, 10.0)
-
-
-def _plan_country(rng, duration_s, v):
-    """Hilly country road: bends and villages, many shifts."""
-    length = 17.0 * duration_s + 1000
-    road = random_hilly_road(rng, length, (-5.0, 5.0), segment_m=(150, 450), vertical_curve_m=40)
-    limits = _limits(rng, length, [9.0, 11.0, 13.4, 15.6, 18.0, 22.0], seg=(150, 450))
-    stops = _stops(rng, length, (1500, 3000), (3, 8), decel=2.5)
-    route = Route(length, limits, stops)
-    style = Style(accel_mps2=1.7, decel_mps2=2.2, noise_mps2=0.07)
-    return Plan(road, _maybe_split(route, v, duration_s, 11.0), style)
-
-
-def _plan_dual_acc(rng, duration_s, v):
-    length = 29.0 * duration_s + 1000
-    road = random_hilly_road(rng, length, (-2.0, 2.0), segment_m=(400, 1200), vertical_curve_m=120)
-    lead = float(rng.uniform(25.0, 27.0))
-    legs = [Route(600.0, [(0.0, lead)]), AccFollow(duration_s, 29.0, lead, 0.8)]
-    return Plan(road, legs, initial_speed_mps=lead)  # the paper's run: cruising on ACC
-
-
-def _plan_long(rng, duration_s, v):
-    """A long mixed drive: town, A-road, motorway, country, town (issue #7's 30 minutes)."""
-    b = RoadBuilder(vertical_curve_m=60.0)
-    parts = [
-        (-2.0, 2.0, 3000.0),
-        (-2.0, 4.0, 9000.0),
-        (-1.2, 1.2, 25000.0),
-        (-5.0, 5.0, 8000.0),
-        (-2.0, 2.0, 3000.0),
-    ]
-    roads = [random_hilly_road(rng, ln, (lo, hi)) for lo, hi, ln in parts]
-    grade = np.concatenate([np.degrees(r.grade_rad) for r in roads])
-    b._append(grade)
-    road = b.build()
-    ends = np.cumsum([p[2] for p in parts])
-    legs = [
-        Route(
-            ends[0],
-            _limits(rng, ends[0], [8.9, 11.2, 13.4]),
-            _stops(rng, ends[0], (250, 600), (5, 20)),
-        ),
-        Route(
-            ends[1],
-            _limits(rng, ends[1], [15.6, 20.0, 22.4], start=ends[0]),
-            _stops(rng, ends[1], (2500, 4000), (3, 8), 3.5, start=ends[0]),
-        ),
-        Route(ends[2], [(ends[1], 31.0)]),
-        Route(ends[3], _limits(rng, ends[3], [11.0, 15.6, 20.0], start=ends[2])),
-        Route(
-            ends[4],
-            _limits(rng, ends[4], [8.9, 13.4], start=ends[3]),
-            _stops(rng, ends[4], (250, 600), (5, 20), start=ends[3]),
-        ),
-    ]
-    return Plan(road, _with_mass_change(legs, v))
-
-
-def _plan_hill_starts(rng, duration_s, v):
-    """Steep town streets (3-9 deg up and down) with a stop on nearly every slope: hold on
-    the brake, pull away with the hill-start assist (issue #13's standstill and low-speed
-    gradient)."""
-    length = 7.0 * duration_s + 400
-    b = RoadBuilder(vertical_curve_m=20.0).level(60.0)
-    stops = []
-    while b.length_m < length:
-        g = float(rng.uniform(3.0, 9.0)) * (1.0 if rng.random() < 0.55 else -1.0)
-        seg = float(rng.uniform(120.0, 220.0))
-        start = b.length_m
-        b.grade(g, seg)
-        if rng.random() < 0.85:
-            at = start + float(rng.uniform(0.45, 0.7)) * seg
-            stops.append((at, float(rng.uniform(4, 20)), 2.0))
-        b.level(float(rng.uniform(30.0, 80.0)))
-    road = b.undulate(rng, 0.08, 20.0).build()
-    limits = _limits(rng, length, [8.3, 9.7, 11.1], seg=(150, 400))
-    route = Route(length, limits, stops, hill_start_assist=True)
-    style = Style(accel_mps2=1.5, decel_mps2=1.8, noise_mps2=0.06)
-    return Plan(road, _maybe_split(route, v, duration_s, 4.5), style)
-
-
-def _plan_stop_go_slopes(rng, duration_s, v):
-    """A queue creeping up and down 2-6 deg slopes: stop-and-go behind a lead car, walking
-    pace to 25 km/h, standing on the brake in between."""
-    b = RoadBuilder(vertical_curve_m=30.0).level(40.0)
-    while b.length_m < 4.0 * duration_s + 400:
-        g = float(rng.uniform(2.0, 6.0)) * (1.0 if rng.random() < 0.5 else -1.0)
-        b.grade(g, float(rng.uniform(150.0, 350.0)))
-        if rng.random() < 0.3:
-            b.level(float(rng.uniform(40.0, 100.0)))
-    road = b.undulate(rng, 0.08, 20.0).build()
-    legs = _with_mass_change([StopAndGo(duration_s / 2), StopAndGo(duration_s)], v)
-    return Plan(road, legs, Style(accel_mps2=1.3, decel_mps2=2.0, noise_mps2=0.05))
-
-
-def _plan_hilly_route(rng, duration_s, v):
-    """One hilly route through villages (issue #16's fleet map): fixed by its seed, it is
-    meant to be driven many times (`route_seed`)."""
-    length = 6500.0
-    road = random_hilly_road(
-        rng, length + 500.0, (-6.0, 6.0), segment_m=(150, 450), vertical_curve_m=40.0
-    )
-    limits = _limits(rng, length, [11.1, 13.4, 17.9, 22.4], seg=(300, 900))
-    stops = _stops(rng, length, (900, 2200), (3, 12), decel=2.2)
-    route = Route(length, limits, stops)
-    style = Style(accel_mps2=1.6, decel_mps2=2.0, noise_mps2=0.06)
-    return Plan(road, _maybe_split(route, v, duration_s, 12.0), style)
-
-
 # ---------------------------------------------------------------- registry
-
-_CAL_SENSORS = SensorSpec(inclinometer=True)
 
 SCENARIOS: dict[str, Scenario] = {}
 
@@ -358,7 +72,7 @@ _add(
         "calibration",
         "coastdown runs in neutral on a level road, two each way (33 -> 5 m/s)",
         560.0,
-        _plan_coastdown,
+        plans.coastdown,
         gust_sigma_mps=0.4,
         mean_wind_mps=1.0,
         geo=geo_styles.TRACK,
@@ -370,7 +84,7 @@ _add(
         "calibration",
         "braking tests in neutral on the level at 6-30 bar from 25 m/s",
         330.0,
-        _plan_braking,
+        plans.braking,
         gust_sigma_mps=0.4,
         mean_wind_mps=1.0,
         geo=geo_styles.TRACK,
@@ -382,7 +96,7 @@ _add(
         "calibration",
         "mixed driving on a level road, inclinometer fitted (flat-road model check)",
         300.0,
-        _plan_level_mixed,
+        plans.level_mixed,
         geo=geo_styles.TRACK,
     )
 )
@@ -392,7 +106,7 @@ _add(
         "calibration",
         "mixed hilly driving with the inclinometer fitted (eta fit, benchmark)",
         300.0,
-        _plan_mixed_hilly,
+        plans.mixed_hilly,
     )
 )
 _add(
@@ -401,7 +115,7 @@ _add(
         "calibration",
         "town driving on rolling roads with the inclinometer fitted, a reverse manoeuvre",
         240.0,
-        _plan_mixed_urban,
+        plans.mixed_urban,
         geo=geo_styles.TOWN,
     )
 )
@@ -412,7 +126,7 @@ _add(
         "evaluation",
         "urban stop-and-go, gears 1-3, speed bumps",
         300.0,
-        _plan_urban,
+        plans.urban,
         geo=geo_styles.TOWN,
     )
 )
@@ -422,7 +136,7 @@ _add(
         "evaluation",
         "motorway cruise in 5th gear, little gradient",
         300.0,
-        _plan_motorway,
+        plans.motorway,
         geo=geo_styles.MOTORWAY,
     )
 )
@@ -432,12 +146,12 @@ _add(
         "evaluation",
         "fast hilly A-road, -2..+4 deg, 10 -> 20 m/s, shifts, sharp stops at crossroads",
         300.0,
-        _plan_a_road,
+        plans.a_road,
     )
 )
 _add(
     Scenario(
-        "country", "evaluation", "hilly country road, +/-5 deg, many shifts", 300.0, _plan_country
+        "country", "evaluation", "hilly country road, +/-5 deg, many shifts", 300.0, plans.country
     )
 )
 _add(
@@ -446,7 +160,7 @@ _add(
         "evaluation",
         "hilly urban roads, +/-6 deg, stops, bumps",
         300.0,
-        _plan_hilly_urban,
+        plans.hilly_urban,
         geo=geo_styles.TOWN,
     )
 )
@@ -456,12 +170,12 @@ _add(
         "evaluation",
         "dual carriageway on ACC behind a lead car, 5th gear, no braking",
         300.0,
-        _plan_dual_acc,
+        plans.dual_acc,
         geo=geo_styles.MOTORWAY,
     )
 )
 
-_ROBUST_BASE = _plan_country
+_ROBUST_BASE = plans.country
 _add(
     Scenario(
         "heavy_300kg",
@@ -479,7 +193,7 @@ _add(
         "robustness",
         "A-road into a 10 m/s headwind",
         300.0,
-        _plan_a_road,
+        plans.a_road,
         Variant(headwind_mps=10.0),
         base="a_road",
     )
@@ -512,7 +226,7 @@ _add(
         "robustness",
         "A-road on a wet road, rolling resistance +30 %",
         300.0,
-        _plan_a_road,
+        plans.a_road,
         Variant(rolling_factor=1.3),
         base="a_road",
     )
@@ -523,7 +237,7 @@ _add(
         "robustness",
         "long A-road drive, 300 kg of passengers get in at a stop halfway",
         600.0,
-        _plan_a_road,
+        plans.a_road,
         Variant(mass_change_kg=300.0),
     )
 )
@@ -533,7 +247,7 @@ _add(
         "robustness",
         "A-road with 1 % of frames lost and four 0.2-1 s gaps in single messages",
         300.0,
-        _plan_a_road,
+        plans.a_road,
         sensors=SensorSpec(dropout_rate=0.01, dropout_bursts=4, accel_invalid_windows=2),
         base="a_road",
     )
@@ -544,7 +258,7 @@ _add(
         "robustness",
         "30 minutes: town, A-road, motorway, country road, town (replay benchmarks)",
         1800.0,
-        _plan_long,
+        plans.long_mixed,
         Variant(ac_mode="cycling"),
     )
 )
@@ -555,7 +269,7 @@ _add(
         "low_speed",
         "steep town streets, 3-9 deg up and down, stops on the slopes, hill-start assist",
         240.0,
-        _plan_hill_starts,
+        plans.hill_starts,
         geo=geo_styles.TOWN,
     )
 )
@@ -565,7 +279,7 @@ _add(
         "low_speed",
         "stop-and-go queue on 2-6 deg slopes, 0-25 km/h, standing on the brake between",
         300.0,
-        _plan_stop_go_slopes,
+        plans.stop_go_slopes,
         geo=geo_styles.TOWN,
     )
 )
@@ -575,7 +289,7 @@ _add(
         "fleet",
         "a 6.5 km hilly route through villages, +/-6 deg, for repeated runs (--route-seed)",
         600.0,
-        _plan_hilly_route,
+        plans.hilly_route,
     )
 )
 
@@ -632,7 +346,7 @@ def build_drive(
         rng_geo = np.random.default_rng(rs.spawn(1)[0])
     plan = sc.plan(rng_plan, duration, v)
     if route_seed is not None:
-        plan, run_params = _vary_run(plan, rng_run)
+        plan, run_params = vary_run(plan, rng_run)
     road = dataclasses.replace(
         plan.road, geo=make_geo(rng_geo, plan.road.grade_rad, plan.road.step_m, sc.geo)
     )
@@ -651,7 +365,7 @@ def build_drive(
     rec = simulate(car_params, road, driver, env, duration, rng_car, DT_S, plan.initial_speed_mps)
     messages = make_messages(rec, car_params, sens, rng_sens, DT_S)
     messages.update(make_added_messages(rec, car_params, sens, ss_added, DT_S, road))
-    truth = _truth(rec, road, car_params.rolling_radius_m)
+    truth = truth_from_record(rec, road, car_params.rolling_radius_m, DT_S, TRUTH_DT_S)
     params = {
         "mass_offset_kg": v.mass_offset_kg,
         "headwind_mps": v.headwind_mps,
@@ -672,80 +386,3 @@ def build_route_runs(
 ) -> list[Drive]:  # fmt: skip
     """One route driven once per seed (issue #16's fleet: the same road, other runs)."""
     return [build_drive(name, s, duration_s, car=car, route_seed=route_seed) for s in seeds]
-
-
-def _vary_run(plan: Plan, rng: np.random.Generator) -> tuple[Plan, dict[str, float]]:
-    """Another run of the same route: other traffic (lights red or green, other waits, a
-    slow stretch behind traffic), another driver's style and another load."""
-    style = plan.style
-    speed = float(rng.uniform(0.88, 1.04))
-    style = dataclasses.replace(
-        style,
-        speed_factor=style.speed_factor * speed,
-        accel_mps2=style.accel_mps2 * float(rng.uniform(0.8, 1.2)),
-        decel_mps2=style.decel_mps2 * float(rng.uniform(0.8, 1.2)),
-        noise_mps2=style.noise_mps2 * float(rng.uniform(0.6, 1.5)),
-    )
-    legs = []
-    for leg in plan.legs:
-        if isinstance(leg, Route):
-            stops = [
-                (x, float(rng.uniform(2.0, 30.0)), dec)
-                for x, _, dec in leg.stops
-                if rng.random() < 0.7
-            ]
-            limits = [
-                (x, lim * (float(rng.uniform(0.55, 0.85)) if rng.random() < 0.25 else 1.0))
-                for x, lim in leg.limits
-            ]
-            leg = dataclasses.replace(leg, stops=stops, limits=limits)
-        elif isinstance(leg, AccFollow):
-            leg = dataclasses.replace(leg, lead_mean_mps=leg.lead_mean_mps * speed)
-        legs.append(leg)
-    load = float(rng.uniform(0.0, 320.0))
-    params = {"load_kg": load, "speed_factor": speed}
-    return dataclasses.replace(plan, legs=legs, style=style), params
-
-
-def _truth(rec, road: Road, r: float) -> Truth:
-    a = rec.arrays
-    stride = max(1, round(TRUTH_DT_S / DT_S))
-    sl = slice(0, None, stride)
-    s = a["s_m"][sl]
-    extra = {
-        "pedal": a["pedal"][sl].copy(),
-        "brake_bar": a["brake_bar"][sl].copy(),
-        "engine_speed_rpm": a["we_rads"][sl] * 60 / (2 * math.pi),
-        "turbine_speed_rpm": a["wt_rads"][sl] * 60 / (2 * math.pi),
-        "lockup": a["lockup"][sl].copy(),
-        "pitch_deg": a["pitch_deg"][sl].copy(),
-        "ecu_side_torque_nm": a["te_gross_nm"][sl].copy(),
-        "gear_engaged": a["gear_engaged"][sl].copy(),
-        # added with the new cars, the accelerometer and GNSS
-        "gear_code": a["gear_code"][sl].copy(),
-        "gear_ratio": a["ratio"][sl].copy(),
-        "clutch_state": a["clutch"][sl].copy(),
-        "input_speed_rpm": np.abs(a["input_rads"][sl]) * 60 / (2 * math.pi),
-        "specific_force_mps2": specific_force(a, DT_S)[sl],
-    }
-    if road.geo is not None:
-        lat, lon = road.geo.position_at(s)
-        extra["latitude_deg"] = lat
-        extra["longitude_deg"] = lon
-        extra["altitude_m"] = road.geo.alt0_m + road.elevation_at(s)
-        extra["heading_deg"] = np.degrees(road.geo.heading_at(s)) % 360.0
-    return Truth(
-        t_s=a["t_s"][sl].copy(),
-        speed_mps=a["v_mps"][sl].copy(),
-        accel_mps2=a["a_mps2"][sl].copy(),
-        grade_deg=np.degrees(a["grade_rad"][sl]),
-        elevation_m=road.elevation_at(s),
-        distance_m=s.copy(),
-        mass_kg=a["mass_kg"][sl].copy(),
-        gear=a["gear_sig"][sl].astype(np.int64),
-        brake_force_n=a["brake_force_n"][sl].copy(),
-        engine_torque_nm=a["te_net_nm"][sl].copy(),
-        wheel_torque_nm=a["drive_force_n"][sl] * r,
-        wind_mps=a["wind_mps"][sl].copy(),
-        extra=extra,
-    )
