@@ -37,6 +37,10 @@ A method implements `Method`: `step(row) -> Estimate` takes the front end's `Fro
 (one per vehicle_speed sample) and makes the estimate; `reset()` forgets its state.
 The row object is reused: a method reads it during `step` and keeps no reference.
 Pure: no I/O, no clock.
+
+Its parts: gradientd.estimation.frontend_inputs (the held inputs, their ranges and
+modes), frontend_row (`FrontRow` and the flat-road prediction), frontend_status (the
+status decision and `current`); this module holds the values and runs the row.
 """
 
 from __future__ import annotations
@@ -45,230 +49,64 @@ import math
 from typing import Protocol
 
 from gradientd.estimation.filters import SlopeWindow
-from gradientd.estimation.plausibility import WheelCheck, check_row
-from gradientd.model.driveline import DrivelineModel
-from gradientd.model.params import (
-    BRAKE_SIGNALS,
-    CLUTCH_TRANSMISSIONS,
-    GRAVITY_MPS2,
-    REQUIRED_SIGNALS,
-    EstimatorSettings,
-    VehicleParams,
+from gradientd.estimation.frontend_inputs import (
+    _BRAKE,
+    _GEAR,
+    _SHIFTING,
+    _SPEED,
+    _SWITCH,
+    _TORQUE,
+    HELD_SIGNALS,
+    IGNORED_SIGNALS,
+    LOCKUP,
+    NO_GEAR,
+    RATIO_ENGINE,
+    RATIO_INPUT,
+    RATIO_SIGNAL,
+    RATIO_TABLE,
+    SLIP,
+    SLOT,
+    TURBINE,
+    WHEEL,
+    Modes,
+    brake_signal,
+    checked_signals,
+    limits,
+    modes,
 )
-from gradientd.model.vehicle import (
-    FlatRoadModel,
-    driveline_flat_road_accel_mps2,
-    driveline_force_n,
-    flat_road_accel_mps2,
-    speed_ratio,
-    torque_multiplication,
-    turbine_rpm_from_speed,
-    wheel_rpm,
-)
-from gradientd.samples import POSITION_SIGNALS, Estimate, Gear, Sample, Signal, Status
+from gradientd.estimation.frontend_row import FlatRoadPrediction, FrontRow
+from gradientd.estimation.frontend_status import StatusGates, current_estimate, input_status
+from gradientd.estimation.plausibility import WheelCheck
+from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
+from gradientd.samples import Estimate, Sample, Signal, Status
 
 __all__ = [
     "HELD_SIGNALS",
+    "IGNORED_SIGNALS",
     "LOCKUP",
     "NO_GEAR",
+    "RATIO_ENGINE",
+    "RATIO_INPUT",
+    "RATIO_SIGNAL",
+    "RATIO_TABLE",
     "SLIP",
+    "SLOT",
     "TURBINE",
     "WHEEL",
     "Estimator",
     "FrontRow",
     "Method",
     "Modes",
+    "brake_signal",
     "checked_signals",
     "limits",
     "modes",
 ]
 
-# The signals the front end holds, in slot order (plain lists beat dicts in the hot path).
-HELD_SIGNALS = (
-    Signal.VEHICLE_SPEED,
-    Signal.ENGINE_TORQUE,
-    Signal.GEAR,
-    Signal.BRAKE_PRESSURE,
-    Signal.ENGINE_SPEED,
-    Signal.TURBINE_SPEED,
-    Signal.TC_SLIP,
-    Signal.INCLINOMETER,
-    Signal.GEAR_RATIO,
-    Signal.BRAKE_SWITCH,
-    Signal.LONGITUDINAL_ACCEL,
-)
-SLOT = {s: i for i, s in enumerate(HELD_SIGNALS)}
-(_SPEED, _TORQUE, _GEAR, _BRAKE, _ENGINE, _TURBINE, _SLIP, _INCL, _RATIO, _SWITCH,
- _LONG_ACCEL) = range(len(HELD_SIGNALS))  # fmt: skip
-_INPUT_INVALID = Status.INPUT_INVALID
-_BRAKE_NO_PRESSURE = Status.BRAKE_NO_PRESSURE
-# accepted and ignored (not counted as unknown): the fleet work's, not an estimator input
-IGNORED_SIGNALS = POSITION_SIGNALS
-
-# The held gear before the first gear sample (not a code any car sends).
-NO_GEAR = -9
-_SHIFTING = int(Gear.SHIFTING)
-_REVERSE = int(Gear.REVERSE)
 _NEG_INF = -math.inf
 _VALID = Status.VALID
-_INPUT_MISSING = Status.INPUT_MISSING
-_INPUT_STALE = Status.INPUT_STALE
-_BELOW_SPEED_GATE = Status.BELOW_SPEED_GATE
-_REVERSE_OR_NEUTRAL = Status.REVERSE_OR_NEUTRAL
-_SHIFT_IN_PROGRESS = Status.SHIFT_IN_PROGRESS
-_WARMING_UP = Status.WARMING_UP
-_OUTSIDE_ENVELOPE = Status.OUTSIDE_ENVELOPE
+_INPUT_INVALID = Status.INPUT_INVALID
 _IMPLAUSIBLE_INPUT = Status.IMPLAUSIBLE_INPUT
-_CLUTCH_OPEN = Status.CLUTCH_OPEN
-
-
-def limits(vehicle: VehicleParams) -> tuple[tuple[float, float], ...]:
-    """Plausible physical ranges by slot; anything outside is a decoding or sensor fault.
-
-    The gear code must be one of this car's: SHIFTING, REVERSE, NEUTRAL or 1..N (a code
-    above N would index a gear table's shifting/reverse slots).
-    """
-    return (
-        (-150.0, 150.0),  # vehicle_speed m/s
-        (-10000.0, 10000.0),  # engine_torque N*m
-        (float(_SHIFTING), float(vehicle.forward_gears)),  # gear code
-        (-50.0, 1000.0),  # brake_pressure bar (small negative offsets happen; clamped to 0)
-        (0.0, 20000.0),  # engine_speed rpm
-        (0.0, 20000.0),  # turbine_speed rpm
-        (-20000.0, 20000.0),  # tc_slip rpm
-        (-90.0, 90.0),  # inclinometer deg
-        (0.0, 100.0),  # gear_ratio
-        (0.0, 1.0),  # brake_switch
-        (-50.0, 50.0),  # longitudinal_accel m/s^2
-    )
-
-
-# How the gearbox input speed is known against the engine's (converter or clutch slip).
-LOCKUP, TURBINE, SLIP, WHEEL = range(4)  # LOCKUP: not at all (mu = 1, no slip check)
-# How a CVT's ratio is known: not a CVT (the gear's table ratio), the ratio signal, input
-# speed over wheel speed, engine speed over wheel speed.
-RATIO_TABLE, RATIO_SIGNAL, RATIO_INPUT, RATIO_ENGINE = range(4)
-
-
-class Modes:
-    """What the mapped inputs let the front end know, resolved once per config.
-
-    mu: how the converter's speed ratio is formed (LOCKUP = no converter or no speeds:
-    mu = 1); clutch: how a clutch's slip is formed (LOCKUP = no check); ratio: a CVT's
-    ratio source (RATIO_TABLE for geared transmissions).
-    """
-
-    __slots__ = ("clutch", "mu", "ratio")
-
-    def __init__(self, mu: int, clutch: int, ratio: int) -> None:
-        self.mu, self.clutch, self.ratio = mu, clutch, ratio
-
-
-def _speed_mode(mapped: frozenset[Signal]) -> int:
-    if Signal.ENGINE_SPEED not in mapped:
-        return LOCKUP
-    if Signal.TURBINE_SPEED in mapped:
-        return TURBINE
-    if Signal.TC_SLIP in mapped:
-        return SLIP
-    return WHEEL  # gearbox input speed from wheel speed through the ratio and final drive
-
-
-def modes(vehicle: VehicleParams, mapped: frozenset[Signal]) -> Modes:
-    """Resolve the converter, clutch and CVT-ratio modes from the car and the mapped inputs."""
-    speed = _speed_mode(mapped)
-    kind = vehicle.transmission
-    if kind in CLUTCH_TRANSMISSIONS:
-        return Modes(LOCKUP, speed, RATIO_TABLE)
-    if kind == "cvt":
-        if Signal.GEAR_RATIO in mapped:
-            ratio = RATIO_SIGNAL
-        elif Signal.TURBINE_SPEED in mapped:
-            ratio = RATIO_INPUT
-        elif Signal.ENGINE_SPEED in mapped:
-            ratio = RATIO_ENGINE  # through a locked converter (or a closed clutch)
-        else:
-            ratio = RATIO_SIGNAL  # nothing to measure it with: the ratio signal is missing
-        mu = speed if vehicle.converter is not None and ratio != RATIO_ENGINE else LOCKUP
-        return Modes(mu, LOCKUP, ratio)
-    return Modes(speed if vehicle.converter is not None else LOCKUP, LOCKUP, RATIO_TABLE)
-
-
-def brake_signal(mapped: frozenset[Signal]) -> Signal:
-    """brake_pressure if mapped, else brake_switch if mapped, else brake_pressure (missing)."""
-    return next((s for s in BRAKE_SIGNALS if s in mapped), Signal.BRAKE_PRESSURE)
-
-
-def checked_signals(vehicle: VehicleParams, settings: EstimatorSettings) -> tuple[Signal, ...]:
-    """Inputs whose absence or staleness invalidates the estimate, in reporting order."""
-    m = modes(vehicle, settings.mapped_signals)
-    used = set(REQUIRED_SIGNALS)
-    used.add(brake_signal(settings.mapped_signals))
-    for mode in (m.mu, m.clutch):
-        if mode != LOCKUP:
-            used.add(Signal.ENGINE_SPEED)
-        if mode == TURBINE:
-            used.add(Signal.TURBINE_SPEED)
-        if mode == SLIP:
-            used.add(Signal.TC_SLIP)
-    if m.ratio == RATIO_SIGNAL:
-        used.add(Signal.GEAR_RATIO)
-    elif m.ratio == RATIO_INPUT:
-        used.add(Signal.TURBINE_SPEED)
-    elif m.ratio == RATIO_ENGINE:
-        used.add(Signal.ENGINE_SPEED)
-    return tuple(s for s in HELD_SIGNALS if s in used and s is not Signal.VEHICLE_SPEED)
-
-
-class FrontRow:
-    """What the front end knows at one vehicle_speed sample (reused: read it in `step`).
-
-    status is the front end's decision (VALID when every gate passes) and reason its
-    detail (the failed check for IMPLAUSIBLE_INPUT); grade_deg the force-balance
-    gradient asin((a_flat - a_meas) / g), meaningful when have_slopes. model_gear is the
-    gear code whose ratio the prediction used (the gear being left during a shift; -1
-    when there was no prediction); gear the held gear code (NO_GEAR before the first);
-    ratio the gear ratio used (a CVT's measured one). mu and slip_rpm describe the
-    converter or clutch (mu = 1 and slip 0 when not known); brake_bar is the held brake
-    pressure (not clamped).
-    """
-
-    __slots__ = (
-        "accel_flat_mps2",
-        "accel_measured_mps2",
-        "brake_bar",
-        "gear",
-        "grade_deg",
-        "have_slopes",
-        "model_gear",
-        "mu",
-        "ratio",
-        "reason",
-        "slip_rpm",
-        "speed_mps",
-        "stale_signal",
-        "status",
-        "t_s",
-        "torque_nm",
-    )
-
-    def __init__(self) -> None:
-        self.t_s = 0.0
-        self.speed_mps = 0.0
-        self.accel_measured_mps2 = 0.0
-        self.accel_flat_mps2 = 0.0
-        self.grade_deg = 0.0
-        self.have_slopes = False
-        self.status = Status.NOT_AVAILABLE
-        self.stale_signal: Signal | None = None
-        self.reason = ""
-        self.gear = NO_GEAR
-        self.model_gear = -1
-        self.ratio = 0.0
-        self.brake_bar = 0.0
-        self.torque_nm = 0.0
-        self.mu = 1.0
-        self.slip_rpm = 0.0
 
 
 class Method(Protocol):
@@ -299,33 +137,17 @@ class Estimator:
         "_accel_max",
         "_brake_max",
         "_checked",
-        "_clutch_max",
-        "_coeffs",
-        "_conv",
-        "_cvt_hi",
-        "_cvt_lo",
-        "_drv",
-        "_env_hold",
-        "_etas",
-        "_fd",
         "_fwd_gear",
-        "_gate",
+        "_gates",
         "_gear",
         "_grade_max",
         "_invalid",
         "_last",
         "_limits",
-        "_modes",
-        "_n_fwd",
-        "_plaus",
-        "_plaus_checks",
-        "_plaus_engine",
-        "_plaus_on",
+        "_pred",
         "_prev_ok",
-        "_ratios",
         "_row",
         "_seg_start",
-        "_shift_hold",
         "_stale",
         "_step",
         "_switch_only",
@@ -336,7 +158,6 @@ class Estimator:
         "_time",
         "_u",
         "_val",
-        "_warmup",
         "_wheel_check",
         "_wheels_ok",
         "_window",
@@ -357,39 +178,20 @@ class Estimator:
         self.method = method
         self._step = method.step
         method.bind(self)  # the Method interface: the method may keep its front end
-        model = FlatRoadModel.build(vehicle, settings.model)
-        self._coeffs = model.coeffs
-        self._ratios = model.ratios
-        self._etas = model.etas
-        self._n_fwd = vehicle.forward_gears
-        self._fd = vehicle.final_drive_ratio
-        # the driveline model (issue #6): None for the paper's models (1) and (2)
-        self._drv = DrivelineModel.build(vehicle) if settings.model == "driveline" else None
-        self._conv = vehicle.converter
-        self._modes = modes(vehicle, settings.mapped_signals)
-        lo_hi = vehicle.cvt_ratio_range or (0.0, 0.0)
-        self._cvt_lo, self._cvt_hi = lo_hi
-        self._clutch_max = settings.max_clutch_slip_rpm
+        self._pred = FlatRoadPrediction(vehicle, settings)
+        self._gates = StatusGates(settings)
         self._limits = limits(vehicle)
         self._checked = tuple(SLOT[s] for s in checked_signals(vehicle, settings))
         pl = settings.plausibility
-        self._plaus = pl
-        self._plaus_checks = pl.checks
-        self._plaus_on = bool(pl.checks - {"wheel_speeds"})
-        self._plaus_engine = vehicle.engine or pl.default_engine
         self._wheel_check = WheelCheck(pl) if "wheel_speeds" in pl.checks else None
         self.implausible_counts: dict[str, int] = {}
         # no brake pressure on the bus, only a switch
         self._switch_only = brake_signal(settings.mapped_signals) is Signal.BRAKE_SWITCH
         self._stale = tuple(settings.staleness(s) for s in HELD_SIGNALS)
-        self._gate = settings.speed_gate_mps
-        self._shift_hold = settings.shift_holdoff_s
-        self._warmup = settings.warmup_s
         env = settings.envelope
         self._brake_max = env.max_brake_bar
         self._accel_max = env.max_abs_accel_mps2
         self._grade_max = env.max_abs_grade_deg
-        self._env_hold = env.holdoff_s
         self._window = SlopeWindow(settings.filter.window_s, settings.filter.max_samples)
         self._row = FrontRow()
         self.ignored_nonfinite = 0
@@ -515,26 +317,6 @@ class Estimator:
             self._gear = g
         return None
 
-    def _plausible(self, v: float, ratio: float, md: Modes) -> str:
-        """The cross-signal checks of gradientd.estimation.plausibility for this row."""
-        val = self._val
-        mapped_engine = md.mu != LOCKUP or md.clutch != LOCKUP or md.ratio == RATIO_ENGINE
-        engine = val[_ENGINE] if mapped_engine else math.nan
-        mode = md.mu if md.mu != LOCKUP else md.clutch
-        if mode == TURBINE or md.ratio == RATIO_INPUT:
-            turbine = val[_TURBINE]
-        elif mode == SLIP:
-            turbine = val[_ENGINE] - val[_SLIP]
-        else:
-            turbine = math.nan
-        expected = (
-            turbine_rpm_from_speed(v, ratio, self.vehicle) if md.ratio == RATIO_TABLE else math.nan
-        )
-        return check_row(
-            self._plaus, self._plaus_engine, self._plaus_checks, expected, engine, turbine,
-            val[_TORQUE], md.mu != LOCKUP,
-        )  # fmt: skip
-
     def plausibility_counts(self) -> dict[str, int]:
         """IMPLAUSIBLE_INPUT estimates by reason (the check that failed), for metrics."""
         return dict(self.implausible_counts)
@@ -576,107 +358,22 @@ class Estimator:
 
     def _on_speed(self, t: float, v: float) -> FrontRow:
         val = self._val
-        times = self._time
         stale = self._stale
         row = self._row
         # 1. every input the model uses must be present and fresh
-        status = _VALID
-        bad_signal: Signal | None = None
-        invalid = self._invalid
-        for slot in self._checked:
-            tr = times[slot]
-            if tr == _NEG_INF:
-                status, bad_signal = _INPUT_MISSING, HELD_SIGNALS[slot]
-                break
-            if t - tr > stale[slot]:
-                status, bad_signal = _INPUT_STALE, HELD_SIGNALS[slot]
-                break
-            if invalid[slot]:
-                status, bad_signal = _INPUT_INVALID, HELD_SIGNALS[slot]
-                break
+        status, bad_signal = input_status(t, self._checked, self._time, stale, self._invalid)
 
-        # 2. flat-road prediction, eq. (3) with (2) or (1); during a shift the ratio of
-        #    the gear being left and the shifting eta
+        # 2. flat-road prediction (gradientd.estimation.frontend_row)
         gear = self._gear
         brake = val[_BRAKE]
         # only a brake switch: released = no brake force; pressed = force unknown
         pressed = self._switch_only and val[_SWITCH] >= 0.5
-        a: float | None = None
-        ratio_gear = -1
-        ratio = 0.0
-        mu = 1.0
-        slip = 0.0
-        reason = ""
-        clutch_open = False
         if bad_signal is None:
-            if not self._wheels_ok and v >= self._gate:
-                reason = "wheel_speeds"
-            if gear >= 0:
-                ratio_gear = eta_gear = gear
-            elif gear == _SHIFTING and self._fwd_gear > 0:
-                ratio_gear, eta_gear = self._fwd_gear, _SHIFTING
-            if ratio_gear >= 0:
-                md = self._modes
-                if md.ratio == RATIO_TABLE or ratio_gear == 0:
-                    ratio = self._ratios[ratio_gear]
-                else:
-                    # a CVT: the ratio measured now (input / output speed of the gearbox)
-                    if md.ratio == RATIO_SIGNAL:
-                        ratio = val[_RATIO]
-                    else:
-                        out_rpm = wheel_rpm(v, self.vehicle) * self._fd
-                        speed_in = val[_TURBINE] if md.ratio == RATIO_INPUT else val[_ENGINE]
-                        ratio = speed_in / out_rpm if out_rpm > 0.0 else math.inf
-                    if not self._cvt_lo <= ratio <= self._cvt_hi:
-                        reason = "cvt_ratio"
-                mode = md.mu
-                if mode == LOCKUP:
-                    mode = md.clutch
-                if mode != LOCKUP:
-                    engine = val[_ENGINE]
-                    if mode == SLIP:
-                        slip = val[_SLIP]
-                        turbine = engine - slip
-                    else:
-                        turbine = (
-                            val[_TURBINE]
-                            if mode == TURBINE
-                            else turbine_rpm_from_speed(v, ratio, self.vehicle)
-                        )
-                        slip = engine - turbine
-                    if md.mu != LOCKUP:
-                        # modes() gives a converter mode only to a car with a converter
-                        assert self._conv is not None
-                        mu = torque_multiplication(speed_ratio(turbine, engine), self._conv)
-                    elif ratio_gear > 0 and abs(slip) > self._clutch_max:
-                        clutch_open = True  # the clutch, not the engine, sets the torque
-                if (
-                    self._plaus_on
-                    and not reason
-                    and v >= self._gate
-                    and ratio_gear > 0
-                    and gear != _SHIFTING
-                    and t - self._t_shift >= self._shift_hold
-                ):
-                    reason = self._plausible(v, ratio, md)
-                if not reason and not clutch_open and not pressed:
-                    bp = brake if brake > 0.0 else 0.0
-                    drv = self._drv
-                    if drv is None:
-                        a = flat_road_accel_mps2(
-                            val[_TORQUE], mu, ratio, bp, v, self._etas[eta_gear], self.vehicle,
-                            self._coeffs,
-                        )  # fmt: skip
-                    else:
-                        vh = self.vehicle
-                        ideal = driveline_force_n(
-                            val[_TORQUE], mu, ratio, vh.final_drive_ratio, vh.tyre_radius_m
-                        )
-                        a = driveline_flat_road_accel_mps2(
-                            drv.wheel_force(ideal, v, ratio_gear), bp, v,
-                            drv.extra_mass_kg(ratio_gear, True), self._etas[eta_gear], vh,
-                            self._coeffs,
-                        )  # fmt: skip
+            a, ratio_gear, ratio, mu, slip, reason, clutch_open = self._pred.predict(
+                t, v, val, gear, self._fwd_gear, self._t_shift, self._wheels_ok, pressed
+            )
+        else:
+            a, ratio_gear, ratio, mu, slip, reason, clutch_open = None, -1, 0.0, 1.0, 0.0, "", False
 
         # 3. integrate a_flat to a flat-road speed u and filter u and v identically
         window = self._window
@@ -718,22 +415,10 @@ class Estimator:
 
         # 5. the reason, first match wins
         if bad_signal is None:
-            if v < self._gate:
-                status = _BELOW_SPEED_GATE
-            elif gear == 0 or gear == _REVERSE:
-                status = _REVERSE_OR_NEUTRAL
-            elif gear == _SHIFTING or t - self._t_shift < self._shift_hold:
-                status = _SHIFT_IN_PROGRESS
-            elif pressed:
-                status = _BRAKE_NO_PRESSURE
-            elif reason:
-                status = _IMPLAUSIBLE_INPUT
-            elif clutch_open:
-                status = _CLUTCH_OPEN
-            elif not have or t - self._seg_start < self._warmup:
-                status = _WARMING_UP
-            elif violation or t - self._t_env < self._env_hold:
-                status = _OUTSIDE_ENVELOPE
+            status = self._gates.decide(
+                t, v, gear, self._t_shift, pressed, reason, clutch_open, have,
+                self._seg_start, violation, self._t_env,
+            )  # fmt: skip
         if status is not _IMPLAUSIBLE_INPUT:
             reason = ""
         else:
@@ -764,51 +449,6 @@ class Estimator:
     # -- output -----------------------------------------------------------------
     def current(self, t_s: float) -> Estimate:
         """The latest estimate as of t_s, invalid if any input has gone stale since."""
-        last = self._last
-        if last is None:
-            return Estimate(
-                t_s if math.isfinite(t_s) else 0.0,
-                0.0,
-                False,
-                Status.INPUT_MISSING,
-                stale_signal=Signal.VEHICLE_SPEED,
-            )
-        if not math.isfinite(t_s):
-            t_s = last.t_s
-        times = self._time
-        invalid = self._invalid
-        for slot in (_SPEED, *self._checked):
-            tr = last.t_s if slot == _SPEED else times[slot]
-            if tr == _NEG_INF:
-                status = Status.INPUT_MISSING
-            elif t_s - tr > self._stale[slot]:
-                status = Status.INPUT_STALE
-            elif invalid[slot]:
-                status = Status.INPUT_INVALID
-            else:
-                continue
-            return Estimate(
-                t_s,
-                0.0,
-                False,
-                status,
-                last.speed_mps,
-                last.accel_measured_mps2,
-                last.accel_flat_mps2,
-                stale_signal=HELD_SIGNALS[slot],
-            )
-        if t_s == last.t_s:
-            return last
-        return Estimate(
-            t_s,
-            last.grade_deg,
-            last.valid,
-            last.status,
-            last.speed_mps,
-            last.accel_measured_mps2,
-            last.accel_flat_mps2,
-            last.grade_std_deg,
-            last.mass_kg,
-            last.stale_signal,
-            last.reason,
+        return current_estimate(
+            self._last, t_s, self._checked, self._time, self._stale, self._invalid
         )

@@ -69,6 +69,10 @@ where the gradient does not change. The lead is reported apart (Estimate.lead_de
 grade_deg - lead_deg is the lag-matched estimate, what a map places where the car was
 (gradientd.fleet.mapmatch). The force-balance fallback has no such lead (it is the
 robust method's output).
+
+Its parts: gradientd.estimation.fusion_options (``estimator.fusion:``), fusion_state
+(the state vector and what is kept across restarts), fusion_checks (the accelerometer
+frozen or disagreeing with the force balance), fusion_batch (the batch twin).
 """
 
 from __future__ import annotations
@@ -76,37 +80,27 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from operator import mul
 
-import numpy as np
-
-from gradientd.estimation.frontend import SLOT, Estimator, FrontRow, limits
-from gradientd.estimation.frontend_batch import (
-    MethodBatchResult,
-    front_end_batch,
-    sample_arrays,
-    walk_rows,
-)
+from gradientd.estimation.frontend import Estimator, FrontRow
+from gradientd.estimation.fusion_checks import DisagreementCheck, FrozenCheck
+from gradientd.estimation.fusion_options import FusionOptions, parse_fusion
+from gradientd.estimation.fusion_state import _B, _B1, _EPS, _K, _O, _P, _S, _TAU, _TH, LearnedState
 from gradientd.estimation.kalman import Kalman
 from gradientd.estimation.kinematics import KinematicPath
-from gradientd.estimation.robust import RobustMethod, RobustOptions, parse_robust
+from gradientd.estimation.robust import RobustMethod
 from gradientd.estimation.standstill import StopClock
 from gradientd.model.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineModel
 from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.model.vehicle import FlatRoadModel, ideal_force_n
-from gradientd.samples import Estimate, Gear, Sample, Signal, Status
-from gradientd.validate import Section
+from gradientd.samples import Estimate, Gear, Signal, Status
 
 __all__ = [
     "FORCE_BALANCE",
     "FUSED",
     "KINEMATIC",
-    "FusionBatchResult",
     "FusionMethod",
     "FusionOptions",
-    "estimate_batch_fusion",
     "fusion_estimator",
     "parse_fusion",
 ]
@@ -122,196 +116,8 @@ FORCE_BALANCE = 0  # the sensorless force balance (paper, robust; fusion's fallb
 FUSED = 1  # accelerometer and force balance
 KINEMATIC = 2  # accelerometer and wheel speeds only (force balance not valid here)
 
-TRACE: list | None = None  # dev
 
-# state indices
-_S, _O, _B, _TH, _K, _TAU, _EPS, _B1, _P = range(9)
-
-
-@dataclass(frozen=True)
-class FusionOptions:
-    """Tuning of the fusion method (``estimator.fusion:``); every value has a default."""
-
-    # the accelerometer: offset (mounting angle g sin(d) + bias) and its prior one-sigma
-    accel_offset_mps2: float = 0.0
-    accel_offset_std_mps2: float = 0.1  # ~0.6 deg: a mounting tolerance; 0.01-0.02 measured
-    accel_offset_drift_mps2_per_sqrt_h: float = 0.01  # temperature drift of the bias
-    # body pitch against the road per m/s^2 of acceleration (squat / dive) and its dynamics
-    pitch_deg_per_mps2: float = 0.2
-    pitch_std_deg_per_mps2: float = 0.2
-    pitch_freq_hz: float = 1.3
-    pitch_damping: float = 0.4
-    # the accelerometer's delay behind the wheel speeds (its filter, the ESC's scheduling)
-    accel_delay_s: float = 0.02  # an accelerometer is filtered against vibration: ~10-30 ms
-    accel_delay_std_s: float = 0.04
-    # the tyres' longitudinal slip per m/s^2 of traction (m0 / slip stiffness of all four)
-    tyre_slip_per_mps2: float = 0.004
-    tyre_slip_std_per_mps2: float = 0.004
-    # the wheel speeds are trusted at and above this (ABS sensors read 0 below 1-3 km/h)
-    min_speed_mps: float = 1.0
-    # standing still this long before the reading counts as at rest (the body's pitch
-    # swings for about a second after a stop: 1 / (damping x 2 pi f) ~ 0.3 s decay)
-    rest_settle_s: float = 1.0
-    # at rest the reading is constant; leaving its mean by this means the car moves
-    # below the wheel sensors' threshold (or the load changed)
-    rest_tolerance_mps2: float = 0.05
-    # harder acceleration or braking than this: ABS / traction control territory, where
-    # wheel speed is not the car's speed; the kinematic path stops
-    max_abs_accel_mps2: float = 6.0
-    # the gradient is held where they are not, until its one-sigma reaches this
-    hold_max_std_mps2: float = 0.06
-    # mass (prior one-sigma at start and re-opened after a stop) and the resistance bias
-    mass_std_kg: float = 300.0
-    mass_drift_kg_per_sqrt_s: float = 0.2
-    # what a stop of stop_s or longer may change (passengers, luggage): added to the
-    # mass's variance, not a restart (the accelerometer re-learns it within a minute)
-    mass_change_std_kg: float = 150.0
-    # ... in full only once the car has stood mass_change_full_s beyond stop_s, in
-    # proportion to the time before (the load as a random walk while standing: a red
-    # light rarely changes it, people getting in take tens of seconds). Each re-opening
-    # lets the next launch's driveline error, a few per cent, into the mass: re-opened
-    # in full at every light, the mass wandered by 5-9 % on town drives. 0: all at stop_s
-    mass_change_full_s: float = 60.0
-    # at most this share of the mass per update (a larger step is taken as a less certain
-    # measurement): the mass changes at stops, and is re-learned over many updates; one
-    # big step is a model error (a hill start's converter, a shift, an accessory
-    # switching), not information. 0.005 per 0.5 s still learns 15 % within 15 s of
-    # excited driving; 0.02 let a single launch move the mass by 3-4 %
-    max_mass_step: float = 0.005
-    # the mass learns only from a large known force or a change of it (|phi| or |phi -
-    # its running mean over mass_excitation_time_constant_s| at least this, m/s^2; 0:
-    # always): under a small steady force th phi is one more constant, which a model
-    # error of the same size (the converter's coupling range, light throttle after
-    # overrun) would otherwise turn into mass (0.04 m/s^2 at phi 0.19 reads as 20 %).
-    # (The change alone, as the robust method's, was worse on the A-road family.)
-    mass_excitation_mps2: float = 0.3
-    mass_excitation_time_constant_s: float = 1.0
-    stop_s: float = 3.0
-    stop_speed_mps: float = 0.3
-    bias_std_mps2: float = 0.05  # b / m: 10 m/s of headwind on a saloon is ~0.1
-    # (wind gusts, the road's surface: ~0.02 m/s^2 within seconds at speed; with 0.003
-    # the filter read such a change under a steady force as mass)
-    bias_drift_mps2_per_sqrt_s: float = 0.01
-    # its part growing with speed (a headwind w adds C (2 v w + w^2)): d beta / d v
-    bias_speed_std_per_s: float = 0.005
-    bias_speed_drift_per_s_sqrt_s: float = 0.0001
-    # power drawn by accessories the torque signal leaves out (a force P / v at the
-    # wheels, beyond the driveline's accessory_power_w): prior one-sigma and how fast it
-    # changes (an A/C compressor of 2-3 kW clutches in and out within seconds)
-    accessory_power_std_w: float = 1500.0
-    accessory_power_drift_w_per_sqrt_s: float = 300.0
-    # how fast the gradient changes along the road: g sin(theta) per sqrt(metre)
-    grade_walk_mps2_per_sqrt_m: float = 0.02
-    # one-sigma errors of the two lag-matched measurements
-    accel_noise_mps2: float = 0.012
-    accel_noise_per_mps: float = 0.0006  # road vibration grows with speed
-    force_noise_mps2: float = 0.03
-    drive_force_error: float = 0.02  # share of the driveline force (efficiency per gear)
-    brake_force_error: float = 0.15  # share of kb bp the brake model may be off by
-    converter_force_error: float = 0.1  # share of the multiplied torque while slipping
-    shift_settle_s: float = 1.0  # no force-balance update this long after a gear change
-    # the output's fast part from a kinematic window this long (0: off): less lag on
-    # sharp changes of the gradient (crests, dips), a little more noise
-    short_window_s: float = 0.0
-    short_window_threshold_mps2: float = 0.05
-    # the output carried forward over the measurement's lag (window / 2 + the sensor's
-    # delay) along the gradient's trend: its least-squares slope over the last
-    # trend_window_s of kinematic output (0: off). Roads change their gradient at a
-    # steady rate through a vertical curve (a parabola: d theta / ds constant), so over
-    # a crest or a sag the lag's error is rate x lag; on an even road the slope is noise,
-    # hence the dead band (soft threshold, ~0.3 deg/s). The lead is reported apart
-    # (Estimate.lead_deg): a map built from the estimates (issue #16) looks back instead,
-    # shifting the lag-matched estimate by the known lag (the prediction's extra noise
-    # made its 10-drive map 0.058 -> 0.106 deg RMS)
-    trend_window_s: float = 1.0
-    trend_deadband_mps3: float = 0.05
-    update_period_s: float = (
-        0.5  # the filter's update interval: one window, one independent measurement
-    )
-    gate_sigma: float = 5.0  # innovations beyond this many sigma are outliers
-    # the kinematic and the force-balance gradient more apart than this (~1.75 deg): the
-    # accelerometer reads nonsense the sender does not flag; unused for disagreement_hold_s
-    max_disagreement_mps2: float = 0.3
-    disagreement_min_s: float = 0.5  # ... for at least this long
-    # the same accelerometer value this long while moving: frozen, not used
-    frozen_s: float = 1.0
-    disagreement_hold_s: float = 2.0
-    fallback: RobustOptions = field(default_factory=RobustOptions)
-
-
-# bounds of each option: (low, high, low is exclusive)
-_BOUNDS: dict[str, tuple[float, float, bool]] = {
-    "accel_offset_mps2": (-3.0, 3.0, False),
-    "accel_offset_std_mps2": (0.0, 3.0, True),
-    "accel_offset_drift_mps2_per_sqrt_h": (0.0, 1.0, False),
-    "pitch_deg_per_mps2": (-2.0, 2.0, False),
-    "pitch_std_deg_per_mps2": (0.0, 2.0, True),
-    "pitch_freq_hz": (0.2, 10.0, True),
-    "pitch_damping": (0.05, 2.0, True),
-    "accel_delay_s": (-0.2, 0.5, False),
-    "accel_delay_std_s": (0.0, 0.5, True),
-    "tyre_slip_per_mps2": (0.0, 0.1, False),
-    "tyre_slip_std_per_mps2": (0.0, 0.1, True),
-    "min_speed_mps": (0.0, 10.0, True),
-    "rest_settle_s": (0.0, 60.0, False),
-    "rest_tolerance_mps2": (0.0, 2.0, True),
-    "max_abs_accel_mps2": (0.0, 20.0, True),
-    "hold_max_std_mps2": (0.0, 1.0, False),
-    "mass_std_kg": (0.0, 1e4, True),
-    "mass_drift_kg_per_sqrt_s": (0.0, 100.0, False),
-    "mass_change_std_kg": (0.0, 1e4, False),
-    "mass_change_full_s": (0.0, 3600.0, False),
-    "max_mass_step": (0.0, 1.0, True),
-    "mass_excitation_mps2": (0.0, 10.0, False),
-    "mass_excitation_time_constant_s": (0.0, 600.0, True),
-    "stop_s": (0.0, 3600.0, True),
-    "stop_speed_mps": (0.0, 5.0, True),
-    "bias_std_mps2": (0.0, 3.0, True),
-    "bias_drift_mps2_per_sqrt_s": (0.0, 1.0, False),
-    "bias_speed_std_per_s": (0.0, 1.0, True),
-    "bias_speed_drift_per_s_sqrt_s": (0.0, 1.0, False),
-    "accessory_power_std_w": (0.0, 20000.0, True),
-    "accessory_power_drift_w_per_sqrt_s": (0.0, 10000.0, False),
-    "grade_walk_mps2_per_sqrt_m": (0.0, 1.0, True),
-    "accel_noise_mps2": (0.0, 2.0, True),
-    "accel_noise_per_mps": (0.0, 0.1, False),
-    "force_noise_mps2": (0.0, 2.0, True),
-    "drive_force_error": (0.0, 1.0, False),
-    "brake_force_error": (0.0, 1.0, False),
-    "converter_force_error": (0.0, 1.0, False),
-    "shift_settle_s": (0.0, 60.0, False),
-    "update_period_s": (0.0, 1.0, True),
-    "short_window_s": (0.0, 10.0, False),
-    "short_window_threshold_mps2": (0.0, 10.0, False),
-    "trend_window_s": (0.0, 10.0, False),
-    "trend_deadband_mps3": (0.0, 10.0, False),
-    "gate_sigma": (1.0, 100.0, True),
-    "max_disagreement_mps2": (0.0, 20.0, True),
-    "disagreement_min_s": (0.0, 600.0, False),
-    "frozen_s": (0.0, 600.0, True),
-    "disagreement_hold_s": (0.0, 600.0, False),
-}
-
-
-def parse_fusion(section: Section, vehicle: VehicleParams) -> FusionOptions:
-    """Parse ``estimator.fusion:`` (the caller finishes the section); ``fallback:`` takes
-    the robust method's keys (gradientd.estimation.robust)."""
-    d = FusionOptions()
-    values: dict[str, object] = {}
-    for name, (lo, hi, open_lo) in _BOUNDS.items():
-        if open_lo:
-            values[name] = section.number(name, getattr(d, name), gt=lo, le=hi)
-        else:
-            values[name] = section.number(name, getattr(d, name), ge=lo, le=hi)
-    if values["mass_std_kg"] > vehicle.mass_kg:  # type: ignore[operator]
-        raise section.error("mass_std_kg", f"expected at most the mass, {vehicle.mass_kg:g}")
-    fb = section.section("fallback", None)
-    values["fallback"] = parse_robust(fb, vehicle)
-    fb.finish()
-    return FusionOptions(**values)  # type: ignore[arg-type]
-
-
-class FusionMethod:
+class FusionMethod(LearnedState):
     """``method: fusion``: the gradient from the accelerometer and the force balance."""
 
     __slots__ = (
@@ -319,13 +125,14 @@ class FusionMethod:
         "_bp_prev",
         "_ca",
         "_coeffs",
+        "_disagree",
         "_dist",
         "_dist_kf",
         "_dl",
         "_etas",
         "_fd_r",
         "_front",
-        "_fx_prev",
+        "_frozen",
         "_gear_prev",
         "_k_env_hold",
         "_kb",
@@ -348,12 +155,9 @@ class FusionMethod:
         "_seen_accel",
         "_stale_a",
         "_stops",
-        "_t_apart",
         "_t_bp",
         "_t_brake_rate",
-        "_t_disagree",
         "_t_env_k",
-        "_t_fx_changed",
         "_t_gear",
         "_t_phi",
         "_t_prev",
@@ -362,7 +166,6 @@ class FusionMethod:
         "_tr_t",
         "_var_last",
         "_window_s",
-        "disagreements",
         "f_updates",
         "k_updates",
         "level_road",
@@ -402,6 +205,10 @@ class FusionMethod:
         self._stale_a = settings.staleness(_ACCEL)
         self._max_accel = opt.max_abs_accel_mps2
         self._k_env_hold = settings.envelope.holdoff_s
+        self._frozen = FrozenCheck(opt.frozen_s, opt.min_speed_mps)
+        self._disagree = DisagreementCheck(
+            opt.max_disagreement_mps2, opt.disagreement_min_s, opt.disagreement_hold_s
+        )
         # the lag-matched measurements' errors are correlated over the window: count one
         # window, not every update, as an independent observation
         self._r_corr = max(1.0, flt.window_s / opt.update_period_s)
@@ -465,104 +272,20 @@ class FusionMethod:
         self._seen_accel = False
         self.k_updates = 0
         self.f_updates = 0
-        self.disagreements = 0
-        self._t_disagree = -math.inf
-        self._t_apart = math.inf
-        self._fx_prev = math.nan
-        self._t_fx_changed = -math.inf
+        self._disagree.reset()
+        self._frozen.reset()
         self._tr_t.clear()
         self._tr_s.clear()
+
+    @property
+    def disagreements(self) -> int:
+        """How often the accelerometer disagreed with the force balance (each time once)."""
+        return self._disagree.count
 
     def _new_filter(self) -> None:
         self._kf = Kalman([m for m, _ in self._prior], [v for _, v in self._prior])
         self._kf_ready = False
         self._kin.set_delay(self._kf.x[_TAU])
-
-    # -- what was learned (gradientd.service.state keeps it across restarts) -------------
-    @property
-    def mass_kg(self) -> float:
-        th = self._kf.x[_TH]
-        return self._m0 / th if th > 0.0 else self._m0
-
-    @property
-    def accel_offset_mps2(self) -> float:
-        return self._kf.x[_O]
-
-    @property
-    def bias_mps2(self) -> float:
-        return self._kf.x[_B]
-
-    @property
-    def pitch_deg_per_mps2(self) -> float:
-        return self._kf.x[_K] / (_G * _DEG)
-
-    @property
-    def accel_delay_s(self) -> float:
-        return self._kf.x[_TAU]
-
-    @property
-    def tyre_slip_per_mps2(self) -> float:
-        return self._kf.x[_EPS]
-
-    @property
-    def accessory_power_w(self) -> float:
-        return self._kf.x[_P]
-
-    # what gradientd.service.state keeps: value and variance per learned quantity
-    _KEPT = (
-        ("accel_offset_mps2", "accel_offset_var", _O, 1.0),
-        ("pitch_deg_per_mps2", "pitch_var", _K, 1.0 / (_G * _DEG)),
-        ("accel_delay_s", "accel_delay_var", _TAU, 1.0),
-        ("tyre_slip_per_mps2", "tyre_slip_var", _EPS, 1.0),
-        ("bias_mps2", "bias_var", _B, 1.0),
-        ("bias_speed_per_s", "bias_speed_var", _B1, 1.0),
-        ("accessory_power_w", "accessory_power_var", _P, 1.0),
-    )
-    _LOAD = frozenset({_B, _B1, _P})  # what a long absence re-opens, with the mass
-
-    def learned(self) -> dict[str, float]:
-        """The learned values and variances (plain numbers, for gradientd.service.state)."""
-        kf = self._kf
-        out: dict[str, float] = {}
-        for name, var_name, i, scale in self._KEPT:
-            out[name] = kf.x[i] * scale
-            out[var_name] = kf.p[i][i] * scale * scale
-        out["mass_ratio"] = 1.0 / kf.x[_TH]
-        out["mass_var_kg2"] = self._mass_var_kg2()
-        # the sensorless fallback's own (fallback_mass_ratio, fallback_mass_var_kg2,
-        # fallback_bias_mps2); the standing time is this method's, it sees every row
-        for key, value in self._robust.learned().items():
-            if key != "standing_s":
-                out["fallback_" + key] = value
-        out["standing_s"] = self._stops.standing_s()
-        return out
-
-    def restore(self, values: Mapping[str, float], *, reset_load: bool = False) -> None:
-        """Start from saved values (gradientd.service.state checked them). reset_load: the car may
-        have been loaded or moved elsewhere meanwhile: mass and bias from their priors."""
-        kf = self._kf
-        for name, var_name, i, scale in self._KEPT:
-            if name in values and var_name in values and not (reset_load and i in self._LOAD):
-                kf.set_state(i, values[name] / scale, values[var_name] / (scale * scale))
-        self._kin.set_delay(kf.x[_TAU])
-        # the fallback's own (its rows are only those without the accelerometer: the
-        # standing time is this method's, not passed on)
-        fallback = {k[9:]: x for k, x in values.items() if k.startswith("fallback_")}
-        self._robust.restore(fallback, reset_load=reset_load)
-        if not reset_load and "mass_ratio" in values and "mass_var_kg2" in values:
-            th = 1.0 / values["mass_ratio"]
-            d = self._m0 / (th * th)
-            kf.set_state(_TH, th, values["mass_var_kg2"] / (d * d))
-            self._stops.restore(values.get("standing_s", 0.0))
-
-    @property
-    def robust(self) -> RobustMethod:
-        """The sensorless fallback (it learns on every row, accelerometer or not)."""
-        return self._robust
-
-    @property
-    def kalman(self) -> Kalman:
-        return self._kf
 
     # -- per row ------------------------------------------------------------------
     def step(self, row: FrontRow) -> Estimate:
@@ -621,11 +344,7 @@ class FusionMethod:
         fresh = math.isfinite(f_x) and t - f_x_t_s <= self._stale_a
         # a frozen reading (a substitute value, a hung sensor) while the car moves: road
         # and engine vibration make a live accelerometer change from sample to sample
-        if not fresh or f_x != self._fx_prev or v < opt.min_speed_mps:
-            self._fx_prev = f_x if fresh else math.nan
-            self._t_fx_changed = t
-        elif t - self._t_fx_changed >= opt.frozen_s:
-            fresh = False
+        fresh = self._frozen.fresh(t, f_x, fresh, v)
         if fresh:
             self._seen_accel = True
         hint = row.accel_measured_mps2 if row.have_slopes else 0.0
@@ -675,17 +394,8 @@ class FusionMethod:
             s_f = self._force_pred(phi_p, v) - row.accel_measured_mps2
             spread = kf.variance(h_k) + self._r_k(v) + var_f
             spread += kf.variance(self._h_bias(phi_p, v))
-            thr = max(opt.max_disagreement_mps2, 5.0 * math.sqrt(spread))
-            if abs(s_k - s_f) > thr:
-                if self._t_apart == math.inf:
-                    self._t_apart = t
-                elif t - self._t_apart >= opt.disagreement_min_s:
-                    if self._t_disagree < self._t_apart:
-                        self.disagreements += 1
-                    self._t_disagree = t
-            else:
-                self._t_apart = math.inf
-        k_ok = k_ok and t - self._t_disagree >= opt.disagreement_hold_s
+            self._disagree.step(t, s_k, s_f, spread)
+        k_ok = k_ok and not self._disagree.holding(t)
         if k_ok and t - self._t_upd >= opt.update_period_s:
             # the window already delays the wheel speeds by the current tau: the filter
             # sees z - tau J, the model's z without that correction
@@ -697,22 +407,6 @@ class FusionMethod:
             x = self._kf.x
         am_f = row.accel_measured_mps2
         af = row.accel_flat_mps2
-        if TRACE is not None:
-            TRACE.append(
-                (
-                    t,
-                    k_ok,
-                    zk,
-                    kin.accel_mps2,
-                    kin.pitch_reg,
-                    kin.delay_reg,
-                    f_ok,
-                    phi,
-                    am_f,
-                    var_f,
-                    kin.slip_reg,
-                )
-            )
         if k_ok and self._kf_ready:
             # (the delay is matched in the window itself, not by a noisy -tau J term)
             s = zk - x[_O] - kin.pitch_reg * x[_K] + kin.slip_reg * x[_EPS]
@@ -744,7 +438,7 @@ class FusionMethod:
         if self._tr_t:
             self._tr_t.clear()
             self._tr_s.clear()
-        if fresh and self._var_last < math.inf and t - self._t_disagree >= opt.disagreement_hold_s:
+        if fresh and self._var_last < math.inf and not self._disagree.holding(t):
             # the gradient held across the few metres where the wheel speeds are no good
             walk = opt.grade_walk_mps2_per_sqrt_m
             var = self._var_last + walk * walk * self._dist
@@ -898,11 +592,6 @@ class FusionMethod:
         p = self._prior
         return p[_B][1] + p[_B1][1] * v * v
 
-    def _mass_var_kg2(self) -> float:
-        th = self._kf.x[_TH]
-        d = self._m0 / (th * th)
-        return d * d * self._kf.p[_TH][_TH]
-
     def _estimate(
         self,
         t: float,
@@ -939,56 +628,3 @@ class FusionMethod:
 def fusion_estimator(vehicle: VehicleParams, settings: EstimatorSettings) -> Estimator:
     """The streaming estimator of the fusion method."""
     return Estimator(vehicle, settings, FusionMethod(vehicle, settings))
-
-
-FusionBatchResult = MethodBatchResult  # the fusion method's batch result
-
-
-def held_accel(
-    samples: Sequence[Sample], vehicle: VehicleParams, n_rows: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """The accelerometer's held value and time at each front-end row, as `step` sees them
-    in the streaming front end: the latest accepted longitudinal_accel sample at or before
-    the row, NaN where that sample was not finite (flagged invalid). Accepted = as the front end
-    accepts (known input, finite time, within the physical limits or NaN, not older than
-    the newest accepted sample of any input)."""
-    t_all, code, value, _ = sample_arrays(samples)
-    lims = limits(vehicle)
-    lo_all = np.array([lim[0] for lim in lims])
-    hi_all = np.array([lim[1] for lim in lims])
-    known = code >= 0
-    cc = np.where(known, code, 0)
-    with np.errstate(invalid="ignore"):
-        ok = (value >= lo_all[cc]) & (value <= hi_all[cc])
-        ok &= (cc != SLOT[Signal.GEAR]) | (value == np.trunc(value))
-        ok |= ~np.isfinite(value)
-    ok &= known & np.isfinite(t_all)
-    run_max = np.maximum.accumulate(np.where(ok, t_all, -np.inf)) if len(t_all) else t_all
-    prev_max = np.concatenate(([-np.inf], run_max[:-1])) if len(t_all) else t_all
-    accepted = ok & (t_all >= prev_max)
-    mine = np.flatnonzero(accepted & (code == SLOT[_ACCEL]))
-    rows = np.flatnonzero(accepted & (code == SLOT[Signal.VEHICLE_SPEED]))
-    if len(rows) != n_rows:
-        raise AssertionError(f"{len(rows)} speed rows, the front end has {n_rows}")
-    # a sample later in the stream than the row (even at the same time) is not held yet
-    k = np.searchsorted(mine, rows, side="right") - 1
-    have = k >= 0
-    idx = mine[np.where(have, k, 0)] if mine.size else np.zeros(len(rows), dtype=np.int64)
-    ya = np.where(have, value[idx], math.nan) if mine.size else np.full(len(rows), math.nan)
-    # any non-finite value is the sender's "invalid" (the streaming front end's NaN)
-    ya[~np.isfinite(ya)] = math.nan
-    ta = np.where(have, t_all[idx], -math.inf) if mine.size else np.full(len(rows), -math.inf)
-    return ya, ta
-
-
-def estimate_batch_fusion(
-    samples: Sequence[Sample], vehicle: VehicleParams, settings: EstimatorSettings
-) -> FusionBatchResult:
-    """Batch twin: the numpy front end, then the same recursion over its rows with the
-    accelerometer's held values (sequential by nature, like the robust method's). Agrees
-    with streaming to the front end's batch/streaming agreement."""
-    front = front_end_batch(samples, vehicle, settings)
-    ya, ta = held_accel(samples, vehicle, len(front))
-    step = FusionMethod(vehicle, settings).step_with_accel
-    yl, tl = ya.tolist(), ta.tolist()
-    return walk_rows(front, lambda i, row: step(row, yl[i], tl[i]))

@@ -69,7 +69,7 @@ METHODS: dict[str, MethodSpec] = {
     "fusion": MethodSpec(
         "gradientd.estimation.fusion:fusion_estimator",
         "gradientd.estimation.fusion:parse_fusion",
-        "gradientd.estimation.fusion:estimate_batch_fusion",
+        "gradientd.estimation.fusion_batch:estimate_batch_fusion",
     ),
 }
 
