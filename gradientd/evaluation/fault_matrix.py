@@ -13,8 +13,11 @@ Scoring (`score`), per run, from the onset on:
   the clean run (where the clean run was VALID; else from the truth alone), counted after
   DETECTION_WINDOW_S from the onset, to the end of the drive (a fault's lasting effects,
   e.g. a mass learned from a wrong torque, are the fault's too);
-- detection: the first row from the onset that names a suspect or is not VALID where
-  the clean run was (withdrawing VALID is what the output can do about a fault);
+- detection: the first row from the onset that names a suspect or says a fault status
+  (IMPLAUSIBLE_INPUT, OUTSIDE_ENVELOPE, INPUT_INVALID, or a status gradientd does not
+  have today) the clean run did not say there; `withdrawn`: the first row not VALID where
+  the clean run was, for any reason (a unit error reading below the speed gate, a shift
+  hold-off the fault lengthened: safe, but nothing was detected);
 - the suspect named (most often, from the onset to the fault's end + 1 s) and whether it
   is the injected input;
 - for a fault the mapped signals cannot see (fault_types.Seen): the wrong-VALID rows
@@ -65,6 +68,12 @@ DETECTION_WINDOW_S = 1.0  # the issue's detection window from the onset
 WRONG_DEG = 1.0  # "more than 1 deg from the truth and from the clean run"
 SIGMA_K = 2.0  # an unobservable fault escapes where its error is beyond 2 sigma (95 %)
 METHODS = ("mangan2007", "robust", "fusion")
+# the statuses of operating conditions: not VALID, but no input was found wrong
+OPERATING = frozenset({
+    "VALID", "BELOW_SPEED_GATE", "SHIFT_IN_PROGRESS", "REVERSE_OR_NEUTRAL", "INPUT_STALE",
+    "INPUT_MISSING", "WARMING_UP", "BUS_FAULT", "BRAKE_NO_PRESSURE", "CLUTCH_OPEN",
+    "NOT_AVAILABLE",
+})  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -217,6 +226,7 @@ class FaultRun:
     beyond_sigma: int  # wrong-VALID rows also beyond SIGMA_K x the reported sigma
     detect_s: float | None  # from the onset; None: never
     detect_status: str  # what the first detected row said ("suspect SIGNAL" or a status)
+    withdrawn_s: float | None  # first not VALID where the clean run was; None: never
     suspect: str  # named most often ("" none)
     suspect_ok: bool | None  # the injected input? None: not detected, or nothing to name
     max_dev_deg: float  # largest |faulty - clean| where both were VALID (0: inert)
@@ -242,9 +252,10 @@ def score(rows: Rows, clean: Rows, truth_t: np.ndarray, truth_grade: np.ndarray,
         k = np.clip(np.searchsorted(c.t_s, r.t_s), 0, c.t_s.size - 1)
         left = np.clip(k - 1, 0, c.t_s.size - 1)
         k = np.where(np.abs(c.t_s[left] - r.t_s) < np.abs(c.t_s[k] - r.t_s), left, k)
-        c_grade, c_valid = c.grade_deg[k], c.valid[k]
+        c_grade, c_valid, c_status = c.grade_deg[k], c.valid[k], c.status[k]
     else:
         c_grade, c_valid = np.zeros(r.t_s.size), np.zeros(r.t_s.size, bool)
+        c_status = np.full(r.t_s.size, "", object)
     truth = np.interp(r.t_s, truth_t, truth_grade)
     err = np.abs(r.grade_deg - truth)
     caused = np.where(c_valid, np.abs(r.grade_deg - c_grade), err)
@@ -253,8 +264,11 @@ def score(rows: Rows, clean: Rows, truth_t: np.ndarray, truth_grade: np.ndarray,
     std = np.where(np.isfinite(r.std_deg), r.std_deg, 0.0)
     beyond = wrong & (err > SIGMA_K * std)
     named = r.suspect != ""
-    det = np.flatnonzero(named | (~r.valid & c_valid))
+    says = np.array([x not in OPERATING for x in r.status.tolist()], bool)
+    det = np.flatnonzero(named | (says & (r.status != c_status)))
     detect_s = float(r.t_s[det[0]] - onset_s) if det.size else None
+    gone = np.flatnonzero(~r.valid & c_valid)
+    withdrawn_s = float(r.t_s[gone[0]] - onset_s) if gone.size else None
     first = ""
     if det.size:
         i = det[0]
@@ -276,6 +290,7 @@ def score(rows: Rows, clean: Rows, truth_t: np.ndarray, truth_grade: np.ndarray,
         beyond_sigma=int(beyond.sum()),
         detect_s=detect_s,
         detect_status=first,
+        withdrawn_s=withdrawn_s,
         suspect=suspect,
         suspect_ok=suspect_ok,
         max_dev_deg=float(np.abs(r.grade_deg - c_grade)[both].max()) if both.any() else 0.0,

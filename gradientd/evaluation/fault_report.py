@@ -12,17 +12,20 @@ import statistics
 from collections.abc import Iterable, Sequence
 
 from gradientd.evaluation.fault_matrix import DETECTION_WINDOW_S, SIGMA_K, WRONG_DEG, FaultRun
-from gradientd.evaluation.fault_types import FAULT_TYPES
+from gradientd.evaluation.fault_types import FAULT_TYPES, Seen
 
-__all__ = ["LEGEND", "can_table", "detail", "grid", "per_fault", "summary"]
+__all__ = ["LEGEND", "can_table", "declarations", "detail", "grid", "per_fault", "summary"]
 
 LEGEND = (
     f"wrong-VALID: VALID rows more than {WRONG_DEG:g} deg from the truth and from the clean "
-    f"run, counted from {DETECTION_WINDOW_S:g} s after the onset to the end of the drive; "
+    f"run, counted from {DETECTION_WINDOW_S:g} s after the onset to the end of the drive. "
     "escaped: runs of an observable fault with any; beyond sigma: wrong-VALID rows of an "
     f"unobservable fault also more than {SIGMA_K:g} x the reported sigma from the truth "
-    "(the paper method reports none: every such row); detected: a suspect named, or not "
-    "VALID where the clean run was, from the onset; suspect ok: the injected input named."
+    "(the paper method reports none: every such row); the per-fault table counts both as "
+    "'escaped'. detected: a suspect named, or a fault status (IMPLAUSIBLE_INPUT, "
+    "OUTSIDE_ENVELOPE, INPUT_INVALID, a new code) the clean run did not have, from the "
+    "onset; withdrawn: not VALID where the clean run was, for any reason. suspect ok: the "
+    "injected input named (signal faults; a detection without a suspect is not ok)."
 )
 
 
@@ -37,6 +40,29 @@ def _median(xs: Iterable[float | None]) -> str:
 
 def _methods(runs: Sequence[FaultRun]) -> list[str]:
     return list(dict.fromkeys(r.method for r in runs))
+
+
+def declarations() -> str:
+    """Every fault type: its target, parameters, onset and duration, and whether the mapped
+    signals make it observable with and without the accelerometer, and why."""
+    head = ["fault", "input", "kind (parameters)", "onset, duration",
+            "with the accelerometer", "without it"]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def seen(s: Seen | None) -> str:
+        if s is None:
+            return "n/a"
+        return ("observable: " if s.observable else "unobservable: ") + s.reason
+
+    for f in FAULT_TYPES.values():
+        params = ", ".join(f"{k} {v:g}" for k, v in f.params.items())
+        dur = "to the end" if f.duration_s == float("inf") else f"{f.duration_s:g} s"
+        cells = [f.name, f.target.value if f.target else "learned state",
+                 f.kind + (f" ({params})" if params else ""),
+                 f"{f.onset_frac:g} of the drive, {dur}", seen(f.with_accel),
+                 seen(f.without_accel)]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def per_fault(runs: Sequence[FaultRun]) -> str:
@@ -111,8 +137,8 @@ def grid(runs: Sequence[FaultRun]) -> str:
 def detail(runs: Sequence[FaultRun]) -> str:
     """One row per fault, config and method (over the config's drives)."""
     head = ["fault", "config", "method", "observable", "drives", "wrong-VALID", "max deg",
-            "beyond sigma", "max dev from clean deg", "detected after s", "suspect named",
-            "VALID after window (clean)"]  # fmt: skip
+            "beyond sigma", "max dev from clean deg", "detected after s", "withdrawn after s",
+            "suspect named", "VALID after window (clean)"]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = dict.fromkeys((r.fault, r.config, r.method) for r in runs)
     order = {n: i for i, n in enumerate(FAULT_TYPES)}
@@ -120,6 +146,7 @@ def detail(runs: Sequence[FaultRun]) -> str:
         rs = [r for r in runs if (r.fault, r.config, r.method) == (fault, config, method)]
         det = ", ".join("-" if r.detect_s is None else f"{r.detect_s:.2f} {r.detect_status}"
                         for r in rs)  # fmt: skip
+        gone = ", ".join("-" if r.withdrawn_s is None else f"{r.withdrawn_s:.2f}" for r in rs)
         sus = ", ".join((r.suspect or "-") + ("" if r.suspect_ok is None else
                                               (" ok" if r.suspect_ok else " wrong"))
                         for r in rs)  # fmt: skip
@@ -134,6 +161,7 @@ def detail(runs: Sequence[FaultRun]) -> str:
             str(sum(r.beyond_sigma for r in rs)),
             f"{max(r.max_dev_deg for r in rs):.1f}",
             det,
+            gone,
             sus,
             f"{sum(r.valid_after for r in rs)} ({sum(r.clean_valid_after for r in rs)})",
         ]

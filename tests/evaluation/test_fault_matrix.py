@@ -150,6 +150,12 @@ def test_scoring_counts_a_known_wrong_row_and_nothing_else() -> None:
     r4 = score(_rows(t, grade, valid, std=std), clean, t, truth, fault, 10.0, 18.0, False,
                drive="d", config="c", method="m", path="samples")  # fmt: skip
     assert r4.wrong_valid == 1 and r4.beyond_sigma == 0 and not r4.escaped and not r4.beyond
+    # not VALID for an operating condition (a shift): withdrawn, but nothing detected
+    rows5 = _rows(t, grade, valid)
+    rows5.status[t == 16.0] = "SHIFT_IN_PROGRESS"
+    r5 = score(rows5, clean, t, truth, fault, 10.0, 18.0, True,
+               drive="d", config="c", method="m", path="samples")  # fmt: skip
+    assert (r5.detect_s, r5.withdrawn_s, r5.suspect_ok) == (None, 6.0, None)
 
 
 def test_a_clean_run_scores_zero_and_the_onset_copy_is_the_same_run(setup) -> None:
@@ -166,7 +172,7 @@ def test_a_clean_run_scores_zero_and_the_onset_copy_is_the_same_run(setup) -> No
         r = score(clean, clean, drive.truth.t_s, drive.truth.grade_deg,
                   FAULT_TYPES["torque_frozen"], float(t0), float(t0) + 10.0, True,
                   drive="d", config="c", method=method, path="samples")  # fmt: skip
-        assert (r.wrong_valid, r.detect_s, r.max_dev_deg) == (0, None, 0.0)
+        assert (r.wrong_valid, r.detect_s, r.withdrawn_s, r.max_dev_deg) == (0, None, None, 0.0)
         assert r.valid_after == r.clean_valid_after > 0
 
 
