@@ -133,8 +133,10 @@ def matrix(args: argparse.Namespace) -> int:
         chosen = set(value.split(","))
         unknown = chosen - set(known)
         if unknown:
-            raise SystemExit(f"inject-faults: unknown {', '.join(sorted(unknown))} "
-                             f"(known: {', '.join(known)})")  # fmt: skip
+            # 64 (EX_USAGE), not 1: exit 1 means an observable fault escaped
+            print(f"inject-faults: error: unknown {', '.join(sorted(unknown))} "
+                  f"(known: {', '.join(known)})", file=sys.stderr)  # fmt: skip
+            raise SystemExit(64)
         return chosen
 
     drives = pick(args.drives, list(dict.fromkeys(d.label for d, _ in UNITS)))
