@@ -6,7 +6,7 @@ sdist install carries copies of both folders in the package, as `gradientd/_data
 second copy). An editable install or a plain checkout has no `_data/` and reads the
 top-level folders, so the code finds the same files either way.
 
-A config names a bundled DBC as `gradientd:NAME.dbc` (gradientd.can.mapping); commands
+A config names a bundled DBC as `gradientd:NAME.dbc` (gradientd.can.can_section); commands
 take a bundled config as `gradientd:NAME.yaml` (`gradientd check-config
 gradientd:jaguar-xkr.yaml`).
 """

@@ -2,7 +2,7 @@
 
 A config file has these sections; each is parsed by the module that owns it:
 ``vehicle`` and ``estimator`` (gradientd.model.params), ``can`` and ``signals``
-(gradientd.can.mapping), ``daemon``, ``metrics`` and ``state`` (gradientd.settings; the
+(gradientd.can.can_section), ``daemon``, ``metrics`` and ``state`` (gradientd.settings; the
 state section says where gradientd.service.state keeps the learned mass and offsets).
 Any error is a `ConfigError` naming the file, line and key.
 """
@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gradientd import bundled
-from gradientd.can.mapping import CanSettings, SignalMap, parse_can
+from gradientd.can.can_section import parse_can
+from gradientd.can.mapping import CanSettings, SignalMap
 from gradientd.model.params import EstimatorSettings, VehicleParams, parse_estimator, parse_vehicle
 from gradientd.settings import (
     DaemonSettings,

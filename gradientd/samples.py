@@ -48,7 +48,7 @@ class Gear(enum.IntEnum):
     Negative on purpose: tables by gear code are laid out [neutral, g1 .. gN, shifting,
     reverse] (gradientd.model.vehicle.gear_table), so that table[-1] is reverse and table[-2]
     shifting for Python and numpy alike. The paper's codes (1-5, 6 reverse, 7 shifting)
-    are the config preset ``gears: paper`` (gradientd.can.mapping).
+    are the config preset ``gears: paper`` (gradientd.can.forms).
     """
 
     SHIFTING = -2  # shift in progress (the estimator remembers the gear being left)

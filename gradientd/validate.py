@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -234,6 +234,15 @@ def load_yaml(path: str | Path) -> Section:
     except UnicodeDecodeError:
         raise ConfigError("config is not UTF-8 text", file=path) from None
     return parse_yaml(text, path)
+
+
+def close_hint(name: str, candidates: Iterable[str]) -> str:
+    """The hint " (did you mean A, B?)" naming the candidates closest to `name`, or ""."""
+    candidates = list(candidates)
+    close = difflib.get_close_matches(name, candidates, n=3, cutoff=0.5)
+    if not close:
+        close = [c for c in candidates if name.lower() in c.lower()][:3]
+    return f" (did you mean {', '.join(close)}?)" if close else ""
 
 
 def _fmt(value: Any) -> str:

@@ -40,8 +40,9 @@ from typing import Any
 
 import numpy as np
 
+from gradientd.can.forms import SignalSource
 from gradientd.can.integrity import Protection, ProtectionSpec, SchemeError, detect_fields
-from gradientd.can.mapping import SignalMap, SignalSource
+from gradientd.can.mapping import SignalMap
 from gradientd.samples import Gear, Signal
 
 BRAKE_SWITCH_BAR = 1.0  # a brake switch reads "pressed" above this line pressure
@@ -102,7 +103,7 @@ class _Series:
 
 def source_map() -> SignalMap:
     """gradientd's own DBC mapping (SOURCE_MAPPING), parsed as a config is."""
-    from gradientd.can.mapping import parse_can
+    from gradientd.can.can_section import parse_can
     from gradientd.validate import parse_yaml
 
     root = parse_yaml(SOURCE_MAPPING, "<gradientd.can.encode.SOURCE_MAPPING>")

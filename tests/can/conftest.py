@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from gradientd.can.mapping import CanSettings, SignalMap, parse_can
+from gradientd.can.can_section import parse_can
+from gradientd.can.mapping import CanSettings, SignalMap
 from gradientd.validate import load_yaml
 
 REPO = Path(__file__).resolve().parents[2]

@@ -12,7 +12,7 @@ import pytest
 
 from gradientd.can.codec import OutputEncoder
 from gradientd.can.dbc import bundled_dbc_path, load_dbc, parse_dbc, read_dbc
-from gradientd.can.mapping import GEAR_PRESETS
+from gradientd.can.forms import GEAR_PRESETS
 from gradientd.samples import Estimate, Gear, Status
 from gradientd.validate import ConfigError
 
@@ -145,7 +145,7 @@ def test_unrelated_broken_messages_are_skipped_with_their_reason(tmp_path: Path)
 
 
 def test_a_config_mapping_a_broken_message_is_refused_naming_it(tmp_path: Path, caplog) -> None:
-    from gradientd.can.mapping import parse_can
+    from gradientd.can.can_section import parse_can
     from gradientd.validate import parse_yaml
 
     text = DBC.read_text().replace(

@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from gradientd.can.can_section import parse_can
 from gradientd.can.codec import FrameDecoder, MessagePacker
 from gradientd.can.dbc import load_dbc
 from gradientd.can.encode import EncodeError, _Series, encode_drive, protections
 from gradientd.can.logs import read_frames, write_drive_log
-from gradientd.can.mapping import parse_can
 from gradientd.samples import Gear, Signal
 from gradientd.validate import ConfigError, parse_yaml
 

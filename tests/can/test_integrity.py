@@ -18,6 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from gradientd.can.can_section import parse_can
 from gradientd.can.codec import FrameDecoder, MessagePacker
 from gradientd.can.integrity import (
     SCHEMES,
@@ -28,7 +29,6 @@ from gradientd.can.integrity import (
     crc16_table,
     detect_fields,
 )
-from gradientd.can.mapping import parse_can
 from gradientd.validate import ConfigError, parse_yaml
 
 REPO = Path(__file__).resolve().parents[2]
@@ -116,8 +116,8 @@ def test_toyota_and_honda_against_opendbcs_packer() -> None:
     from opendbc import get_generated_dbcs
     from opendbc.can import CANPacker
 
+    from gradientd.can.can_section import opendbc_dir as _opendbc_dir
     from gradientd.can.dbc import read_dbc
-    from gradientd.can.mapping import _opendbc_dir
 
     rng = random.Random(1)
     honda = "honda_civic_hatchback_ex_2017_can_generated"

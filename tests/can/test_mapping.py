@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gradientd.can.mapping import parse_can
+from gradientd.can.can_section import parse_can
 from gradientd.samples import POSITION_SIGNALS, Gear, Sample, Signal
 from gradientd.validate import ConfigError, load_yaml, parse_yaml
 

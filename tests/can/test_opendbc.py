@@ -11,9 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from gradientd.can.can_section import parse_can
 from gradientd.can.codec import FrameDecoder, OutputEncoder
 from gradientd.can.logs import LogStats, read_frames
-from gradientd.can.mapping import parse_can
 from gradientd.samples import Estimate, Signal, Status
 from gradientd.validate import ConfigError, load_yaml, parse_yaml
 
@@ -190,8 +190,8 @@ STRICT_ONLY = {
 
 
 def test_every_opendbc_dbc_cantools_can_parse_loads() -> None:
+    from gradientd.can.can_section import opendbc_dir as _opendbc_dir
     from gradientd.can.dbc import read_dbc
-    from gradientd.can.mapping import _opendbc_dir
 
     folder = _opendbc_dir()
     paths = sorted(folder.glob("*.dbc"))

@@ -16,8 +16,8 @@ from pathlib import Path
 import cantools
 import pytest
 
+from gradientd.can.can_section import parse_can
 from gradientd.can.codec import FrameDecoder, _generic_extractor
-from gradientd.can.mapping import parse_can
 from gradientd.samples import Signal
 from gradientd.validate import ConfigError, parse_yaml
 
