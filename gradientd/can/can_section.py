@@ -12,7 +12,8 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from gradientd.can.dbc import BUNDLED_DIR, DbcFile, read_dbc
+from gradientd.can.dbc import DbcFile
+from gradientd.can.dbc_sources import DbcSource, SourceError, load, resolve
 from gradientd.can.forms import SIGNAL_ALIASES, SignalSource
 from gradientd.can.integrity import ProtectionSpec
 from gradientd.can.integrity_section import parse_integrity, protection
@@ -36,22 +37,20 @@ MIN_OUTPUT_PERIOD_S = 0.001
 MAX_OUTPUT_PERIOD_S = 1.0
 
 
-def opendbc_dir() -> Path | None:
-    """The DBC folder of the installed `opendbc` package (found without importing it)."""
-    import importlib.util
+def _sources(sec: Section, config_dir: Path, key: str) -> tuple[DbcSource, ...]:
+    """The DBC files `can.<key>` names: one name or a list (gradientd.can.dbc_sources)."""
+    out = []
+    for value in sec.strings(key):
+        try:
+            out.append(resolve(value, config_dir))
+        except SourceError as exc:
+            raise sec.error(key, str(exc)) from None
+    return tuple(out)
 
+
+def _load(sec: Section, key: str, sources: tuple[DbcSource, ...]) -> DbcFile:
     try:
-        spec = importlib.util.find_spec("opendbc")
-    except (ImportError, ValueError):
-        return None
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    return Path(next(iter(spec.submodule_search_locations))) / "dbc"
-
-
-def _load(sec: Section, key: str, path: Path) -> DbcFile:
-    try:
-        return read_dbc(path)
+        return load(sources)
     except ConfigError as exc:
         # Keep cantools' message and line, and say which config key pointed there.
         raise ConfigError(
@@ -61,34 +60,8 @@ def _load(sec: Section, key: str, path: Path) -> DbcFile:
         ) from None
 
 
-def _resolve_dbc(sec: Section, config_dir: Path, key: str) -> Path:
-    """The DBC file a config names: a path relative to the config file,
-    `gradientd:NAME.dbc` for one bundled with gradientd, or `opendbc:NAME.dbc` for one
-    of the installed opendbc package."""
-    value = sec.string(key)
-    if value.startswith("gradientd:"):
-        name = value[len("gradientd:") :]
-        path = BUNDLED_DIR / name
-        if not path.is_file():
-            known = sorted(p.name for p in BUNDLED_DIR.glob("*.dbc"))
-            raise sec.error(key, f"gradientd bundles no {name}{_close(name, known)}")
-        return path
-    if value.startswith("opendbc:"):
-        folder = opendbc_dir()
-        if folder is None:
-            raise sec.error(key, "the opendbc package is not installed (pip install opendbc)")
-        name = value[len("opendbc:") :]
-        path = folder / name
-        if not path.is_file():
-            known = sorted(p.name for p in folder.glob("*.dbc"))
-            raise sec.error(key, f"opendbc has no {name}{_close(name, known)}")
-        return path
-    path = Path(value).expanduser()
-    if not path.is_absolute():
-        path = (Path(config_dir) / path).resolve()
-    if not path.exists():
-        raise sec.error(key, f"DBC file not found: {value} (looked for {path})")
-    return path
+def _files(dbc: DbcFile) -> tuple[Path, ...]:
+    return tuple(Path(f) for f in dict.fromkeys((str(dbc.path), *dbc.includes)))
 
 
 def parse_can(
@@ -97,8 +70,9 @@ def parse_can(
     """Validate the `can:` and `signals:` sections against the DBC they name."""
     sec = can_section
     config_dir = Path(config_dir)
-    dbc_path = _resolve_dbc(sec, config_dir, "dbc")
-    dbc = _load(sec, "dbc", dbc_path)
+    dbc_sources = _sources(sec, config_dir, "dbc")
+    dbc = _load(sec, "dbc", dbc_sources)
+    dbc_path = dbc.path
     db = dbc.db
     interface = sec.string("interface", "socketcan")
     channel = sec.raw("channel", "can0")
@@ -109,8 +83,8 @@ def parse_can(
     output_message = sec.string("output_message", "GRADIENTD_OUTPUT")
     # The output frame may live in another DBC than the car's (gradientd's own).
     if "output_dbc" in sec:
-        output_dbc_path = _resolve_dbc(sec, config_dir, "output_dbc")
-        output_dbc = _load(sec, "output_dbc", output_dbc_path)
+        output_dbc = _load(sec, "output_dbc", _sources(sec, config_dir, "output_dbc"))
+        output_dbc_path = output_dbc.path
         where = "output_dbc"
     else:
         sec.mark_used("output_dbc")
@@ -216,14 +190,18 @@ def parse_can(
     if integrity.messages is not None:
         integrity.messages.mark_used(*integrity.messages.keys())
     used = set(messages) | ({output_message} if output_dbc is dbc else set())
-    warning = dbc.warning(used)
-    if warning:
-        log.warning("%s", warning)
-    if output_dbc is not dbc and (warning := output_dbc.warning({output_message})):
-        log.warning("%s", warning)
+    loaded = [(dbc, used)] + ([(output_dbc, {output_message})] if output_dbc is not dbc else [])
+    for one, uses in loaded:
+        if warning := one.warning(uses):
+            log.warning("%s", warning)
+        for line in one.details(uses):
+            log.debug("skipped: %s", line)
     settings = CanSettings(
         dbc_path=dbc_path,
         db=db,
+        dbc_files=_files(dbc),
+        output_dbc_files=_files(output_dbc),
+        dbc_skipped=tuple(line for one, uses in loaded for line in one.details(uses)),
         output_dbc_path=output_dbc_path,
         output_db=output_db,
         interface=interface,

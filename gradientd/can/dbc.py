@@ -18,8 +18,8 @@ handful of messages from such a file, so `read_dbc` loads what it can:
 
 Messages that failed any step are listed in `DbcFile.skipped` with the reason and line.
 The config side (`gradientd.can.mapping`) refuses to use a skipped message, with that
-reason, and logs the others in one warning line. `load_dbc` keeps the old promise for
-gradientd's own DBC: the whole file strictly, or an error.
+reason, and counts the others in one warning line. `load_dbc` loads a file the same way
+(what a config would use of it); `parse_dbc` parses text whole and strictly, or errs.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from cantools.database import Database
 
 from gradientd import bundled
 from gradientd.can.dbc_bounds import check_dbc_bounds, signal_problem
-from gradientd.files import describe, read_regular
+from gradientd.can.dbc_text import compose
 from gradientd.validate import ConfigError
 
 log = logging.getLogger("gradientd")
@@ -85,6 +85,9 @@ class DbcFile:
     skipped: Mapping[str, str] = field(default_factory=dict)
     lines: Mapping[str, int] = field(default_factory=dict)
     notes: tuple[str, ...] = ()  # statements dropped that touch no message (e.g. comments)
+    # a message defined in another file than `path` (an included one, gradientd.can.dbc_text)
+    files: Mapping[str, str] = field(default_factory=dict)
+    includes: tuple[str, ...] = ()  # the files `path` includes
 
     def error(self, name: str, where: str = "") -> ConfigError:
         """The error for using skipped message `name` (where: which config key uses it)."""
@@ -92,7 +95,7 @@ class DbcFile:
         suffix = f" ({where})" if where else ""
         return ConfigError(
             f"message {name} cannot be used: {reason}{suffix}",
-            file=self.path,
+            file=self.files.get(name, self.path),
             line=self.lines.get(name),
         )
 
@@ -102,27 +105,29 @@ class DbcFile:
             if name in self.skipped:
                 raise self.error(name, (where or {}).get(name, ""))
 
+    def unused_skipped(self, used: Iterable[str] = ()) -> list[str]:
+        """The skipped messages the config does not use, in file order."""
+        return sorted(set(self.skipped) - set(used), key=lambda n: self.lines.get(n, 0))
+
     def warning(self, used: Iterable[str] = ()) -> str | None:
-        """One line naming the skipped messages the config does not use, or None."""
-        unused = sorted(set(self.skipped) - set(used), key=lambda n: self.lines.get(n, 0))
+        """One short line counting the skipped messages the config does not use, or None
+        (`details` names them; check-config prints those, --debug logs them)."""
+        unused = self.unused_skipped(used)
         if not unused:
             return None
-        shown = [f"{n} ({self.skipped[n]})" for n in unused[:8]]
-        more = f" and {len(unused) - 8} more" if len(unused) > 8 else ""
         return (
-            f"{self.path}: {len(unused)} message(s) cannot be used and are skipped "
-            f"(the config does not map them): {'; '.join(shown)}{more}"
+            f"{self.path.name}: {len(unused)} message(s) the config does not map cannot be "
+            "used and are skipped (listed by `gradientd check-config`, or with --debug)"
         )
 
-
-def _read_text(path: Path) -> str:
-    """The DBC's text; only a regular file of bounded size (never a FIFO or a device:
-    gradientd.files refuses them by name without blocking, and reads in chunks)."""
-    try:
-        data = read_regular(path, MAX_DBC_BYTES)
-    except OSError as exc:
-        raise ConfigError(f"cannot read DBC: {describe(exc)}", file=path) from None
-    return data.decode("utf-8", errors="replace")
+    def details(self, used: Iterable[str] = ()) -> list[str]:
+        """One line per skipped message the config does not use: name, file:line, why."""
+        out = []
+        for name in self.unused_skipped(used):
+            file = Path(self.files.get(name, self.path)).name
+            line = self.lines.get(name)
+            out.append(f"{name} ({file}{f':{line}' if line else ''}): {self.skipped[name]}")
+        return out
 
 
 def _clean(message: str) -> str:
@@ -234,12 +239,20 @@ def _blank(lines: list[str], st: _Statement) -> None:
         lines[i] = ""
 
 
-def read_dbc(path: str | Path, text: str | None = None) -> DbcFile:
-    """Load what can be loaded of a DBC file; see the module docstring. Raises ConfigError
-    only when cantools cannot parse the file even with the broken parts blanked out."""
-    path = Path(path)
-    if text is None:
-        text = _read_text(path)
+def read_dbc(path: str | Path, text: str | None = None, made: bool = False) -> DbcFile:
+    """Load what can be loaded of a DBC file, its includes in place (`CM_ "IMPORT x";`,
+    gradientd.can.dbc_text); see the module docstring. Raises ConfigError only when
+    cantools cannot parse the file even with the broken parts blanked out. `made`: `text`
+    is a generator script's output, not the file's."""
+    composed = compose(path, MAX_DBC_BYTES, text, made)
+    try:
+        dbc = _read_one(composed.path, composed.text)
+    except ConfigError as exc:
+        raise composed.relocate(exc) from None
+    return composed.relabel_dbc(dbc)
+
+
+def _read_one(path: Path, text: str) -> DbcFile:
     lines = text.splitlines()
     messages, statements = _prescan(lines)
     by_id = {m.frame_id: m for m in reversed(messages)}
@@ -340,9 +353,17 @@ def _statement_to_drop(
 
 
 def load_dbc(path: str | Path) -> Database:
-    """Load a DBC file whole and strictly (gradientd's own): any problem is a ConfigError."""
-    path = Path(path)
-    return parse_dbc(_read_text(path), path)
+    """A DBC file as a config's `can.dbc` loads it (`read_dbc`, includes followed): the
+    messages that can be used; the others are left out, counted in one warning line."""
+    dbc = read_dbc(path)
+    if not dbc.skipped:
+        return dbc.db
+    if warning := dbc.warning():
+        log.warning("%s", warning)
+    for line in dbc.details():
+        log.debug("skipped: %s", line)
+    usable = [m for m in dbc.db.messages if m.name not in dbc.skipped]
+    return Database(messages=usable, version=dbc.db.version, strict=False)
 
 
 def parse_dbc(text: str, path: str | Path = "<dbc>") -> Database:

@@ -33,6 +33,11 @@ class CanSettings:
     db: Database = field(compare=False, repr=False)
     output_dbc_path: Path | None = None  # where the output message is (default: dbc_path)
     output_db: Database | None = field(default=None, compare=False, repr=False)
+    # every file the DBCs were read from: those the config names, then what they include
+    dbc_files: tuple[Path, ...] = ()
+    output_dbc_files: tuple[Path, ...] = ()
+    # the DBC's messages that cannot be used and that the config does not map: one line each
+    dbc_skipped: tuple[str, ...] = ()
     interface: str = "socketcan"
     channel: str = "can0"
     output_message: str = "GRADIENTD_OUTPUT"

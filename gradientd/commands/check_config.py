@@ -22,6 +22,7 @@ Example:
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 
@@ -122,6 +123,8 @@ def describe(config: Any) -> list[str]:
     c = config.can
     db = c.db
     lines = [f"dbc     {c.dbc_path} ({len(db.messages)} messages)"]
+    if len(c.dbc_files) > 1:  # several files, or includes (gradientd.can.dbc_sources)
+        lines.append(f"        with {', '.join(Path(f).name for f in c.dbc_files[1:])}")
     if c.output_dbc_path is not None and c.output_dbc_path != c.dbc_path:
         lines.append(f"        output frame from {c.output_dbc_path}")
     lo = listen_only(config)
@@ -139,6 +142,10 @@ def describe(config: Any) -> list[str]:
         )
         for src in mm.sources:
             lines.append("      " + _source(src, config.signals.staleness_s.get(src.signal)))
+    if c.dbc_skipped:
+        n = len(c.dbc_skipped)
+        lines.append(f"skipped {n} DBC message(s) that cannot be used (none mapped):")
+        lines.extend(f"        {line}" for line in c.dbc_skipped)
     unmapped = sorted(s.value for s in _all_inputs() - set(config.signals.mapped))
     if unmapped:
         lines.append(f"        not mapped: {', '.join(unmapped)}")

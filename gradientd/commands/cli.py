@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 
@@ -45,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"gradientd {__version__}")
     parser.add_argument(
-        "--debug", action="store_true", help="show full tracebacks instead of one-line errors"
+        "--debug",
+        action="store_true",
+        help="show full tracebacks instead of one-line errors, and gradientd's debug log",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, module_name in COMMANDS.items():
@@ -66,6 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.debug:  # gradientd's own debug lines (e.g. each skipped DBC message) on stderr
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("gradientd: %(levelname)s: %(message)s"))
+        own = logging.getLogger("gradientd")
+        own.addHandler(handler)
+        own.setLevel(logging.DEBUG)
     try:
         return int(args._module.run(args) or 0)
     except ConfigError as exc:

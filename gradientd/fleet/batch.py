@@ -40,9 +40,11 @@ def config_digest(config_path: str) -> str:
     from gradientd.fleet.worker import _config
 
     config = _config(config_path)  # also validates it here, before any worker starts
-    parts = [file_digest(config_path), file_digest(config.can.dbc_path)]
-    if config.can.output_dbc_path is not None:
-        parts.append(file_digest(config.can.output_dbc_path))
+    can = config.can
+    named = (can.dbc_path, *([can.output_dbc_path] if can.output_dbc_path else []))
+    dbc_files = dict.fromkeys((*named, *can.dbc_files, *can.output_dbc_files))
+    # every DBC file read, includes too (a generator script's output is no file: skipped)
+    parts = [file_digest(config_path), *(file_digest(p) for p in dbc_files if p.is_file())]
     return "-".join(p[:16] for p in parts)
 
 

@@ -107,7 +107,8 @@ BROKEN = {
         ' SG_ c : 4|8@1+ (1,0) [0|255] "" X\n',
         "overlapping",
     ),
-    "WIDE_ID": ('BO_ 4096 WIDE_ID: 8 X\n SG_ d : 0|8@1+ (1,0) [0|255] "" X\n', "11 bits"),
+    # beyond 29 bits (0x800-0x1FFFFFFF unflagged is opendbc's 29-bit ID: read as extended)
+    "WIDE_ID": ('BO_ 1073741824 WIDE_ID: 8 X\n SG_ d : 0|8@1+ (1,0) [0|255] "" X\n', "11 bits"),
     "LONG": ('BO_ 102 LONG: 100000 X\n SG_ e : 0|8@1+ (1,0) [0|255] "" X\n', "64 bytes"),
     "BADSIG": ('BO_ 103 BADSIG: 8 X\n SG_ 0_f : 0|8@1+ (1,0) [0|255] "" X\n', "identifier"),
     "NOFIT": ('BO_ 104 NOFIT: 1 X\n SG_ g : 0|16@1+ (1,0) [0|255] "" X\n', "does not fit"),
@@ -130,18 +131,24 @@ def test_unrelated_broken_messages_are_skipped_with_their_reason(tmp_path: Path)
     for name, (_, why) in BROKEN.items():
         assert why in dbc.skipped[name], (name, dbc.skipped)
     text = path.read_text().splitlines()
-    assert dbc.lines["WIDE_ID"] == text.index("BO_ 4096 WIDE_ID: 8 X") + 1
+    assert dbc.lines["WIDE_ID"] == text.index("BO_ 1073741824 WIDE_ID: 8 X") + 1
     warning = dbc.warning(["GOOD"])
-    assert warning is not None and "\n" not in warning
-    assert all(name in warning for name in BROKEN) and "GOOD" not in warning
+    assert warning == (
+        f"real.dbc: {len(BROKEN)} message(s) the config does not map cannot be used and are "
+        "skipped (listed by `gradientd check-config`, or with --debug)"
+    )
+    details = dbc.details(["GOOD", "LONG"])
+    assert [d.split(" ")[0] for d in details] == [n for n in BROKEN if n != "LONG"]
+    assert details[0].startswith(f"OVERLAP (real.dbc:{dbc.lines['OVERLAP']}): The signals")
     dbc.require(["GOOD"])  # the used message is fine
     with pytest.raises(ConfigError) as info:
         dbc.require(["OVERLAP"], {"OVERLAP": "from signals.x.message"})
     assert str(info.value).startswith(f"{path}:{text.index('BO_ 101 OVERLAP: 8 X') + 1}: ")
     assert "message OVERLAP cannot be used" in str(info.value)
-    # the old strict loader refuses the whole file
+    # load_dbc loads what a config could use of the file (it once refused the whole file)
+    assert [m.name for m in load_dbc(path).messages] == ["GOOD"]
     with pytest.raises(ConfigError):
-        load_dbc(path)
+        parse_dbc(path.read_text(), path)  # the strict parse of the whole text
 
 
 def test_a_config_mapping_a_broken_message_is_refused_naming_it(tmp_path: Path, caplog) -> None:
@@ -165,10 +172,12 @@ def test_a_config_mapping_a_broken_message_is_refused_naming_it(tmp_path: Path, 
     # unmapped, the same DBC loads and the skipped message is named in one warning line
     config = re.sub(r"\n  inclinometer:.*\n(    .*\n)+", "\n", config)
     root = parse_yaml(config, tmp_path / "car.yaml")
-    with caplog.at_level(logging.WARNING, logger="gradientd"):
+    with caplog.at_level(logging.DEBUG, logger="gradientd"):
         parse_can(root.section("can"), root.section("signals"), tmp_path)
-    (record,) = [r for r in caplog.records if "skipped" in r.getMessage()]
-    assert "INCLINOMETER (The signals" in record.getMessage()
+    (record,) = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert record.getMessage().startswith("car.dbc: 1 message(s) the config does not map")
+    (detail,) = [r for r in caplog.records if r.levelno == logging.DEBUG and "skipped" in r.msg]
+    assert detail.getMessage().startswith("skipped: INCLINOMETER (car.dbc:")
     assert "\n" not in record.getMessage()
 
 

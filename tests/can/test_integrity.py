@@ -116,8 +116,8 @@ def test_toyota_and_honda_against_opendbcs_packer() -> None:
     from opendbc import get_generated_dbcs
     from opendbc.can import CANPacker
 
-    from gradientd.can.can_section import opendbc_dir as _opendbc_dir
     from gradientd.can.dbc import read_dbc
+    from gradientd.can.dbc_text import opendbc_dir as _opendbc_dir
 
     rng = random.Random(1)
     honda = "honda_civic_hatchback_ex_2017_can_generated"

@@ -189,9 +189,9 @@ STRICT_ONLY = {
 }
 
 
-def test_every_opendbc_dbc_cantools_can_parse_loads() -> None:
-    from gradientd.can.can_section import opendbc_dir as _opendbc_dir
+def test_every_opendbc_dbc_loads() -> None:
     from gradientd.can.dbc import read_dbc
+    from gradientd.can.dbc_text import opendbc_dir as _opendbc_dir
 
     folder = _opendbc_dir()
     paths = sorted(folder.glob("*.dbc"))
@@ -202,13 +202,17 @@ def test_every_opendbc_dbc_cantools_can_parse_loads() -> None:
             loaded[path.name] = read_dbc(path)
         except ConfigError as exc:
             refused[path.name] = str(exc)
+    assert refused == {}
     for name, message in STRICT_ONLY.items():
         dbc = loaded[name]
         assert message in dbc.skipped
         assert len(dbc.db.messages) > len(dbc.skipped)
-    # gm_global_a_lowspeed: every ID is a 29-bit one written without the extended flag
-    assert set(refused) == {"gm_global_a_lowspeed.dbc"}, refused
-    assert all("\n" not in text and ".dbc:" in text for text in refused.values())
+    # gm_global_a_lowspeed: every ID is a 29-bit one written without the extended flag,
+    # as opendbc's parser and packer take it: read as the extended frames they are
+    lowspeed = loaded["gm_global_a_lowspeed.dbc"]
+    assert lowspeed.skipped == {} and len(lowspeed.db.messages) == 13
+    assert all(m.is_extended_frame and m.frame_id > 0x7FF for m in lowspeed.db.messages)
+    assert any("29-bit" in note for note in lowspeed.notes)
     # the mapped messages of real cars load strictly even where the file has broken parts
     assert "ESP_05" not in loaded["vw_mqb.dbc"].skipped
     assert "EMS11" not in loaded["hyundai_kia_generic.dbc"].skipped
