@@ -1,42 +1,38 @@
 #!/usr/bin/env python3
-"""Load every DBC the installed opendbc package ships and print what gradientd makes of it.
+"""Load every DBC the installed opendbc package ships, generated ones included, by name as a
+config names it, and print what gradientd makes of it.
 
-For each file: whether cantools loads it strictly on its own (what gradientd did before
-issue #12), and whether gradientd's loader (`gradientd.can.dbc.read_dbc`) loads it, with
-how many messages it can use and which it skips and why (a config that maps a skipped
-message is refused with that reason). A Markdown table on stdout, a one-line tally last.
+For each name (`opendbc:NAME.dbc`: the plain DBCs of opendbc/dbc/, then the `*_generated`
+ones its generator composes from opendbc/dbc/generator/): whether gradientd loads it
+(gradientd.can.dbc_sources: includes followed, a generator script's output where there is
+no file), how many messages it can use, which it skips and why (a config that maps a
+skipped message is refused with that reason), and whether cantools alone loads the file
+strictly (a generated DBC: its template alone, without its includes). A Markdown table on
+stdout, a one-line tally per kind last (the table of docs/real-cars.md).
 
-    .venv/bin/python scripts/opendbc-survey.py [--dbc-dir DIR]
+    .venv/bin/python scripts/opendbc-survey.py [--kind plain|generated|all]
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import logging
 import sys
-from pathlib import Path
 
 import cantools
 
-from gradientd.can.dbc import read_dbc
+from gradientd.can.dbc_sources import generated_names, resolve
+from gradientd.can.dbc_text import opendbc_dir
 from gradientd.validate import ConfigError
 
 
-def opendbc_dir() -> Path:
-    spec = importlib.util.find_spec("opendbc")
-    if spec is None or not spec.submodule_search_locations:
-        sys.exit("opendbc is not installed (pip install opendbc)")
-    return Path(next(iter(spec.submodule_search_locations))) / "dbc"
-
-
-def cantools_strict(path: Path) -> str:
+def cantools_strict(path: str) -> str:
     try:
-        cantools.database.load_file(str(path), strict=True)
+        cantools.database.load_file(path, strict=True)
         return "loads"
     except Exception as exc:  # what cantools says, shortened
         try:
-            cantools.database.load_file(str(path), strict=False)
+            cantools.database.load_file(path, strict=False)
             return "refused (strict checks)"
         except Exception:
             return f"does not parse ({type(exc).__name__})"
@@ -49,34 +45,43 @@ def cell(text: str, limit: int = 110) -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--dbc-dir", type=Path, help="a folder of DBCs (default: opendbc's)")
+    parser.add_argument("--kind", choices=("plain", "generated", "all"), default="all")
     args = parser.parse_args()
     logging.disable(logging.WARNING)
-    folder = args.dbc_dir or opendbc_dir()
-    paths = sorted(folder.glob("*.dbc"))
-    print("| DBC | cantools strict | gradientd | messages usable | skipped messages (why) |")
-    print("|---|---|---|---|---|")
-    tally = {"loads": 0, "refused": 0, "strict": 0}
-    for path in paths:
-        before = cantools_strict(path)
-        tally["strict"] += before == "loads"
-        try:
-            dbc = read_dbc(path)
-        except ConfigError as exc:
-            tally["refused"] += 1
-            why = str(exc).replace(str(path), path.name)
-            print(f"| {path.name} | {before} | **refused**: {cell(why)} | 0 | |")
-            continue
-        tally["loads"] += 1
-        usable = len(dbc.db.messages) - sum(1 for m in dbc.db.messages if m.name in dbc.skipped)
-        skipped = "; ".join(f"{n}: {why}" for n, why in dbc.skipped.items())
-        dropped = f" ({len(dbc.notes)} statement(s) dropped)" if dbc.notes else ""
-        print(f"| {path.name} | {before} | loads{dropped} | {usable} | {cell(skipped)} |")
+    folder = opendbc_dir()
+    if folder is None:
+        sys.exit("opendbc is not installed (pip install opendbc)")
+    kinds = {
+        "plain": sorted(p.name for p in folder.glob("*.dbc")),
+        "generated": generated_names(folder),
+    }
+    if args.kind != "all":
+        kinds = {args.kind: kinds[args.kind]}
+    print("| DBC (opendbc:NAME) | kind | gradientd loads | messages usable | cantools alone "
+          "| skipped messages (why) |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    tally = {}
+    for kind, names in kinds.items():
+        loads = refused = 0
+        for name in names:
+            source = resolve(f"opendbc:{name}", ".")
+            before = "(no file)" if source.made is not None else cantools_strict(str(source.path))
+            try:
+                dbc = source.read()
+            except ConfigError as exc:
+                refused += 1
+                why = str(exc).replace(str(folder) + "/", "")
+                print(f"| {name} | {kind} | **no**: {cell(why)} | 0 | {before} | |")
+                continue
+            loads += 1
+            usable = sum(1 for m in dbc.db.messages if m.name not in dbc.skipped)
+            skipped = "; ".join(f"{n}: {why}" for n, why in dbc.skipped.items())
+            parts = f" (+{len(dbc.includes)} included)" if dbc.includes else ""
+            print(f"| {name} | {kind} | yes{parts} | {usable} | {before} | {cell(skipped)} |")
+        tally[kind] = (loads, refused, len(names))
     print()
-    print(
-        f"{len(paths)} DBCs: gradientd loads {tally['loads']}, refuses {tally['refused']}; "
-        f"cantools alone loads {tally['strict']} strictly."
-    )
+    for kind, (loads, refused, total) in tally.items():
+        print(f"{kind}: gradientd loads {loads} of {total} ({refused} refused)")
     return 0
 
 
