@@ -58,7 +58,7 @@ can:
       TCU11: unprotected
       TCU13: unprotected
       ESP12: unprotected
-      # EMS11 has neither a counter nor a checksum in the DBC (unprotected by the DBC).
+      EMS11: unprotected               # neither a counter nor a checksum in the DBC
 
 signals:
   vehicle_speed:                       # four wheels, each kept (Sample.values)

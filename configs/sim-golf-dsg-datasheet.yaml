@@ -35,7 +35,12 @@ can:
   channel: can0
   output_message: GRADIENTD_OUTPUT
   output_period_s: 0.02
-  integrity: {scheme: gradientd}
+  integrity:
+    scheme: gradientd
+    # gradientd.dbc's messages without a counter or checksum (wheel speeds, inclinometer,
+    # GNSS) are used unchecked, as declared here: a scheme refuses a mapped message it
+    # cannot check unless the config says so
+    messages: {WHEEL_SPEEDS: unprotected, INCLINOMETER: unprotected, GNSS_POSITION: unprotected, GNSS_STATUS: unprotected}
 
 signals:
   vehicle_speed:

@@ -89,12 +89,18 @@ can:
   # counter or checksum signal is checked from the first frame, always; the config says
   # how the car computes them, for the car and/or per message:
   #   integrity: {scheme: gradientd}          # gradientd's own DBC (algorithm in its comments)
+  #   (a mapped message the scheme cannot check: refused unless declared unprotected)
   #   integrity: {scheme: toyota, messages: {SPEED: unprotected, GEAR_PACKET: toyota}}
   #   messages: {Motor_20: {scheme: vw_mqb, data_ids: [0xE9, ...16]}, ...}
   # Schemes: gradientd, toyota, honda, vw_mqb/vw_mlb/e2e_p2 (data_ids), e2e_p5 (data_id),
   # hyundai, subaru, chrysler, ... (gradientd/can/integrity.py). MESSAGE: unprotected is
   # the only way to use such a message unchecked (logged at start, a metric).
-  integrity: {scheme: gradientd}
+  integrity:
+    scheme: gradientd
+    # gradientd.dbc's messages without a counter or checksum (wheel speeds, inclinometer,
+    # GNSS) are used unchecked, as declared here: a scheme refuses a mapped message it
+    # cannot check unless the config says so
+    messages: {WHEEL_SPEEDS: unprotected, INCLINOMETER: unprotected, GNSS_POSITION: unprotected, GNSS_STATUS: unprotected}
   # Staleness timeout of an input = max(staleness_min_s, staleness_cycles x the DBC
   # cycle time GenMsgCycleTime); staleness_default_s for messages without a cycle time.
   # signals.<input>.timeout_s overrides it.

@@ -117,7 +117,7 @@ def parse_can(
     output_period_s = sec.number(
         "output_period_s", 0.02, ge=MIN_OUTPUT_PERIOD_S, le=MAX_OUTPUT_PERIOD_S
     )
-    integrity = parse_integrity(sec, db)
+    integrity = parse_integrity(sec, dbc)
     cycles = sec.number("staleness_cycles", 5.0, ge=1.0, le=100.0)
     min_s = sec.number("staleness_min_s", 0.1, gt=0.0, le=MAX_STALENESS_S)
     default_s = sec.number("staleness_default_s", 1.0, gt=0.0, le=MAX_STALENESS_S)
@@ -181,12 +181,14 @@ def parse_can(
         )
     protections: dict[str, ProtectionSpec] = {}
     unprotected: dict[str, str] = {}
+    reasons: dict[str, str] = {}
     for name in messages:
-        spec, why = protection(integrity, db.get_message_by_name(name), mapped_at[name])
+        spec, kind, why = protection(integrity, db.get_message_by_name(name), mapped_at[name])
         if spec is None:
-            unprotected[name] = why
+            unprotected[name] = kind
         else:
             protections[name] = spec
+        reasons[name] = why
     if integrity.messages is not None:
         integrity.messages.mark_used(*integrity.messages.keys())
     used = set(messages) | ({output_message} if output_dbc is dbc else set())
@@ -210,6 +212,7 @@ def parse_can(
         output_period_s=output_period_s,
         protections=protections,
         unprotected=unprotected,
+        protection_reasons=reasons,
     )
     smap = SignalMap(messages=messages, staleness_s=staleness, mapped=frozenset(sources))
     return settings, smap

@@ -52,7 +52,10 @@ BRAKE_SWITCH_BAR = 1.0  # a brake switch reads "pressed" above this line pressur
 SOURCE_MAPPING = """
 can:
   dbc: gradientd:gradientd.dbc
-  integrity: {scheme: gradientd}
+  integrity:
+    scheme: gradientd
+    messages: {WHEEL_SPEEDS: unprotected, INCLINOMETER: unprotected, GNSS_POSITION: unprotected,
+               GNSS_STATUS: unprotected}
 signals:
   vehicle_speed:
     message: WHEEL_SPEEDS

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from gradientd.can.bits import BitField
+from gradientd.can.field_names import find as find_fields
 
 Compute = Callable[[bytes, int], int]
 
@@ -565,25 +566,18 @@ class Protection:
 
 
 # -- finding a message's counter and checksum in the DBC ------------------------------------
+# (the naming conventions, from a survey of opendbc's DBCs: gradientd.can.field_names)
 
-_COUNTER_RE = re.compile(r"counter|alive|rolling|msgcnt|(^|_)cnt($|_)|(^|_)bz($|_)", re.I)
-_CHECKSUM_RE = re.compile(r"checksum|chksum|crc|(^|_)chk($|_)", re.I)
-_PART_RE = re.compile(r"^(.*?)_?(LSB|MSB)$", re.I)
+_PART_RE = re.compile(r"^(.*?)_?(LSB|MSB|L|H)$", re.I)
+_LOW_HIGH = {"LSB": "low", "L": "low", "MSB": "high", "H": "high"}
 
 
-def _pick(
-    name: str, signals: Sequence[Any], pattern: re.Pattern[str], what: str
-) -> tuple[str, ...]:
-    found = [
-        s.name
-        for s in signals
-        if pattern.search(s.name) and not s.multiplexer_ids and not s.is_float
-    ]
+def _pick(name: str, found: Sequence[str], what: str) -> tuple[str, ...]:
     if len(found) <= 1:
         return tuple(found)
-    parts = {m.group(2).upper(): s for s in found if (m := _PART_RE.match(s))}
-    if len(found) == 2 and set(parts) == {"LSB", "MSB"}:
-        return (parts["LSB"], parts["MSB"])  # e.g. Hyundai's WHL_SPD_Checksum_LSB/_MSB
+    parts = {_LOW_HIGH[m.group(2).upper()]: s for s in found if (m := _PART_RE.match(s))}
+    if len(found) == 2 and set(parts) == {"low", "high"}:
+        return (parts["low"], parts["high"])  # e.g. Hyundai's WHL_SPD_Checksum_LSB/_MSB
     raise SchemeError(
         f"message {name} has several {what}-like signals ({', '.join(found)}): "
         f"name it with {what}: SIGNAL (or [LSB_PART, MSB_PART])"
@@ -592,6 +586,6 @@ def _pick(
 
 def detect_fields(message: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(counter signals, checksum signals) of a DBC message, found by their names."""
-    checksum = _pick(message.name, message.signals, _CHECKSUM_RE, "checksum")
-    rest = [s for s in message.signals if s.name not in checksum]
-    return _pick(message.name, rest, _COUNTER_RE, "counter"), checksum
+    found = find_fields(message)
+    checksum = _pick(message.name, [f.signal for f in found["checksum"]], "checksum")
+    return _pick(message.name, [f.signal for f in found["counter"]], "counter"), checksum

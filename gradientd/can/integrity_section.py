@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from cantools.database import Database
-
+from gradientd.can.dbc import DbcFile
+from gradientd.can.field_names import candidates, why
 from gradientd.can.integrity import (
     SCHEME_OPTIONS,
     SCHEMES,
@@ -58,7 +58,7 @@ def _scheme_name(sec: Section, key: str, value: Any) -> str:
     return value
 
 
-def parse_integrity(sec: Section, db: Database) -> IntegrityConfig:
+def parse_integrity(sec: Section, dbc: DbcFile) -> IntegrityConfig:
     """Parse `can.integrity`; legacy modes (auto, strict, off) are refused with the fix."""
     if "integrity" not in sec:
         sec.mark_used("integrity")
@@ -83,9 +83,11 @@ def parse_integrity(sec: Section, db: Database) -> IntegrityConfig:
     scheme = _scheme_name(sub, "scheme", sub.raw("scheme")) if "scheme" in sub else None
     sub.mark_used("scheme")
     messages = sub.optional_section("messages")
-    names = [m.name for m in db.messages]
+    names = [m.name for m in dbc.db.messages]
     if messages is not None:
         for key in tuple(messages.keys()):
+            if key in dbc.skipped:
+                continue  # unusable: a config that maps it is refused naming why
             if key not in names:
                 raise messages.error(
                     key, f"message {key!r} is not in the DBC{_close(str(key), names)}"
@@ -127,11 +129,17 @@ def _options(sub: Section, scheme: str | None) -> dict[str, Any]:
     return options
 
 
+_NONE_IN_DBC = "no counter or checksum in the DBC"
+
+
 def protection(
     cfg: IntegrityConfig, message: Any, mapped_at: ConfigError
-) -> tuple[ProtectionSpec | None, str]:
-    """How one mapped message is checked: (spec, "") or (None, why it is not: config | dbc).
+) -> tuple[ProtectionSpec | None, str, str]:
+    """How one mapped message is checked: (spec, "", why) or (None, "config" | "dbc", why).
 
+    "config": declared unprotected while the DBC has a counter or checksum (its checks are
+    off); "dbc": the DBC has neither (where a scheme is declared, the config must say so).
+    `why`: each field and the name convention that found it, or why nothing is checked.
     `mapped_at` is an error located at the signals.*.message key that maps the message
     (where to point when the config says nothing about the message itself).
     """
@@ -139,7 +147,13 @@ def protection(
     msgs = cfg.messages
     entry = msgs.raw(key) if msgs is not None and key in msgs else None
     if entry == UNPROTECTED:
-        return None, "config"
+        try:
+            has_fields = any(detect_fields(message))
+        except SchemeError:
+            has_fields = True
+        if has_fields:
+            return None, "config", "declared unprotected in the config"
+        return None, "dbc", f"{_NONE_IN_DBC}; declared unprotected in the config"
     scheme = cfg.scheme
     sub: Section | None = None
 
@@ -171,11 +185,14 @@ def protection(
         counter = checksum = None
         detect_error = str(exc)
     modulus, step, options = None, 1, {}
+    named: set[str] = set()  # the fields the config names itself
     if sub is not None:
         given = _signal_list(sub, "counter", message)
         counter = given if given is not None else counter
+        named |= {"counter"} if given is not None else set()
         given = _signal_list(sub, "checksum", message)
         checksum = given if given is not None else checksum
+        named |= {"checksum"} if given is not None else set()
         modulus = (
             sub.integer("counter_modulus", None, ge=2, le=1 << 16)
             if ("counter_modulus" in sub)
@@ -188,7 +205,12 @@ def protection(
     if counter is None or checksum is None:
         raise fail(detect_error)
     if not counter and not checksum:
-        return None, "dbc"
+        if named == {"counter", "checksum"}:
+            return None, "config", "the config names no counter and no checksum"
+        if scheme is not None:
+            # a scheme is declared for it: a message it cannot check is never used silently
+            raise fail(_nothing_found(message, scheme, cfg.scheme is None or entry is not None))
+        return None, "dbc", f"{_NONE_IN_DBC}, and no scheme declared"
     if checksum and scheme is None:
         fields = ", ".join(checksum + counter)
         raise fail(
@@ -201,4 +223,43 @@ def protection(
         Protection(spec, message)  # built once here: the scheme checks the DBC's layout
     except SchemeError as exc:
         raise fail(f"message {key}: {exc}") from None
-    return spec, ""
+    return spec, "", _reason(message, counter, checksum, named, scheme)
+
+
+def _nothing_found(message: Any, scheme: str, own: bool) -> str:
+    key = message.name
+    where = f"can.integrity.messages.{key}" if own else "can.integrity.scheme"
+    found = candidates(message)
+    hint = f"candidates: {'; '.join(found)}" if found else "no signal of it looks like one"
+    return (
+        f"message {key}: {where} declares scheme {scheme}, but no signal of {key} is a counter "
+        f"or checksum by any name gradientd knows ({hint}): name them, "
+        f"can.integrity.messages.{key}: {{checksum: SIGNAL, counter: SIGNAL}}, or declare "
+        f"{key}: {UNPROTECTED} to use it unchecked"
+    )
+
+
+def _reason(
+    message: Any,
+    counter: tuple[str, ...],
+    checksum: tuple[str, ...],
+    named: set[str],
+    scheme: str | None,
+) -> str:
+    """What protects the message and why each field is the one (for check-config)."""
+    parts = []
+    for role, fields in (("checksum", checksum), ("counter", counter)):
+        if fields:
+            how = "named in the config" if role in named else why(message, fields[0])
+            parts.append(f"{role} {'+'.join(fields)}: {how}")
+        elif role in named:
+            parts.append(f"no {role} (the config says none)")
+        else:
+            parts.append(f"no {role} signal in the DBC")
+    if not checksum and scheme is not None:
+        found = candidates(message, counter)
+        parts.append(
+            f"only the counter is checked, not scheme {scheme}"
+            + (f" (checksum candidates: {'; '.join(found)})" if found else "")
+        )
+    return "; ".join(parts)

@@ -46,6 +46,9 @@ class CanSettings:
     # with why ("config": declared unprotected; "dbc": the DBC defines neither).
     protections: Mapping[str, ProtectionSpec] = field(default_factory=dict)
     unprotected: Mapping[str, str] = field(default_factory=dict)
+    # per mapped message: what protects it (each field and the naming convention, or the
+    # config, that found it) or why nothing does
+    protection_reasons: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def output_database(self) -> Database:

@@ -58,16 +58,14 @@ def listen_only(config: Any) -> bool:
 
 
 def _integrity(config: Any, message: Any) -> str:
+    """What protects the message and why (gradientd.can.integrity_section, field_names)."""
     label = config.can.protection_label(message.name)
-    spec = config.can.protections.get(message.name)
-    if spec is None:
+    why = config.can.protection_reasons.get(message.name, "")
+    if config.can.protections.get(message.name) is None:
         if label.endswith("(dbc)"):
-            return "unprotected (no counter or checksum in the DBC)"
-        return "UNPROTECTED (declared in the config: counter and checksum not checked)"
-    parts = [f"counter {'+'.join(spec.counter)}"] if spec.counter else []
-    if spec.checksum:
-        parts.append(f"checksum {'+'.join(spec.checksum)}")
-    return f"integrity {label} ({', '.join(parts)})"
+            return f"unprotected ({why or 'no counter or checksum in the DBC'})"
+        return f"UNPROTECTED ({why or 'declared in the config'}: counter and checksum not checked)"
+    return f"integrity {label} ({why})"
 
 
 def _gear(code: int) -> str:

@@ -58,7 +58,7 @@ BO_ 928 GRADIENTD_OUTPUT: 8 ECU
 SIGNALS = """
 can:
   dbc: car.dbc
-  integrity: {scheme: gradientd}
+  integrity: {scheme: gradientd, messages: {MUXED: unprotected}}
 signals:
   vehicle_speed: {message: MUXED, signal: Speed}
   brake_pressure: {message: MUXED, signal: Brake}

@@ -372,11 +372,11 @@ def test_psa_and_generic_crc8() -> None:
 
 # -- the decoder: no downgrade from the bus ------------------------------------------------------
 
+INTEGRITY = "  integrity:\n    scheme: gradientd\n    messages: {WHEEL_SPEEDS: unprotected}\n"
 BASE = f"""\
 can:
   dbc: {DBC}
-  integrity: {{scheme: gradientd}}
-signals:
+{INTEGRITY}signals:
   vehicle_speed:
     message: WHEEL_SPEEDS
     signal: [WheelSpeedFL, WheelSpeedFR, WheelSpeedRL, WheelSpeedRR]
@@ -393,7 +393,7 @@ def parse(text: str, tmp_path: Path):
 
 @pytest.mark.parametrize("word", ["auto", "strict", "off"])
 def test_legacy_modes_are_refused_with_the_fix(tmp_path: Path, word: str) -> None:
-    text = BASE.replace("integrity: {scheme: gradientd}", f"integrity: {word}")
+    text = BASE.replace(INTEGRITY, f"  integrity: {word}\n")
     with pytest.raises(ConfigError) as info:
         parse(text, tmp_path)
     message = str(info.value)
@@ -403,7 +403,7 @@ def test_legacy_modes_are_refused_with_the_fix(tmp_path: Path, word: str) -> Non
 
 
 def test_a_checksum_with_no_scheme_is_a_config_error_saying_what_to_write(tmp_path: Path) -> None:
-    text = BASE.replace("  integrity: {scheme: gradientd}\n", "")
+    text = BASE.replace(INTEGRITY, "")
     with pytest.raises(ConfigError) as info:
         parse(text, tmp_path)
     message = str(info.value)
@@ -414,8 +414,7 @@ def test_a_checksum_with_no_scheme_is_a_config_error_saying_what_to_write(tmp_pa
 
 def test_protections_per_message_and_explicit_unprotected(tmp_path: Path) -> None:
     text = BASE.replace(
-        "integrity: {scheme: gradientd}",
-        "integrity: {scheme: gradientd, messages: {BRAKE_DATA: unprotected}}",
+        "{WHEEL_SPEEDS: unprotected}", "{WHEEL_SPEEDS: unprotected, BRAKE_DATA: unprotected}"
     )
     can, smap = parse(text, tmp_path)
     assert can.protection_label("ENGINE_DATA") == "gradientd+counter"
@@ -426,9 +425,9 @@ def test_protections_per_message_and_explicit_unprotected(tmp_path: Path) -> Non
     zeros = bytes(4)
     assert decoder.decode(0xD0, zeros, 0.0)  # unchecked, as the config says
     with pytest.raises(ConfigError, match=r"unknown scheme 'toyta'.*did you mean toyota"):
-        parse(BASE.replace("{scheme: gradientd}", "{scheme: toyta}"), tmp_path)
+        parse(BASE.replace("scheme: gradientd", "scheme: toyta"), tmp_path)
     bad = BASE.replace(
-        "{scheme: gradientd}", "{scheme: gradientd, messages: {ENGINE_DATA: {scheme: e2e_p2}}}"
+        "{WHEEL_SPEEDS: unprotected}", "{WHEEL_SPEEDS: unprotected, ENGINE_DATA: {scheme: e2e_p2}}"
     )
     with pytest.raises(ConfigError, match=r"ENGINE_DATA: e2e_p2 needs an 8-bit|data IDs"):
         parse(bad, tmp_path)

@@ -21,7 +21,7 @@ WHEELS = ("WheelSpeedFL", "WheelSpeedFR", "WheelSpeedRL", "WheelSpeedRR")
 BASE = f"""\
 can:
   dbc: {DBC}
-  integrity: {{scheme: gradientd}}
+  integrity: {{scheme: gradientd, messages: {{WHEEL_SPEEDS: unprotected}}}}
 signals:
   vehicle_speed:
     message: WHEEL_SPEEDS
