@@ -190,8 +190,8 @@ def compile_extractor(
     sign bit, scale by another signal, per-wheel values) adds its few lines only where a
     config uses it. Float signals use the generic path.
     """
-    if any(c.field.is_float for c in codecs):
-        return _generic_extractor(codecs, sources)
+    if any(c.field.is_float for c in codecs) or any(s.shift_signal for s, _ in sources):
+        return _generic_extractor(codecs, sources)  # (a gear's shift bit: SignalSource.sample)
     index = {c.field.name: i for i, c in enumerate(codecs)}
     env: dict[str, Any] = {"Sample": Sample, "NAN": math.nan}
     lines = ["def extract(data, t_s):"]

@@ -15,6 +15,7 @@ config maps it from, by inverting each form of `SignalSource`:
   valid_signal              a valid value, or an invalid one for a NaN input
   multiplexed               the multiplexer set to the signals' page
   gear codes                the DBC code of the gear (the first one the table maps to it);
+                            a shift bit (shifting_signal) set while the drive shifts;
                             during a shift, in a table without `shifting`, the gear being
                             engaged (`shift_gear="next"`: a target-gear signal such as VW's
                             GE_Zielgang) or the gear being left ("last": an engaged-gear
@@ -206,6 +207,10 @@ def _columns(
     out = _helper_values(src, t_s.size, invalid)
     if src.gear_codes is not None:
         out[src.dbc_signals[0]] = _gear_column(src, value, shift_gear)
+        if src.shift_signal is not None:  # the shift bit set while the drive shifts
+            shifting = value == float(Gear.SHIFTING)
+            off = _not_in(src.shift_values)
+            out[src.shift_signal] = np.where(shifting, min(src.shift_values), off)
         return out
     if src.pressed_values is not None:
         on, off = min(src.pressed_values), _not_in(src.pressed_values)

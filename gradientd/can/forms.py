@@ -92,8 +92,9 @@ class SignalSource:
     signals are on.
     For the gear, `gear_codes` maps the DBC signal's (integer) value to a gear code; codes
     not in the table give no sample (e.g. an INVALID code), so the gear goes stale
-    instead. `per_wheel`: vehicle_speed from several wheel signals carries each wheel's
-    speed in Sample.values.
+    instead; while `shift_signal` is one of `shift_values` the gear is SHIFTING.
+    `per_wheel`: vehicle_speed from several wheel signals carries each wheel's speed in
+    Sample.values.
     """
 
     signal: Signal
@@ -114,12 +115,21 @@ class SignalSource:
     mux_signal: str | None = None
     mux_ids: frozenset[int] = frozenset()
     per_wheel: bool = False
+    # the gear: a separate shift-in-progress signal of the message; while it is one of
+    # `shift_values` the gear is SHIFTING whatever the gear code says (VW's GE_Schaltablauf)
+    shift_signal: str | None = None
+    shift_values: frozenset[float] = frozenset({1.0})
 
     @property
     def needed(self) -> tuple[str, ...]:
         """Every DBC signal this input reads: values first, then the helpers."""
         helpers = (
-            self.scale_by, self.subtract, self.sign_signal, self.valid_signal, self.mux_signal
+            self.scale_by,
+            self.subtract,
+            self.sign_signal,
+            self.valid_signal,
+            self.mux_signal,
+            self.shift_signal,
         )
         return tuple(dict.fromkeys(self.dbc_signals + tuple(n for n in helpers if n)))
 
@@ -145,6 +155,8 @@ class SignalSource:
         ):
             return Sample(t_s, self.signal, math.nan)
         if self.gear_codes is not None:
+            if self.shift_signal is not None and phys[self.shift_signal] in self.shift_values:
+                return Sample(t_s, self.signal, float(Gear.SHIFTING))
             gear = self.gear_codes.get(round(x))
             return None if gear is None else Sample(t_s, self.signal, float(gear))
         if self.pressed_values is not None:

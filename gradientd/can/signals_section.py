@@ -184,6 +184,14 @@ def _forms(sec: Section, signal: Signal, message: Any, dbc_signals: list[Any]) -
                 f"{', '.join(sorted(units)) or 'no unit'}: subtract: needs the same unit",
             )
         out["subtract"] = subtract
+    shift = _helper(sec, "shifting_signal", message)
+    if shift is not None:
+        if signal is not Signal.GEAR:
+            raise sec.error("shifting_signal", "shifting_signal: applies to the gear only")
+        out["shift_signal"] = shift
+        out["shift_values"] = frozenset(sec.numbers("shifting_values", [1.0]))
+    elif "shifting_values" in sec:
+        raise sec.error("shifting_values", "shifting_values: needs shifting_signal:")
     if signal is Signal.VEHICLE_SPEED and len(dbc_signals) > 1:
         out["per_wheel"] = True
     return out

@@ -107,6 +107,8 @@ def _source(src: Any, staleness_s: float | None) -> str:
         else:
             bad = _values(src.invalid_values or ())
             forms.append(f"invalid when {src.valid_signal} is {bad}")
+    if src.shift_signal is not None:
+        forms.append(f"shifting when {src.shift_signal} is {_values(src.shift_values)}")
     if src.mux_signal is not None:
         forms.append(f"on {src.mux_signal} page {'/'.join(str(i) for i in sorted(src.mux_ids))}")
     if src.per_wheel:

@@ -152,6 +152,49 @@ def test_a_shift_shows_the_gear_being_engaged_or_left(tmp_path: Path) -> None:
     assert gears[2.18] == 2.0 and gears[2.2] == 3.0  # "last": 2nd until the shift's end
 
 
+def test_a_separate_shift_in_progress_bit_is_the_gears_shifting_state(tmp_path: Path) -> None:
+    """signals.gear.shifting_signal: a boolean of the gear's message (VW's GE_Schaltablauf)
+    makes the gear SHIFTING while it is set, whatever the code; encoded and decoded back."""
+    dbc = DBC.replace(' SG_ Qual : 21|1@1+ (1,0) [0|1] "" ECU\n',
+                      ' SG_ Qual : 21|1@1+ (1,0) [0|1] "" ECU\n'
+                      ' SG_ Shifting : 22|1@1+ (1,0) [0|1] "" ECU\n')  # fmt: skip
+    signals = SIGNALS.replace(
+        "    gears: {0: neutral, 1: 1, 2: 2, 3: 3, 7: reverse}\n",
+        "    gears: {0: neutral, 1: 1, 2: 2, 3: 3, 7: reverse}\n    shifting_signal: Shifting\n",
+    )
+    (tmp_path / "car.dbc").write_text(dbc)
+    root = parse_yaml(signals, tmp_path / "car.yaml")
+    can, smap = parse_can(root.section("can"), root.section("signals"), tmp_path)
+    (src,) = [s for s in smap.messages["MSG"].sources if s.signal is Signal.GEAR]
+    assert src.shift_signal == "Shifting" and src.shift_values == {1.0}
+    encoded = encode_drive(_Drive({}), smap, series=_series(), db=can.db)
+    assert set(encoded.messages["MSG"].signals["Shifting"]) == {0.0, 1.0}
+    log = tmp_path / "car.log"
+    config = SimpleNamespace(can=can, signals=smap)
+    write_drive_log(encoded, can.db, log, protections=protections(config))
+    decoder = FrameDecoder(can.db, smap, can_settings=can)
+    gears = {
+        round(s.t_s, 2): s.value
+        for t_s, fid, ext, data in read_frames(log)
+        for s in decoder.decode(fid, data, t_s, ext)
+        if s.signal is Signal.GEAR
+    }
+    assert gears[1.98] == 2.0 and gears[2.0] == float(Gear.SHIFTING) == gears[2.18]
+    assert gears[2.2] == 3.0
+    gear_line = "    gears: {0: neutral, 1: 1, 2: 2, 3: 3, 7: reverse}\n"
+    for text, match in (
+        (SIGNALS.replace("    invalid_values: [1]\n", "    invalid_values: [1]\n"
+                         "    shifting_signal: Qual\n"), "shifting_signal: applies to the gear"),
+        (SIGNALS.replace(gear_line, gear_line + "    shifting_values: [1]\n"),
+         "shifting_values: needs shifting_signal"),
+        (SIGNALS.replace(gear_line, gear_line + "    shifting_signal: Shiftng\n"),
+         r"'Shiftng' is not in message MSG \(did you mean Shifting"),
+    ):  # fmt: skip
+        root = parse_yaml(text, tmp_path / "car.yaml")
+        with pytest.raises(ConfigError, match=match):
+            parse_can(root.section("can"), root.section("signals"), tmp_path)
+
+
 def test_scale_by_needs_the_reference_value(tmp_path: Path) -> None:
     dbc = DBC.replace(
         ' SG_ Friction : 12|8@1+ (1,0) [0|255] "Nm" ECU',
