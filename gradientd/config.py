@@ -17,7 +17,13 @@ from pathlib import Path
 from gradientd import bundled
 from gradientd.can.can_section import parse_can
 from gradientd.can.mapping import CanSettings, SignalMap
-from gradientd.model.params import EstimatorSettings, VehicleParams, parse_estimator, parse_vehicle
+from gradientd.model.params import (
+    EstimatorSettings,
+    VehicleParams,
+    missing_vehicle_keys,
+    parse_estimator,
+    parse_vehicle,
+)
 from gradientd.settings import (
     DaemonSettings,
     MetricsSettings,
@@ -33,6 +39,8 @@ __all__ = [
     "SYSTEM_CONFIG_PATH",
     "Config",
     "ConfigError",
+    "MappingCheck",
+    "check_mapping",
     "daemon_config_path",
     "default_config_path",
     "demo_config_path",
@@ -115,6 +123,50 @@ def _build(root: Section, path: Path) -> Config:
         mapped_signals=frozenset(signals.mapped),
     )
     return Config(path, vehicle, estimator, can, signals, daemon, metrics, state)
+
+
+@dataclass(frozen=True)
+class MappingCheck:
+    """A config's CAN side checked alone (its vehicle not complete yet): what check-config
+    prints of a first mapping, and what the vehicle still lacks."""
+
+    path: Path
+    can: CanSettings
+    signals: SignalMap
+    daemon: DaemonSettings
+    metrics: MetricsSettings
+    vehicle_missing: tuple[str, ...]
+    vehicle_error: ConfigError | None
+    estimator: EstimatorSettings | None = None
+
+
+def check_mapping(path: str | Path) -> MappingCheck:
+    """The `can:`, `signals:`, `daemon:` and `metrics:` sections of the config at `path`,
+    validated as `load_config` does, whatever its `vehicle:` section holds; ConfigError for
+    a problem of those sections."""
+    path = Path(path)
+
+    def build() -> MappingCheck:
+        root = load_yaml(path)
+        can, signals = parse_can(root.section("can"), root.section("signals"), path.parent)
+        check_interface(root.section("can"))
+        daemon = parse_daemon(root.section("daemon", None))
+        metrics = parse_metrics(root.section("metrics", None))
+        vehicle_section = root.section("vehicle", None)
+        missing = tuple(missing_vehicle_keys(vehicle_section))
+        error = None
+        try:
+            parse_vehicle(root.section("vehicle", None))
+        except ConfigError as exc:
+            error = exc
+        return MappingCheck(path, can, signals, daemon, metrics, missing, error)
+
+    try:
+        return build()
+    except ConfigError:
+        raise
+    except (Exception, RecursionError) as exc:
+        raise ConfigError(f"invalid config: {type(exc).__name__}: {exc}", file=path) from exc
 
 
 def _guarded(path: Path, build: Callable[[], Config]) -> Config:

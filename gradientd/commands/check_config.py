@@ -13,6 +13,8 @@ opening any bus:
 FILE defaults to what `gradientd run` uses: $GRADIENTD_CONFIG, else
 /etc/gradientd/gradientd.yaml. `gradientd:NAME.yaml` names a config bundled with gradientd.
 Exit status: 0 the config is valid, 78 it is not (one line naming the file, line and key).
+A config whose `vehicle:` section is not complete yet (a first mapping of a car) has its
+CAN side checked and printed all the same, with the vehicle keys still missing (exit 78).
 
 Example:
   gradientd check-config /etc/gradientd/gradientd.yaml
@@ -165,9 +167,11 @@ def describe(config: Any) -> list[str]:
     else:
         lines.append("metrics off")
     est = config.estimator
-    lines.append(
-        f"estimator method {est.method}, model {est.model}, speed gate {est.speed_gate_mps:g} m/s"
-    )
+    if est is not None:  # None: the CAN side checked alone (check_mapping)
+        lines.append(
+            f"estimator method {est.method}, model {est.model}, speed gate "
+            f"{est.speed_gate_mps:g} m/s"
+        )
     return lines
 
 
@@ -180,13 +184,40 @@ def _all_inputs() -> set[Any]:
 def run(args: argparse.Namespace) -> int:
     from gradientd.commands.exits import UsageError
     from gradientd.config import daemon_config_path, load_config
+    from gradientd.validate import ConfigError
 
     if args.file and args.config_opt and args.file != args.config_opt:
         raise UsageError("give the config once: FILE or --config FILE")
     path = daemon_config_path(args.file or args.config_opt)
-    config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.commands.cli)
+    try:
+        config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.commands.cli)
+    except ConfigError as exc:
+        if not (exc.key or "").startswith("vehicle"):
+            raise
+        return _mapping_only(path, exc, args.quiet)
     print(f"{path}: OK")
     if not args.quiet:
         for line in describe(config):
             print(line)
     return 0
+
+
+def _mapping_only(path: Any, vehicle_error: Any, quiet: bool) -> int:
+    """A config whose vehicle is not complete yet (a first mapping): check the CAN side on
+    its own, print it, and say what the vehicle still lacks; exit 78 all the same (the
+    daemon refuses the config until then)."""
+    from gradientd.commands.exits import EX_CONFIG
+    from gradientd.config import check_mapping
+
+    check = check_mapping(path)  # a problem of the CAN side: its own one-line error
+    missing = ", ".join(check.vehicle_missing)
+    print(f"{path}: the can: and signals: mapping is OK; the vehicle: section is not complete")
+    if not quiet:
+        for line in describe(check):
+            print(line)
+    if missing:
+        print(f"vehicle missing {missing}: `gradientd run` refuses the config until they are "
+              "given (the car's published data; configs/*.yaml cite their sources)")  # fmt: skip
+    else:
+        print(f"vehicle {vehicle_error}")
+    return EX_CONFIG

@@ -373,6 +373,23 @@ def _engine(section: Section) -> EngineEnvelope:
     return out
 
 
+# The keys of `vehicle:` that have no default (a CVT's also cvt_ratio_range).
+REQUIRED_VEHICLE_KEYS = (
+    "mass_kg", "coastdown_a_n", "coastdown_b_n_per_mps", "coastdown_c_n_per_mps2",
+    "rolling_resistance_f", "drag_coefficient_cw", "frontal_area_m2", "air_density_kg_per_m3",
+    "brake_coefficient_n_per_bar", "gear_ratios", "final_drive_ratio", "tyre_radius_m",
+)  # fmt: skip
+
+
+def missing_vehicle_keys(section: Section) -> list[str]:
+    """The keys `parse_vehicle` needs that `section` lacks (for a first check of a mapping
+    with a minimal vehicle: what is still to be written)."""
+    missing = [k for k in REQUIRED_VEHICLE_KEYS if k not in section]
+    if section.raw("transmission", "automatic") == "cvt" and "cvt_ratio_range" not in section:
+        missing.append("cvt_ratio_range")
+    return missing
+
+
 def parse_vehicle(section: Section) -> VehicleParams:
     """Parse and validate the ``vehicle:`` section."""
     # Physical ranges (issue #15 item 5): a road vehicle from a light car to a 60 t truck;

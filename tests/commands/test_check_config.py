@@ -140,3 +140,29 @@ def test_an_example_config_works_wherever_it_is_copied(tmp_path: Path) -> None:
         copy = tmp_path / name
         copy.write_bytes((REPO / "configs" / name).read_bytes())
         assert load_config(copy).can.output_database.get_message_by_name("GRADIENTD_OUTPUT")
+
+
+def test_a_first_mapping_is_checked_with_a_minimal_vehicle(tmp_path: Path, capsys) -> None:
+    """A car being mapped has no vehicle data yet: check-config checks the can:/signals:
+    mapping all the same and names every vehicle key still missing (exit 78: the daemon
+    refuses such a config)."""
+    text = EXAMPLE.read_text()
+    start = text.index("\nvehicle:\n") + 1
+    end = text.index("\nestimator:")
+    car = tmp_path / "car.yaml"
+    car.write_text(text[:start] + "vehicle:\n  transmission: automatic\n" + text[end:])
+    assert main(["check-config", str(car)]) == 78
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == (
+        f"{car}: the can: and signals: mapping is OK; the vehicle: section is not complete"
+    )
+    engine = "  0x0A0 ENGINE_DATA: 8 bytes, every 10 ms, integrity"
+    assert any(line.startswith(engine) for line in out)
+    assert out[-1].startswith("vehicle missing mass_kg, coastdown_a_n, ")
+    assert "tyre_radius_m: `gradientd run` refuses the config" in out[-1]
+    assert not any(line.startswith("estimator") for line in out)
+    # a problem of the mapping itself is the usual one line on stderr
+    car.write_text(car.read_text().replace("signal: EngineTorque", "signal: EngineTorq"))
+    assert main(["check-config", str(car)]) == 78
+    captured = capsys.readouterr()
+    assert captured.out == "" and "EngineTorq" in captured.err and "did you mean" in captured.err
