@@ -28,6 +28,7 @@ from gradientd.validate import ConfigError
 COMMANDS = {
     "run": "run",
     "check-config": "check_config",
+    "dbc": "dbc",
     "demo": "demo",
     "replay": "replay",
     "simulate": "simulate",
