@@ -64,7 +64,9 @@ _REF_RES = (
     re.compile(r"^SIG_GROUP_\s+(\d+)\s"),
 )
 _VAL_RE = re.compile(r"^VAL_\s+(\d+)\s+(\w+)")
-_COMMENT_KEYWORDS = frozenset({"CM_"})
+# statements whose loss costs a comment or a value table, not the message (the Ram DT's
+# VAL_ 131 lacks its ";": ESP_1 and its brake switch were lost with it)
+_COMMENT_KEYWORDS = frozenset({"CM_", "VAL_"})
 
 
 def bundled_dbc_path(name: str = "gradientd.dbc") -> Path:

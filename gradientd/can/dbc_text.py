@@ -9,7 +9,9 @@ tables, comments, attributes of included messages) come after what they refer to
 parts (the Ram's `_stellantis_common_ram_*_generated.dbc`, the Tesla and Hyundai radar
 DBCs) are no file: a generator script next to the templates makes them (`generate()`).
 
-opendbc also writes 29-bit IDs without the DBC's extended flag (bit 31 of the BO_ ID):
+Two more of opendbc's spellings are read as opendbc's own parser reads them: a number of
+a signal line without its leading zero (`(.25,-500)`, which cantools' grammar refuses), and
+29-bit IDs written without the DBC's extended flag (bit 31 of the BO_ ID):
 `gm_global_a_lowspeed.dbc`, the CR-V's body DBC. Its parser and packer use the number as
 the address and the panda sends it as an extended frame; a standard ID has 11 bits, so a
 number from 0x800 to 0x1FFFFFFF can only mean that. `flag_extended_ids` sets the flag on
@@ -66,6 +68,22 @@ def opendbc_dir() -> Path | None:
     if spec is None or not spec.submodule_search_locations:
         return None
     return Path(next(iter(spec.submodule_search_locations))) / "dbc"
+
+
+# A number of a signal line written without its leading zero, `(.25,-500)`: opendbc's
+# parser reads it, cantools' grammar does not (the Ram's ECM_TRQ was lost for it).
+_BARE_NUMBER_RE = re.compile(r"([(,|\[])([+-]?)\.(\d)")
+
+
+def leading_zeros(text: str) -> str:
+    """`text` with `.25` in signal lines written `0.25` (opendbc's spelling, cantools' grammar)."""
+    if _BARE_NUMBER_RE.search(text) is None:
+        return text
+
+    def fix(m: re.Match[str]) -> str:
+        return _BARE_NUMBER_RE.sub(r"\g<1>\g<2>0.\g<3>", m.group(0))
+
+    return re.sub(r"(?m)^[ \t]*SG_ [^\n]*$", fix, text)
 
 
 def flag_extended_ids(text: str) -> tuple[str, int]:
@@ -263,6 +281,6 @@ def compose(
         chunks.append(body)
         first += count
     files = (parts[-1][0], *(p[0] for p in parts[:-1]))
-    text, flagged = flag_extended_ids("".join(chunks))
+    text, flagged = flag_extended_ids(leading_zeros("".join(chunks)))
     return Composed(path, text, tuple(segments), files, flagged)
 

@@ -178,3 +178,22 @@ def test_difference_names_what_differs() -> None:
     b = cantools.database.load_string(HEAD + WHEELS.replace(": 8 X", ": 6 X"), "dbc").messages[0]
     assert difference(a, a) is None
     assert difference(a, b) == "8 and 6 bytes long"
+
+
+def test_opendbcs_spellings_cantools_refuses_are_read_as_opendbc_reads_them(tmp_path) -> None:
+    """`(.25,-500)` (no leading zero: the Ram's ECM_TRQ) and a value table without its `;`
+    (the Ram's VAL_ 131: it cost ESP_1 and its brake switch) lose nothing but the table."""
+    path = tmp_path / "ram.dbc"
+    path.write_text(
+        HEAD
+        + 'BO_ 181 ECM_TRQ: 8 XXX\n SG_ MAXQ : 4|13@0+ (.25,-500) [-500|1547.5] "NM" XXX\n\n'
+        + 'BO_ 131 ESP_1: 8 XXX\n SG_ Brake_Pedal_State : 2|2@1+ (1,0) [0|3] "" XXX\n'
+        + ' SG_ ACC_OFF_REQ : 39|2@0+ (1,0) [0|3] "" XXX\n\n'
+        + 'VAL_ 131 ACC_OFF_REQ 2 "PERMANENT" 1 "TEMPORARY" 0 "NONE"\n'
+        + 'VAL_ 181 MAXQ 0 "ZERO" ;\n'
+    )
+    dbc = read_dbc(path)
+    assert dbc.skipped == {}
+    assert dbc.db.get_message_by_name("ECM_TRQ").get_signal_by_name("MAXQ").scale == 0.25
+    assert dbc.db.get_message_by_name("ESP_1").get_signal_by_name("ACC_OFF_REQ").choices is None
+    assert any("VAL_ statement dropped" in note for note in dbc.notes), dbc.notes
