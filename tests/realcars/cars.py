@@ -111,3 +111,82 @@ AUDI_A4_8HP = like(
     driven_axle="rear",  # quattro: the simulator drives one axle
     shift_rpm=(1300.0, 4300.0),
 )
+
+
+def like_cvt(
+    base: str,
+    name: str,
+    *,
+    ratio_range: tuple[float, float],
+    final_drive: float,
+    mass_kg: float,
+    radius_m: float,
+    peak_nm: float,
+    max_rpm: float,
+    driven_axle: str,
+) -> CarSpec:
+    """The base sim CVT car with another CVT car's published values (ratio range, final
+    drive, mass, tyre, engine)."""
+    spec = CARS[base]
+    p = spec.params
+    gearbox = dataclasses.replace(p.gearbox, ratio_range=ratio_range, final_drive=final_drive)
+    base_peak = max(t for _, t in p.engine.full_load)
+    engine = dataclasses.replace(
+        p.engine,
+        max_rpm=max_rpm,
+        full_load=tuple((rpm, t * peak_nm / base_peak) for rpm, t in p.engine.full_load),
+    )
+    params = dataclasses.replace(
+        p,
+        mass_kg=mass_kg,
+        rolling_radius_m=radius_m * 0.99,
+        abs_radius_m=radius_m,
+        driven_axle=driven_axle,
+        engine=engine,
+        gearbox=gearbox,
+    )
+    driver = dataclasses.replace(spec.driver, mass_kg=mass_kg, engine_peak_nm=peak_nm)
+    return dataclasses.replace(spec, name=name, params=params, driver=driver)
+
+
+# issue #26 item 5: the cars of configs/toyota-rav4-2017-u760e*.yaml, ram-1500-dt-8hp.yaml,
+# subaru-outback-2015-cvt.yaml (the Civic's is the simulator's own civic_cvt)
+RAV4_U760E = like(
+    "bmw_330i",
+    "rav4_u760e",
+    ratios=(3.300, 1.900, 1.420, 1.000, 0.713, 0.609),
+    reverse=4.148,
+    final_drive=3.815,
+    mass_kg=1635.0,
+    radius_m=0.362,
+    peak_nm=233.0,
+    max_rpm=6500.0,
+    driven_axle="front",
+    shift_rpm=(1500.0, 6000.0),
+)
+
+RAM_1500_8HP = like(
+    "bmw_330i",
+    "ram_1500_8hp",
+    ratios=(4.714, 3.143, 2.106, 1.667, 1.285, 1.000, 0.839, 0.667),
+    reverse=3.317,
+    final_drive=3.21,
+    mass_kg=2395.0,
+    radius_m=0.407,
+    peak_nm=556.0,
+    max_rpm=5800.0,
+    driven_axle="rear",
+    shift_rpm=(1300.0, 5200.0),
+)
+
+OUTBACK_CVT = like_cvt(
+    "civic_cvt",
+    "outback_cvt",
+    ratio_range=(0.570, 3.581),
+    final_drive=4.111,
+    mass_kg=1705.0,
+    radius_m=0.362,
+    peak_nm=235.0,
+    max_rpm=6000.0,
+    driven_axle="front",  # symmetrical AWD: the simulator drives one axle
+)

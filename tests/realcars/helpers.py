@@ -53,10 +53,18 @@ def _mae(rows: list[tuple[float, float]], truth: Any) -> tuple[float, int]:
     return float(np.mean(np.abs(g - true))), len(rows)
 
 
-def write_both(drive: Any, config: Config, own: Config, tmp: Path, **kw: Any) -> tuple[Path, Path]:
-    """The drive as the real car's log and as a log on gradientd's own DBC."""
+def write_both(
+    drive: Any, config: Config, own: Config, tmp: Path, packer: str = "gradientd", **kw: Any
+) -> tuple[Path, Path]:
+    """The drive as the real car's log and as a log on gradientd's own DBC. `packer`: who
+    packs the real car's frames, gradientd.can.encode or "opendbc"'s CANPacker."""
     real_log, own_log = tmp / "real.log", tmp / "own.log"
-    write_config_log(drive, config, real_log, **kw)
+    if packer == "opendbc":
+        from .opendbc_pack import write_opendbc_log
+
+        write_opendbc_log(drive, config, real_log, **kw)
+    else:
+        write_config_log(drive, config, real_log, **kw)
     write_drive_log(drive, own.can.db, own_log)
     return real_log, own_log
 

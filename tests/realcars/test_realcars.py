@@ -26,6 +26,7 @@ from gradientd.can.encode import encode_drive, protections
 from gradientd.can.integrity import Protection, ProtectionSpec, SchemeError
 from gradientd.can.logs import read_frames, write_drive_log
 from gradientd.replay import replay
+from gradientd.samples import Signal
 from gradientd.sim import build_drive
 
 from . import cars
@@ -39,8 +40,11 @@ DRIVE_S = 90.0
 class Car:
     config: str
     sim_car: Any  # a gradientd.sim car name or CarSpec
-    speed_message: str  # the message carrying vehicle_speed (corrupted in one frame)
-    checksum: bool  # the speed message's checksum is checked (else its counter only)
+    speed_message: str  # the message corrupted in one frame (where it carries vehicle_speed,
+    # its speed raised; else its counter broken)
+    checksum: bool  # that message's checksum is checked (else its counter only)
+    packer: str = "gradientd"  # who writes the frames: gradientd.can.encode, or "opendbc"'s
+    # own packer (tests/realcars/opendbc_pack.py: opendbc's counters and checksums)
 
 
 CARS = {
@@ -48,6 +52,11 @@ CARS = {
     "hyundai-sonata-lf-6at": Car("hyundai-sonata-lf-6at.yaml", cars.SONATA_6AT, "WHL_SPD11", True),
     "bmw-335i-e90-6hp": Car("bmw-335i-e90-6hp.yaml", cars.BMW_335I_6HP, "Speed", False),
     "audi-a4-b9-8hp": Car("audi-a4-b9-8hp.yaml", cars.AUDI_A4_8HP, "ESP_01", False),
+    # issue #26: on generated opendbc DBCs, the frames packed by opendbc itself
+    "honda-civic-2016-cvt": Car(
+        "honda-civic-2016-cvt.yaml", "civic_cvt", "WHEEL_SPEEDS", True, "opendbc"
+    ),
+    "ram-1500-dt-8hp": Car("ram-1500-dt-8hp.yaml", cars.RAM_1500_8HP, "ESP_8", True, "opendbc"),
 }
 
 
@@ -76,7 +85,7 @@ def run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
     config, own = load_config(path), own_dbc_config(path)
     drive = build_drive("country", 1, DRIVE_S, car=car.sim_car)
     tmp = tmp_path_factory.mktemp(request.param)
-    real_log, own_log = write_both(drive, config, own, tmp)
+    real_log, own_log = write_both(drive, config, own, tmp, packer=car.packer)
     return Run(car, config, own, drive, real_log, own_log, tmp)
 
 
@@ -102,7 +111,9 @@ def _corrupt(run: Run, index: int) -> tuple[Path, float]:
     prot = protections(run.config)[message.name]
     assert prot is not None
     lines = run.real_log.read_text().splitlines(keepends=True)
-    label = f"{message.frame_id:03X}#"
+    label = (
+        f"{message.frame_id:08X}#" if message.is_extended_frame else f"{message.frame_id:03X}#"
+    )
     hits = [i for i, line in enumerate(lines) if f" {label}" in line]
     i = hits[index]
     head, data_hex = lines[i].rstrip("\n").split("#")
@@ -111,8 +122,8 @@ def _corrupt(run: Run, index: int) -> tuple[Path, float]:
     le, be = int.from_bytes(data, "little"), int.from_bytes(data, "big")
     values = {s.name: packer.codecs[s.name].physical(packer.codecs[s.name].field.extract(le, be))
               for s in message.signals}  # fmt: skip
-    fast_mps = 55.0
-    for name in src.dbc_signals:
+    fast_mps = 55.0 if src.signal is Signal.VEHICLE_SPEED else 0.0
+    for name in src.dbc_signals if fast_mps else ():
         values[name] = (fast_mps - src.offset) / src.scale
     if run.car.checksum:
         bad = packer.pack(values)  # the old checksum over a new payload
@@ -133,7 +144,8 @@ def test_corrupted_frame_is_rejected_counted_and_not_used(run: Run) -> None:
     reason = "bad_checksum" if run.car.checksum else "bad_counter"
     assert summary.rejects[(run.car.speed_message, reason)] == 1, summary.format()
     assert f"{run.car.speed_message} {reason}: 1" in summary.format()
-    assert max(speeds) < 0.6 * fast_mps  # the corrupted speed never reached the estimator
+    if fast_mps:
+        assert max(speeds) < 0.6 * fast_mps  # the corrupted speed never reached the estimator
     # all that is lost: the frames around it, while the counter resynchronises (after a
     # bad checksum), or for a second-sender window (a broken counter looks like a spoofer's
     # frame between the real ones: gradientd.can.codec)
@@ -173,11 +185,22 @@ def test_switched_off_integrity_rejects_every_frame(run: Run) -> None:
     write_drive_log(encoded, run.config.can.db, log, protections=prots)
     summary = replay([log], run.config)
     used = summary.frames_used
-    assert summary.valid_estimates == 0 and summary.estimates <= 3, summary.format()
+    # no valid estimate; none at all where the message carries the speed (a corrupted gear
+    # message gives estimates, all INPUT_MISSING)
+    carries_speed = any(
+        s.signal is Signal.VEHICLE_SPEED for s in run.config.signals.messages[speed].sources
+    )
+    assert summary.valid_estimates == 0, summary.format()
+    assert summary.estimates <= 3 or not carries_speed, summary.format()
     rejected = sum(n for (m, _), n in summary.rejects.items() if m == speed)
     frames = sum(1 for f in read_frames(log) if f[1] == run.config.signals.messages[speed].frame_id)
-    # all but a few: a wrong checksum matches the right one by chance 1 in 2**bits
-    assert rejected >= 0.85 * frames, summary.format()
+    # all but a few: a wrong checksum matches the right one by chance 1 in 2**bits (a gear
+    # message whose counter never counts: rejected as duplicates or held unconfirmed after
+    # each gap, and never used: every estimate misses its gear)
+    if carries_speed:
+        assert rejected >= 0.85 * frames, summary.format()
+    else:
+        assert summary.status_counts == {"INPUT_MISSING": summary.estimates}, summary.format()
     assert used < summary.log_stats.passed
 
 
