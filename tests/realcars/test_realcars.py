@@ -56,6 +56,12 @@ CARS = {
     "honda-civic-2016-cvt": Car(
         "honda-civic-2016-cvt.yaml", "civic_cvt", "WHEEL_SPEEDS", True, "opendbc"
     ),
+    "toyota-rav4-2017-u760e": Car(
+        "toyota-rav4-2017-u760e.yaml", cars.RAV4_U760E, "SPEED", True, "opendbc"
+    ),
+    "toyota-rav4-2017-u760e-ref": Car(
+        "toyota-rav4-2017-u760e-ref.yaml", cars.RAV4_U760E, "VSC1S03", True, "opendbc"
+    ),
     "ram-1500-dt-8hp": Car("ram-1500-dt-8hp.yaml", cars.RAM_1500_8HP, "ESP_8", True, "opendbc"),
 }
 
