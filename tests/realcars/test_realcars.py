@@ -63,6 +63,9 @@ CARS = {
         "toyota-rav4-2017-u760e-ref.yaml", cars.RAV4_U760E, "VSC1S03", True, "opendbc"
     ),
     "ram-1500-dt-8hp": Car("ram-1500-dt-8hp.yaml", cars.RAM_1500_8HP, "ESP_8", True, "opendbc"),
+    "subaru-outback-2015-cvt": Car(
+        "subaru-outback-2015-cvt.yaml", cars.OUTBACK_CVT, "Transmission", False, "opendbc"
+    ),
 }
 
 
