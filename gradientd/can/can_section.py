@@ -1,10 +1,11 @@
 """The `can:` section: which DBC (and output DBC), the bus, and the whole mapping checked.
 
 `parse_can` validates the `can:` and `signals:` sections against the DBC they name and
-returns the `CanSettings` and `SignalMap` (gradientd.can.mapping). A DBC is named by a path
-relative to the config, `gradientd:NAME.dbc` (bundled) or `opendbc:NAME.dbc` (the installed
-opendbc package); it is loaded by gradientd.can.dbc's `read_dbc`, and the messages the
-config uses must be among those that load strictly.
+returns the `CanSettings` and `SignalMap` (gradientd.can.mapping). `can.dbc` names one DBC
+or a list: a path relative to the config, `gradientd:NAME.dbc` (bundled) or
+`opendbc:NAME.dbc` (the installed opendbc package, its generated DBCs too), read and merged
+by gradientd.can.dbc_sources; the messages the config uses must be among those that load
+strictly.
 """
 
 from __future__ import annotations
