@@ -49,9 +49,10 @@ def run_cli(*argv: str) -> int:
 
 
 def held_back(config, samples: list[Sample]) -> list[Sample]:
-    """The samples a strict decoder passes on: the first frames of each protected message's
-    counter sequence are held until it is confirmed (gradientd.can.codec.CONFIRM_FRAMES)."""
-    from gradientd.can.codec import CONFIRM_FRAMES
+    """The samples a strict decoder passes on: not the first frames of each protected
+    message's counter sequence (gradientd.can.codec.CONFIRM_FRAMES), nor those still held
+    when the log ends (HOLD_CYCLES of the slowest protected message's DBC cycle)."""
+    from gradientd.can.codec import CONFIRM_FRAMES, HOLD_CYCLES
 
     message_of = {
         src.signal: mm.name for mm in config.signals.messages.values() for src in mm.sources
@@ -67,7 +68,9 @@ def held_back(config, samples: list[Sample]) -> list[Sample]:
             if len(times) <= CONFIRM_FRAMES:
                 continue
         out.append(s)
-    return out
+    cycles = [config.signals.messages[name].cycle_time_s or 0.0 for name in config.can.protections]
+    end = max(s.t_s for s in samples) - HOLD_CYCLES * max(cycles, default=0.0)
+    return [s for s in out if s.t_s <= end]
 
 
 def test_log_replay_equals_the_estimator_on_the_drives_arrays(drive, drive_log, config) -> None:

@@ -3,9 +3,9 @@
 - no shell-outs or process spawning anywhere in the code `gradientd run` imports (an AST
   walk of its import closure inside the package), and no os.system / shell=True at all;
 - YAML only through the safe loader; no pickle/marshal/shelve;
-- the one exec() (the codec's generated extractors) is fed numbers only: the generated
-  source, for the bundled DBC and for a DBC with hostile names and comments, contains no
-  name or string that came from the DBC;
+- the one exec() (gradientd.can.extract's generated extractors) is fed numbers only: the
+  generated source, for the bundled DBC and for a DBC with hostile names and comments,
+  contains no name or string that came from the DBC;
 - /metrics binds 127.0.0.1 unless configured otherwise.
 The running daemon as an unprivileged user is tests/hil/test_faults_security.py.
 """
@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 import gradientd.can.codec as codec
+import gradientd.can.extract as extract
 from gradientd.config import default_config_path, load_config, parse_config
 from gradientd.settings import MetricsSettings, parse_metrics
 from gradientd.validate import parse_yaml
@@ -178,13 +179,13 @@ def test_yaml_tags_never_construct_objects():
             parse_yaml(text, "t.yaml")
 
 
-def test_exec_and_eval_only_in_the_codec():
+def test_exec_and_eval_only_in_the_extractor():
     users = []
     for path in sorted(PACKAGE.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Call) and _dotted(node.func) in ("exec", "eval"):
                 users.append(f"{path.relative_to(PACKAGE)}:{node.lineno}")
-    assert len(users) == 1 and users[0].startswith("can/codec.py:"), users
+    assert len(users) == 1 and users[0].startswith("can/extract.py:"), users
 
 
 HOSTILE = "x'); __import__('os').system('touch /tmp/owned') #"
@@ -203,7 +204,7 @@ def _hostile_dbc(text: str) -> str:
 ALLOWED_NAMES = {
     "def", "extract", "data", "t_s", "le", "be", "int", "from_bytes", "return", "None",
     "if", "not", "out", "append", "Sample", "g", "get", "round", "is",
-    "in", "else", "sc", "v", "NAN",  # the signal forms (can.codec.compile_extractor)
+    "in", "else", "sc", "v", "NAN",  # the signal forms (can.extract.compile_extractor)
 }  # fmt: skip
 
 
@@ -215,7 +216,7 @@ def _generated_sources(monkeypatch, db, smap) -> list[str]:
         sources.append(source)
         return real(source, filename, mode, *a, **kw)
 
-    monkeypatch.setattr(codec, "compile", capture, raising=False)
+    monkeypatch.setattr(extract, "compile", capture, raising=False)
     codec.FrameDecoder(db, smap, integrity="lenient")
     return sources
 

@@ -1,9 +1,9 @@
 """Frames <-> estimator samples: a decoder that never raises, and the output-frame encoder.
 
-The decoder precomputes, from the DBC's signal definitions, a shift/mask extraction for
-each mapped signal of each mapped message (cantools' whole-message decode costs far more
-per frame); `tests/can/test_codec.py` checks it against cantools. A malformed frame is
-counted by (message, reason) and skipped, never used, never raised:
+The decoder runs, per mapped message, an extractor compiled from the DBC's signal
+definitions (gradientd.can.extract; cantools' whole-message decode costs far more per
+frame). A malformed frame is counted by (message, reason) and skipped, never used, never
+raised:
 
     unknown_id    the ID carries no mapped input
     bad_dlc       more payload than the DBC message has, or not a CAN/CAN FD length
@@ -14,39 +14,72 @@ counted by (message, reason) and skipped, never used, never raised:
                   whenever it comes back; without one, within a tenth of its cycle (a log
                   with every frame twice, a gateway echo): dropped, never estimated twice
     bad_checksum  the checksum is not what the message's scheme computes (gradientd.can.integrity)
-    bad_counter   rolling counter not previous + step (mod its modulus)
-    resync        in sequence, but within RESYNC_FRAMES of a bad counter
-    second_sender two or more counter breaks within a window: two senders interleave on the ID
-                  (a spoofer with its own counter and valid checksums); every frame is
-                  refused until a window passes without a break
-    decode_error  anything else (e.g. payload that is not bytes)
+    bad_counter   the rolling counter continues no sequence, or is evidence of a second
+                  sender (a fork, interleaving: gradientd.can.sequence)
+    second_sender two pieces of such evidence within a window: another node sends the ID
+                  with valid counters and checksums; every frame is refused until a window
+                  passes without evidence, and the message's inputs are withdrawn (a NaN
+                  sample each: INPUT_INVALID) meanwhile
+    in_doubt      held (below), then dropped: a bad counter came before it was used
+    decode_error  anything else (e.g. payload that is not bytes, a NaN time stamp)
 
-A break cannot say which frame was foreign: a spoofer's frame that continued the sequence
-was used. Unless the counter jumped ahead as lost frames make it, and whenever a second
-sender is detected, the message's last values are withdrawn (a NaN sample for each of
-its inputs: INPUT_INVALID), so a forged value lasts at most until the real sender's next
-frame, not until it would go stale.
+A lossy bus is not an attack (issue #28): a frame rejected for its checksum, or with a
+NaN time stamp, is a lost frame for the counter, and the next good frame, whose counter
+jumped ahead, is used; lost frames are counted (`lost`), never a second sender.
+
+The hold: a forged frame that continues the real sequence cannot be told from the real
+one until the real sender's frame with that counter (or one continuing the frame before
+it) arrives, at most a cycle later. So where a message has a counter, every mapped frame
+is used `hold_s` (HOLD_CYCLES of the slowest protected message's cycle) after it came,
+with its own time stamp (the estimator sees the same stream, that much later), and a
+message's held frames are dropped (`in_doubt`) when a bad counter comes: a forged frame
+is used only if the real sender's frame with its counter never came (lost).
 
 Integrity cannot be switched off from the bus: a mapped message whose DBC has a counter
 or checksum is checked from the first frame with the scheme the config names
-(`can.integrity`), unless the config declares it `unprotected`. The first frame of a
-counter sequence (at start, after a gap) is held back, not used: it cannot yet be told
-from a second sender's (`unconfirmed`, not a reject). Replay's opt-in `lenient` mode
-checks and counts (`lenient_failures`) but uses the frames, for hand-encoded logs.
+(`can.integrity`), unless the config declares it `unprotected`. The first CONFIRM_FRAMES
+of a counter sequence (at start, after a gap) are not used (`unconfirmed`, not a reject).
+Replay's opt-in `lenient` mode checks and counts (`lenient_failures`) but uses the frames
+at once, for hand-encoded logs.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from gradientd.can.bits import BitField
+from gradientd.can.extract import Codec, _generic_extractor, _in_range, compile_extractor
 from gradientd.can.integrity import Protection, ProtectionSpec, detect_fields
 from gradientd.can.mapping import CanSettings, MessageMapping, SignalMap, SignalSource
+from gradientd.can.sequence import (
+    ACCEPT,
+    CONFIRM_FRAMES,
+    LOCKED,
+    START,
+    CounterTrack,
+)
 from gradientd.samples import Estimate, Sample, Status
+
+__all__ = [
+    "CONFIRM_FRAMES",
+    "REASONS",
+    "BitField",
+    "Codec",
+    "FrameDecoder",
+    "MessagePacker",
+    "OutputEncoder",
+    "_generic_extractor",
+    "_in_range",
+    "checksum",
+    "compile_extractor",
+    "default_protection",
+    "frame_key",
+    "id_label",
+]
 
 REASONS = (
     "unknown_id",
@@ -56,18 +89,21 @@ REASONS = (
     "duplicate",
     "bad_counter",
     "bad_checksum",
-    "resync",
     "second_sender",
+    "in_doubt",
     "decode_error",
 )
 INTEGRITY_MODES = ("strict", "lenient")
 CAN_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
-RESYNC_FRAMES = 2  # in-sequence frames dropped after a bad counter (beats a 2x-rate spoofer)
-CONFIRM_FRAMES = 3  # frames held at the start of a sequence: a spoofer's frame just after the
-# real one is in sequence once, but the real sender's next frame breaks it (see _integrity_ok)
-LOST_CYCLES_TOLERANCE = 1.5  # a long jump is lost frames if the time gap says as many cycles
-SECOND_SENDER_BREAKS = 2  # counter breaks within the window that mean two senders
-SECOND_SENDER_WINDOW_S = 1.0  # at least; 10 message cycles where that is longer
+HOLD_CYCLES = 1.5  # the hold, in cycles of the slowest protected message: the real
+# sender's frame with a forged frame's counter is due at most one cycle after the forged
+# one (one cycle after the frame before it), half a cycle more for its jitter (bus
+# arbitration, the sender's task scheduling)
+MAX_HOLD_S = 0.25  # the hold at most (the output's added latency): a protected message
+# slower than 167 ms is held this long, and a forged frame of it may be used when the real
+# one comes later than that; the evidence that follows then withdraws its inputs
+TIME_BACK_S = 1.0  # time going back by more than this (another log, a clock step) drops
+# what is held (it belongs to the other time line)
 DUPLICATE_FRACTION = 0.1  # an unprotected message's duplicate window: this x its cycle
 DUPLICATE_DEFAULT_S = 0.001  # ... where the DBC gives no cycle time
 _STATUS_CODES = frozenset(int(s) for s in Status)
@@ -91,173 +127,6 @@ def checksum(data: bytes | bytearray, checksum_byte: int, frame_id: int) -> int:
     return (total & 0xFF) ^ 0xFF
 
 
-class Codec:
-    """Physical <-> raw for one DBC signal: scaling, range, clamping."""
-
-    __slots__ = (
-        "field",
-        "field_max",
-        "field_min",
-        "offset",
-        "range_max",
-        "range_min",
-        "scale",
-    )
-
-    def __init__(self, dbc_signal: Any, length: int) -> None:
-        self.field = BitField(dbc_signal, length)
-        self.scale = float(dbc_signal.scale)
-        self.offset = float(dbc_signal.offset)
-        f = self.field
-        if f.is_float:
-            lo, hi = -math.inf, math.inf
-        elif f.signed:
-            lo, hi = -(1 << (f.bits - 1)), (1 << (f.bits - 1)) - 1
-        else:
-            lo, hi = 0, (1 << f.bits) - 1
-        self.field_min, self.field_max = lo, hi  # what the bits can hold
-        mn, mx = dbc_signal.minimum, dbc_signal.maximum
-        # DBC range in raw units (cantools gives None for [0|0], i.e. "no range")
-        self.range_min, self.range_max = lo, hi
-        if mn is not None and mx is not None and self.scale != 0 and not f.is_float:
-            a = (float(mn) - self.offset) / self.scale
-            b = (float(mx) - self.offset) / self.scale
-            a, b = min(a, b), max(a, b)
-            self.range_min = max(lo, math.ceil(a - 1e-6))
-            self.range_max = min(hi, math.floor(b + 1e-6))
-        elif mn is not None and mx is not None and f.is_float:
-            self.range_min, self.range_max = float(mn), float(mx)
-
-    def physical(self, raw: float) -> float:
-        return raw * self.scale + self.offset
-
-    def in_range(self, raw: float) -> bool:
-        return self.range_min <= raw <= self.range_max
-
-    def raw_clamped(self, physical: float) -> float:
-        """The raw value nearest to `physical` within the DBC range (NaN -> 0 physical)."""
-        if not math.isfinite(physical):
-            physical = 0.0 if math.isnan(physical) else physical
-        if self.field.is_float:
-            return min(max(physical, self.range_min), self.range_max)
-        if self.scale == 0:
-            return 0
-        x = (physical - self.offset) / self.scale
-        if not math.isfinite(x):
-            x = math.copysign(float(1 << 64), x)
-        return min(max(round(x), self.range_min), self.range_max)
-
-
-def _in_range(codec: Codec, raw: float) -> bool:
-    """Within the DBC range; a float's NaN passes (it is the sender's 'invalid': a NaN sample)."""
-    return codec.range_min <= raw <= codec.range_max or raw != raw
-
-
-def _generic_extractor(
-    codecs: tuple[Codec, ...], sources: tuple[tuple[SignalSource, tuple[int, ...]], ...]
-) -> Callable[[bytes, float], list[Sample] | None]:
-    """Reference extractor: loops over the codecs (used for float signals, and in tests)."""
-    index = {c.field.name: i for i, c in enumerate(codecs)}
-
-    def extract(data: bytes, t_s: float) -> list[Sample] | None:
-        le, be = int.from_bytes(data, "little"), int.from_bytes(data, "big")
-        raws = [c.field.extract(le, be) for c in codecs]
-        phys = {c.field.name: r * c.scale + c.offset for c, r in zip(codecs, raws, strict=True)}
-        out = []
-        for src, idx in sources:
-            raw_mux = None
-            if src.mux_signal is not None:
-                raw_mux = raws[index[src.mux_signal]]
-                if raw_mux not in src.mux_ids:
-                    continue
-            if not all(_in_range(codecs[i], raws[i]) for i in idx):
-                return None
-            sample = src.sample(t_s, phys, raw_mux)
-            if sample is not None:
-                out.append(sample)
-        return out
-
-    return extract
-
-
-def compile_extractor(
-    codecs: tuple[Codec, ...], sources: tuple[tuple[SignalSource, tuple[int, ...]], ...]
-) -> Callable[[bytes, float], list[Sample] | None]:
-    """payload, t_s -> Samples (None if a raw value is out of range), as straight-line code.
-
-    Generated from the DBC signal definitions: one shift and mask per signal, no loops,
-    about a third of the cost of the generic loop; each form (multiplexer page, qualifier,
-    sign bit, scale by another signal, per-wheel values) adds its few lines only where a
-    config uses it. Float signals use the generic path.
-    """
-    if any(c.field.is_float for c in codecs) or any(s.shift_signal for s, _ in sources):
-        return _generic_extractor(codecs, sources)  # (a gear's shift bit: SignalSource.sample)
-    index = {c.field.name: i for i, c in enumerate(codecs)}
-    env: dict[str, Any] = {"Sample": Sample, "NAN": math.nan}
-    lines = ["def extract(data, t_s):"]
-    if any(not c.field.big_endian for c in codecs):
-        lines.append("    le = int.from_bytes(data, 'little')")
-    if any(c.field.big_endian for c in codecs):
-        lines.append("    be = int.from_bytes(data, 'big')")
-    for i, c in enumerate(codecs):
-        f = c.field
-        src = "be" if f.big_endian else "le"
-        lines.append(f"    r{i} = ({src} >> {f.shift}) & {f.mask}")
-        if f.signed:
-            lines.append(f"    if r{i} >> {f.bits - 1}: r{i} -= {1 << f.bits}")
-        lines.append(f"    p{i} = r{i} * {c.scale!r} + {c.offset!r}")
-    lines.append("    out = []")
-    for k, (s, idx) in enumerate(sources):
-        env[f"sig{k}"] = s.signal
-        ind = "    "
-        if s.mux_signal is not None:
-            env[f"mux{k}"] = frozenset(s.mux_ids)
-            lines.append(f"{ind}if r{index[s.mux_signal]} in mux{k}:")
-            ind += "    "
-        for i in dict.fromkeys(idx):
-            c = codecs[i]
-            if (c.range_min, c.range_max) != (c.field_min, c.field_max):
-                lines.append(f"{ind}if not {c.range_min} <= r{i} <= {c.range_max}: return None")
-        vals = [f"p{index[n]}" for n in s.dbc_signals]
-        x = vals[0] if len(vals) == 1 else f"({' + '.join(vals)}) / {len(vals)}"
-        if s.valid_signal is not None:
-            v = f"p{index[s.valid_signal]}"
-            if s.valid_values is not None:
-                env[f"ok{k}"] = frozenset(s.valid_values)
-                cond = f"{v} in ok{k}"
-            else:
-                env[f"bad{k}"] = frozenset(s.invalid_values or ())
-                cond = f"{v} not in bad{k}"
-            lines.append(f"{ind}if not ({cond}): out.append(Sample(t_s, sig{k}, NAN))")
-            lines.append(f"{ind}else:")
-            ind += "    "
-        if s.gear_codes is not None:
-            env[f"gears{k}"] = {code: float(g) for code, g in s.gear_codes.items()}
-            lines.append(f"{ind}g = gears{k}.get(round({x}))")
-            lines.append(f"{ind}if g is not None: out.append(Sample(t_s, sig{k}, g))")
-            continue
-        if s.pressed_values is not None:
-            env[f"pressed{k}"] = frozenset(s.pressed_values)
-            lines.append(f"{ind}out.append(Sample(t_s, sig{k}, 1.0 if {x} in pressed{k} else 0.0))")
-            continue
-        if s.subtract is not None:
-            x = f"({x} - p{index[s.subtract]})"
-        sc = f"{s.scale!r}" if s.scale_by is None else f"{s.scale!r} * p{index[s.scale_by]}"
-        lines.append(f"{ind}sc = {sc}")
-        lines.append(f"{ind}v = {x} * sc + {s.offset!r}")
-        if s.sign_signal is not None:
-            env[f"neg{k}"] = frozenset(s.negative_values)
-            lines.append(f"{ind}if p{index[s.sign_signal]} in neg{k}: v = -v")
-        if s.per_wheel:
-            wheels = ", ".join(f"{p} * sc + {s.offset!r}" for p in vals)
-            lines.append(f"{ind}out.append(Sample(t_s, sig{k}, v, ({wheels},)))")
-        else:
-            lines.append(f"{ind}out.append(Sample(t_s, sig{k}, v))")
-    lines.append("    return out")
-    exec(compile("\n".join(lines), "<gradientd.can.codec extractor>", "exec"), env)
-    return env["extract"]
-
-
 def default_protection(message: Any, scheme: str = "gradientd") -> Protection | None:
     """The message's counter/checksum as its DBC names them, with one scheme (gradientd's
     own DBC; tools and tests that have no config)."""
@@ -272,28 +141,25 @@ class _Plan:
     """Everything needed to decode one mapped message quickly, and its integrity state."""
 
     __slots__ = (
-        "breaks",
         "codecs",
-        "confirm",
-        "cycle_s",
         "dup_s",
         "fast",
         "frame_id",
-        "last_counter",
+        "gen",
+        "hold_s",
         "last_data",
-        "last_t_counter",
         "last_t_s",
         "length",
         "live",
         "name",
+        "pending",
         "protection",
+        "released_t",
         "reset_s",
-        "resync",
-        "sender_until",
         "signals",
         "sources",
+        "track",
         "used",
-        "window_s",
     )
 
     def __init__(
@@ -312,33 +178,30 @@ class _Plan:
         self.sources: tuple[tuple[SignalSource, tuple[int, ...]], ...] = tuple(
             (s, tuple(index[n] for n in s.needed)) for s in mm.sources
         )
-        # the logical inputs it carries, withdrawn together (a NaN sample each) when its
-        # counter shows that its last used frame may have been another sender's
+        # the logical inputs it carries, withdrawn together (a NaN sample each) while a
+        # second sender is there
         self.signals = tuple(dict.fromkeys(s.signal for s, _ in self.sources))
         self.protection = protection
-        cycle = mm.cycle_time_s
-        self.cycle_s = cycle or 0.0  # the DBC's cycle time (0: not given)
+        cycle = mm.cycle_time_s or 0.0  # the DBC's cycle time (0: not given)
+        self.track: CounterTrack | None = None
+        if protection is not None and protection.counter is not None:
+            self.track = CounterTrack(protection.modulus, protection.step, cycle, reset_s)
         # The same payload again: with a checked counter in it, it is the same frame
         # whenever it comes (a replay or a doubled log; no counter break); without one
         # (or leniently, where counters may be stuck at 0), only within a small part of
         # the cycle (two real frames may carry the same values).
-        if protection is not None and protection.counter is not None and not lenient:
+        if self.track is not None and not lenient:
             self.dup_s = reset_s
         else:
             self.dup_s = DUPLICATE_FRACTION * cycle if cycle else DUPLICATE_DEFAULT_S
-        self.window_s = (
-            max(SECOND_SENDER_WINDOW_S, 10.0 * cycle) if cycle else (SECOND_SENDER_WINDOW_S)
-        )
         self.used = 0
         self.reset_s = reset_s
         self.last_data = b""
         self.last_t_s = -math.inf  # last frame of any kind (duplicates)
-        self.last_counter: int | None = None
-        self.last_t_counter = -math.inf  # last frame that passed its checksum
-        self.breaks = -math.inf  # time of the last counter break
-        self.sender_until = -math.inf  # a second sender is taken to be there until then
-        self.resync = 0
-        self.confirm = 0
+        self.hold_s = 0.0  # how long this message's frames must be held (0: not seen yet)
+        self.gen = 0  # held frames of an older generation were dropped
+        self.pending = 0  # frames held now
+        self.released_t = -math.inf  # arrival time of the last frame used
         self.live = False  # a frame was used since the message's values were last withdrawn
         self.fast = compile_extractor(self.codecs, self.sources)
 
@@ -349,7 +212,8 @@ class FrameDecoder:
     `rejects[(message name or hex ID, reason)]` counts skipped frames; `on_reject(message,
     reason)` is called for each (the daemon turns it into Prometheus counters);
     `on_event(message, event, active)` when a second sender appears (active=True) and when
-    it has gone (False).
+    it has gone (False). `decode` returns the samples of the frames whose hold ended (see
+    the module docstring; at once where nothing is held), `hold_s` is how far behind.
     """
 
     def __init__(
@@ -393,11 +257,28 @@ class FrameDecoder:
             )
             plan = _Plan(mm, message, protection, max(reset_s, 0.1), self.lenient)
             self._plans[frame_key(mm.frame_id, mm.is_extended)] = plan
+        self._tracked = tuple(p for p in self._plans.values() if p.track is not None)
+        # frames are held (all of them, so that the stream keeps its order) where a
+        # message has a counter; lenient replay uses them at once
+        self._holding = bool(self._tracked) and not self.lenient
+        self._queue: deque[tuple[float, _Plan, int, bytes | None]] = deque()
+        self._hold_s = 0.0
+        self._t_now = -math.inf  # the latest finite time stamp
 
     @property
     def keys(self) -> frozenset[int]:
         """Lookup keys (`frame_key`) of the mapped IDs, for fast prefilters."""
         return frozenset(self._plans)
+
+    @property
+    def hold_s(self) -> float:
+        """How long frames are held before their samples are used (0: not at all)."""
+        return self._hold_s if self._holding else 0.0
+
+    @property
+    def lost(self) -> Counter[str]:
+        """Frames the rolling counters say were lost (or rejected for their checksum)."""
+        return Counter({p.name: t.lost for p in self._tracked if (t := p.track) and t.lost})
 
     def reject(self, message: str, reason: str) -> None:
         """Count one skipped frame (also used by log readers for lines they cannot parse)."""
@@ -423,53 +304,112 @@ class FrameDecoder:
     def decode(
         self, frame_id: int, data: bytes, t_s: float, is_extended: bool = False
     ) -> list[Sample]:
-        """Samples carried by one frame, or [] with the reason counted; never raises."""
+        """Samples to use now (this frame's, or held ones'), or [] with the reason of a
+        skipped frame counted; never raises."""
         plan = None
         try:
+            if self._holding and t_s - t_s == 0.0:
+                if t_s < self._t_now - TIME_BACK_S:
+                    self._restart()
+                if t_s > self._t_now:
+                    self._t_now = t_s
             plan = self._plans.get(frame_id | EXTENDED_FLAG if is_extended else frame_id)
             if plan is None:
                 self._unknown(frame_id, is_extended)
-                return []
-            n = len(data)
-            if n != plan.length:
-                self.reject(plan.name, "short_data" if n < plan.length else "bad_dlc")
-                return []
-            if t_s - t_s != 0.0:  # NaN or infinite time stamp
+            elif len(data) != plan.length:
+                self.reject(plan.name, "short_data" if len(data) < plan.length else "bad_dlc")
+            elif t_s - t_s != 0.0:  # NaN or infinite time stamp: a lost frame
                 self.reject(plan.name, "decode_error")
                 return []
-            if plan.protection is not None:
-                ok = self._integrity_ok(plan, data, t_s)
-                if ok is None:
-                    return self._withdraw(plan, t_s)
-                if not ok:
-                    return []
-            elif data == plan.last_data and 0.0 <= t_s - plan.last_t_s < plan.dup_s:
-                self.reject(plan.name, "duplicate")
-                return []
-            else:
-                plan.last_data = data
-                plan.last_t_s = t_s
-            out = plan.fast(data, t_s)
-            if out is None:
-                self.reject(plan.name, "out_of_range")
-                return []
-            plan.used += 1
-            plan.live = True
-            return out
+            elif self._admit(plan, data, t_s):
+                if self._holding:
+                    self._queue.append((t_s, plan, plan.gen, data))
+                    plan.pending += 1
+                else:
+                    return self._use(plan, data, t_s)
+            return self._release() if self._holding else []
         except Exception:
             self.reject(plan.name if plan is not None else "other", "decode_error")
             return []
+
+    def advance(self, t_s: float) -> list[Sample]:
+        """Time passes with no frame (the daemon's output tick): the samples of the held
+        frames whose hold has ended by t_s."""
+        if not self._holding or t_s - t_s != 0.0 or t_s < self._t_now:
+            return []
+        self._t_now = t_s
+        return self._release()
+
+    def _use(self, plan: _Plan, data: bytes, t_s: float) -> list[Sample]:
+        out = plan.fast(data, t_s)
+        if out is None:
+            self.reject(plan.name, "out_of_range")
+            return []
+        plan.used += 1
+        plan.live = True
+        plan.released_t = t_s
+        return out
+
+    def _release(self) -> list[Sample]:
+        """The samples of the held frames whose hold has ended, in the order they came."""
+        q = self._queue
+        cutoff = self._t_now - self._hold_s
+        if not q or q[0][0] > cutoff:
+            return []
+        out: list[Sample] = []
+        while q and q[0][0] <= cutoff:
+            t_s, plan, gen, data = q.popleft()
+            if gen != plan.gen:
+                continue  # dropped (counted then)
+            plan.pending -= 1
+            if data is None:  # withdrawn: a NaN sample for each input it carries
+                out.extend(Sample(t_s, signal, math.nan) for signal in plan.signals)
+            else:
+                out.extend(self._use(plan, data, t_s))
+        return out
+
+    def _restart(self) -> None:
+        """Time went back (another log, a clock step): what is held is not used."""
+        for _, plan, gen, data in self._queue:
+            if gen == plan.gen and data is not None:
+                self.unconfirmed[plan.name] += 1
+        self._queue.clear()
+        for plan in self._plans.values():
+            plan.pending = 0
+            plan.gen += 1
+        self._t_now = -math.inf
+
+    def _drop(self, plan: _Plan) -> None:
+        """A bad counter: the message's held frames are in doubt, not used."""
+        for _ in range(plan.pending):
+            self.reject(plan.name, "in_doubt")
+        plan.pending = 0
+        plan.gen += 1
+
+    def _withdraw(self, plan: _Plan, t_s: float) -> None:
+        """The message's last values are not to be used: a NaN sample for each input, in
+        the stream's order."""
+        if plan.live and self._holding:
+            plan.live = False
+            self._queue.append((t_s, plan, plan.gen, None))
+            plan.pending += 1
 
     @property
     def used(self) -> Counter[str]:
         """Frames decoded and used, by message name."""
         return Counter({p.name: p.used for p in self._plans.values() if p.used})
 
-    def _integrity_ok(self, plan: _Plan, data: bytes, t_s: float) -> bool | None:
-        """Checksum, then counter sequence and second-sender state; False: do not use;
-        None: do not use, and withdraw the values of the last frame used (see _break)."""
+    def _admit(self, plan: _Plan, data: bytes, t_s: float) -> bool:
+        """Checksum, duplicates, then the counter (gradientd.can.sequence); True: the frame
+        is to be used (held first)."""
         prot = plan.protection
-        assert prot is not None  # called for protected messages only
+        if prot is None:
+            if data == plan.last_data and 0.0 <= t_s - plan.last_t_s < plan.dup_s:
+                self.reject(plan.name, "duplicate")
+                return False
+            plan.last_data = data
+            plan.last_t_s = t_s
+            return True
         get = prot.counter_get
         counter = get(data) if get is not None else 0
         compute, checksum_get = prot.compute, prot.checksum_get
@@ -478,92 +418,41 @@ class FrameDecoder:
             and checksum_get is not None
             and checksum_get(data) != compute(data, counter)
         ):
-            return self._fail(plan, "bad_checksum")
+            return self._fail(plan, "bad_checksum")  # a lost frame for the counter
         if data == plan.last_data and 0.0 <= t_s - plan.last_t_s < plan.dup_s:
             self.reject(plan.name, "duplicate")  # the same frame again: no counter break
             return False
         plan.last_data = data
         plan.last_t_s = t_s
-        if get is None:
+        track = plan.track
+        if track is None:
             return True
-        last = plan.last_counter
-        dt = t_s - plan.last_t_counter
-        fresh = last is not None and 0.0 <= dt <= plan.reset_s
-        plan.last_counter = counter
-        plan.last_t_counter = t_s
-        if not fresh:
-            if plan.sender_until > t_s:
-                return self._fail(plan, "second_sender")
-            plan.confirm = CONFIRM_FRAMES - 1  # the start of a sequence: held, not used yet
-            self.unconfirmed[plan.name] += 1
-            return self.lenient
-        assert last is not None  # fresh
-        if counter != (last + prot.step) % prot.modulus:
-            return self._break(plan, counter, last, t_s, dt)
-        if plan.sender_until > t_s:
+        outcome = track.observe(counter, t_s)
+        hold = HOLD_CYCLES * (track.period_s or plan.reset_s)
+        if hold != plan.hold_s:
+            plan.hold_s = hold
+            self._hold_s = min(MAX_HOLD_S, max(p.hold_s for p in self._tracked))
+        name = plan.name
+        if outcome == LOCKED:
+            if name not in self.second_sender:
+                self.second_sender.add(name)
+                self._event(name, "second_sender", True)
+            self._drop(plan)
+            self._withdraw(plan, t_s)
             return self._fail(plan, "second_sender")
-        if plan.name in self.second_sender:
-            self.second_sender.discard(plan.name)
-            self._event(plan.name, "second_sender", False)
-        if plan.resync:
-            plan.resync -= 1
-            return self._fail(plan, "resync")
-        if plan.confirm:
-            plan.confirm -= 1
-            self.unconfirmed[plan.name] += 1
-            return self.lenient
-        return True
-
-    def _break(self, plan: _Plan, counter: int, last: int, t_s: float, dt: float) -> bool | None:
-        """A counter break: refuse the frame, and say whether the last one used is suspect.
-
-        Two senders break the sequence at least once per frame of the slower one; two
-        breaks within the window mean a second sender, and the message is refused until a
-        window passes without one. The break cannot tell which of the two frames was the
-        other sender's: a spoofer's frame that happened to continue the real sequence (or
-        one that always sends the real counter + 1) was used, and only the real sender's
-        next frame shows it. So unless the counter jumped ahead as lost frames make it,
-        and whenever a second sender is detected, the message's last values are withdrawn
-        (None: the decoder emits a NaN sample for each of its inputs, which the estimator
-        takes as INPUT_INVALID) rather than held until they go stale: a forged frame is
-        used at most until the real sender's next one.
-        """
-        prot = plan.protection
-        assert prot is not None
-        if t_s - plan.breaks <= plan.window_s:
-            if plan.sender_until <= t_s:
-                self.second_sender.add(plan.name)
-                self._event(plan.name, "second_sender", True)
-            plan.sender_until = t_s + plan.window_s
-        plan.breaks = t_s
-        plan.resync = RESYNC_FRAMES
-        plan.confirm = 0
-        spoofed = plan.sender_until > t_s
-        ok = self._fail(plan, "second_sender" if spoofed else "bad_counter")
-        if ok:  # lenient: used anyway
+        if name in self.second_sender:  # a window without evidence: it has gone
+            self.second_sender.discard(name)
+            self._event(name, "second_sender", False)
+        if outcome == ACCEPT:
             return True
-        # lost frames move the counter on by a few steps, or by as many as the time since
-        # the last frame holds cycles; a repeat, a step back or another jump is another
-        # sender's sequence (whose frame, just after the real one, is never 2 steps on)
-        ahead = (counter - last) % prot.modulus
-        lost = ahead % prot.step == 0 and ahead >= 2 * prot.step
-        if lost and ahead > prot.modulus // 2:
-            # past half the counter's range: lost frames only where the DBC's cycle time
-            # and the gap agree on how many, the gap as long as the jump or k counter
-            # rounds longer (never shorter: a step back just after a frame is not 15 on)
-            cycle = plan.cycle_s
-            lost = False
-            if cycle > 0.0:
-                frames, n = ahead // prot.step, prot.modulus // prot.step
-                k = round((dt / cycle - frames) / n)
-                lost = k >= 0 and abs(dt / cycle - frames - k * n) <= LOST_CYCLES_TOLERANCE
-        return None if (spoofed or not lost) and plan.live else False
-
-    def _withdraw(self, plan: _Plan, t_s: float) -> list[Sample]:
-        """NaN samples at t_s for each input the message carries: its last values are not
-        to be used (they may be another sender's)."""
-        plan.live = False
-        return [Sample(t_s, signal, math.nan) for signal in plan.signals]
+        if outcome == START:
+            self.unconfirmed[name] += 1
+            return self.lenient
+        # a stray frame or evidence of a second sender: what is held may be forged
+        self._drop(plan)
+        if t_s - plan.released_t < plan.hold_s:  # used before its hold could end (MAX_HOLD_S)
+            self._withdraw(plan, t_s)
+        return self._fail(plan, "bad_counter")
 
     def _fail(self, plan: _Plan, reason: str) -> bool:
         if self.lenient:

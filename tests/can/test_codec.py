@@ -168,24 +168,29 @@ def test_rejects_are_counted_by_reason(jaguar) -> None:
     can, smap = jaguar
     seen = []
     decoder = FrameDecoder(can.db, smap, lambda m, r: seen.append((m, r)), integrity="strict")
-    for k in range(3):  # the start of a counter sequence is held
+    hold = decoder.hold_s
+    for k in range(3):  # the start of a counter sequence is not used
         assert (
             decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=13 + k), -0.06 + k * 0.02) == []
         )
+    assert decoder.hold_s > 0.0  # BRAKE_DATA's 20 ms cycle: held 30 ms
     good = packed(can, "BRAKE_DATA", BrakePressure=12.3)
-    assert decoder.decode(0xD0, good, 0.0)[0].value == pytest.approx(12.3)
+    assert decoder.decode(0xD0, good, 0.0) == []  # held
     assert decoder.decode(0x123, good, 0.01) == []
     assert decoder.decode(0x123, good, 0.01, is_extended=True) == []
     assert decoder.decode(0xD0, good[:3], 0.02) == []
-    assert decoder.decode(0xD0, good + b"\x00", 0.03) == []
+    # the hold ends with any frame (or `advance`): the sample keeps its frame's time
+    (released,) = decoder.decode(0xD0, good + b"\x00", 0.03)
+    assert released.value == pytest.approx(12.3) and released.t_s == 0.0
     bad_sum = bytearray(packed(can, "BRAKE_DATA", counter=1, BrakePressure=1.0))
     bad_sum[3] ^= 0x55
     assert decoder.decode(0xD0, bytes(bad_sum), 0.04) == []
-    assert decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=5), 0.05) == []
+    assert decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=15), 0.05) == []  # a step back
     out_of_range = (9001).to_bytes(2, "little", signed=True) + b"\x01\x00"  # 90.01 deg
     assert decoder.decode(0xE0, out_of_range, 0.06) == []
     assert decoder.decode(0xD0, None, 0.07) == []  # type: ignore[arg-type]
     assert decoder.decode(0xD0, good, math.nan) == []
+    assert decoder.advance(1.0) == []  # INCLINOMETER's frame: out of range when its hold ended
     expected = {
         ("0x123", "unknown_id"): 1,
         ("0x00000123", "unknown_id"): 1,
@@ -199,6 +204,7 @@ def test_rejects_are_counted_by_reason(jaguar) -> None:
     assert dict(decoder.rejects) == expected
     assert sorted(seen) == sorted(k for k, n in expected.items() for _ in range(n))
     assert decoder.used == {"BRAKE_DATA": 1}
+    assert hold == 0.0  # nothing held before the first protected frame
 
 
 def test_strict_integrity_rejects_zero_counters_from_the_first_frame(jaguar) -> None:
@@ -214,13 +220,14 @@ def test_strict_integrity_rejects_zero_counters_from_the_first_frame(jaguar) -> 
 def test_counter_restarts_after_a_gap(jaguar) -> None:
     can, smap = jaguar
     decoder = FrameDecoder(can.db, smap, integrity="strict")
+    used = []
     for k in range(4):
-        assert bool(decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=k), k * 0.02)) == (
-            k == 3
-        )
-    for k in range(4):  # after 5 s of silence: a new sequence, held again at first
+        used += decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=k), k * 0.02)
+    for k in range(4):  # after 5 s of silence: a new sequence, held back again at first
         frame = packed(can, "BRAKE_DATA", counter=9 + k)
-        assert bool(decoder.decode(0xD0, frame, 5.0 + k * 0.02)) == (k == 3)
+        used += decoder.decode(0xD0, frame, 5.0 + k * 0.02)
+    used += decoder.advance(6.0)
+    assert [s.t_s for s in used] == [0.06, 5.06]  # the 4th frame of each sequence
     assert decoder.rejected_total == 0 and decoder.unconfirmed["BRAKE_DATA"] == 6
 
 
@@ -241,10 +248,9 @@ def test_a_failing_callback_does_not_break_decoding(jaguar) -> None:
 
     decoder = FrameDecoder(can.db, smap, boom, can_settings=can)
     assert decoder.decode(0x7FF, b"\x00", 0.0) == []
-    results = [
-        decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=k), k * 0.02) for k in range(4)
-    ]
-    assert results[3]
+    for k in range(4):
+        decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=k), k * 0.02)
+    assert decoder.advance(1.0)
 
 
 @settings(max_examples=400, deadline=None)

@@ -29,6 +29,7 @@ from gradientd.can.integrity import (
     crc16_table,
     detect_fields,
 )
+from gradientd.samples import Signal
 from gradientd.validate import ConfigError, parse_yaml
 
 REPO = Path(__file__).resolve().parents[2]
@@ -451,9 +452,10 @@ def test_strict_from_the_first_frame_and_the_first_of_a_sequence_is_held(config)
     assert all(decoder.decode(0xD0, zeros, k * 0.02) == [] for k in range(10))
     assert decoder.rejects[("BRAKE_DATA", "bad_checksum")] == 10
     good = [packed(can, "BRAKE_DATA", k, BrakePressure=2.0) for k in range(5)]
-    results = [decoder.decode(0xD0, f, 1.0 + k * 0.02) for k, f in enumerate(good)]
-    # the first three cannot yet be told from a second sender's: held, not used
-    assert results[:3] == [[], [], []] and all(results[3:])
+    used = [s for k, f in enumerate(good) for s in decoder.decode(0xD0, f, 1.0 + k * 0.02)]
+    used += decoder.advance(2.0)
+    # the first three cannot yet be told from a second sender's: held back, not used
+    assert sorted({s.t_s for s in used}) == [1.06, 1.08]
     assert decoder.unconfirmed["BRAKE_DATA"] == 3
 
 
@@ -494,7 +496,7 @@ def test_second_sender_present_from_start_is_never_used(config, follow: bool) ->
 
 
 @settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
     real0=st.integers(0, 15),
@@ -508,10 +510,8 @@ def test_a_spoofer_appearing_mid_sequence_is_used_at_most_until_the_real_senders
 ) -> None:
     """On a confirmed sequence a spoofer's frame whose counter continues it (by chance, or
     always: real counter + 1) cannot be told from the real sender's until the real
-    sender's next frame breaks the sequence. From then on the forged value is withdrawn
-    (a NaN sample), never held: what the estimator holds after each real frame is never
-    the forgery, and forged frames are used only in the two cycles before the second
-    sender is detected (a 3x spoofer's third frame outlasts RESYNC_FRAMES once)."""
+    sender's next frame contradicts it, at most a cycle later: it is held for 1.5 cycles
+    and dropped then, never used, and a second sender is found."""
     can, smap = config
     decoder = FrameDecoder(can.db, smap, can_settings=can)
     held: list[float] = []  # the torque as the estimator holds it after each real frame
@@ -535,38 +535,52 @@ def test_a_spoofer_appearing_mid_sequence_is_used_at_most_until_the_real_senders
             if i == 0 and k > 100:
                 held.append(torque)
     assert 900.0 not in held
-    assert all(k <= 101 for k in forged_at), forged_at
+    assert forged_at == []
+    assert decoder.rejects[("ENGINE_DATA", "second_sender")] > 50
     # the spoofer stops at 2 s: a window (1 s) without a break later the real sender is used
     assert held[-1] == 100.0
 
 
-def test_a_lost_frame_is_not_a_second_sender(config) -> None:
+def test_lost_frames_are_not_a_second_sender_and_the_next_good_frame_is_used(config) -> None:
+    """Frames lost on the bus, or rejected for their checksum, several close together:
+    the counter jumps ahead as they make it; nothing is refused but the bad checksums."""
     can, smap = config
     decoder = FrameDecoder(can.db, smap, can_settings=can)
-    frames = [(k * 0.01, packed(can, "ENGINE_DATA", k, EngineTorque=50.0)) for k in range(100)]
-    del frames[40]  # one frame lost on the bus
-    results = run_sequence(decoder, frames)
-    assert decoder.rejects[("ENGINE_DATA", "bad_counter")] == 1
-    assert decoder.rejects[("ENGINE_DATA", "resync")] == 2
-    assert "second_sender" not in {r for _, r in decoder.rejects}
-    assert sum(ok for _, ok in results) == 99 - 3 - 3  # 3 held at the start, break, 2 resync
+    frames = [(k * 0.01, packed(can, "ENGINE_DATA", k % 16, EngineTorque=50.0)) for k in range(100)]
+    for k in (40, 41, 43, 60):  # lost
+        frames[k] = (frames[k][0], b"")
+    for k in (44, 61, 62):  # a bit flipped under the checksum
+        data = bytearray(frames[k][1])
+        data[2] ^= 0x10
+        frames[k] = (frames[k][0], bytes(data))
+    used = [s for t, data in frames if data for s in decoder.decode(0xA0, data, t)]
+    used += decoder.advance(2.0)
+    assert set(decoder.rejects) == {("ENGINE_DATA", "bad_checksum")}
+    assert decoder.lost == {"ENGINE_DATA": 7}
+    assert not decoder.second_sender
+    values = [s.value for s in used if s.signal is Signal.ENGINE_TORQUE]
+    assert len(values) == 100 - 7 - 3 and set(values) == {50.0}  # all but the first 3
 
 
 @pytest.mark.parametrize("lost", [1, 8])
-def test_lost_frames_keep_the_last_value_a_step_back_withdraws_it(config, lost: int) -> None:
+def test_lost_frames_keep_the_last_value_a_step_back_drops_what_is_held(config, lost) -> None:
     """Lost frames (a jump ahead; past half the counter's range only where the time gap
-    holds as many cycles) are not another sender's: the last value stays (no NaN). A
-    frame a step back just after one is: the last value is withdrawn."""
+    holds as many cycles) are not another sender's: every frame after them is used. A
+    frame a step back just after one continues no sequence: refused, and what is held
+    of the message dropped (it may be another sender's), never used; not withdrawn (what
+    was used had outlasted its hold)."""
     can, smap = config
     decoder = FrameDecoder(can.db, smap, can_settings=can)
     frames = [(k * 0.01, packed(can, "ENGINE_DATA", k % 16, EngineTorque=50.0)) for k in range(60)]
     del frames[30 : 30 + lost]
-    values = [s.value for t, data in frames for s in decoder.decode(0xA0, data, t)]
-    assert not any(math.isnan(x) for x in values)
-    assert decoder.rejects[("ENGINE_DATA", "bad_counter")] == 1
+    used = [s for t, data in frames for s in decoder.decode(0xA0, data, t)]
+    assert not any(math.isnan(s.value) for s in used) and decoder.rejected_total == 0
+    assert len(used) == 60 - lost - 3 - 2  # the last two still held (15 ms)
     back = packed(can, "ENGINE_DATA", 58 % 16, EngineTorque=50.0)  # counter 59 came last
-    withdrawn = decoder.decode(0xA0, back, 0.594)
-    assert withdrawn and all(math.isnan(s.value) for s in withdrawn)
+    assert decoder.decode(0xA0, back, 0.594) == []
+    assert decoder.rejects[("ENGINE_DATA", "bad_counter")] == 1
+    assert decoder.rejects[("ENGINE_DATA", "in_doubt")] == 2
+    assert decoder.advance(1.0) == [] and not decoder.second_sender
 
 
 def test_duplicated_frames_are_dropped_not_estimated_twice_and_not_a_second_sender(
@@ -583,6 +597,7 @@ def test_duplicated_frames_are_dropped_not_estimated_twice_and_not_a_second_send
             samples += decoder.decode(0xA0, data, t + dt)
             if k % 2 == 0:  # at its 20 ms cycle, the same payload each time
                 samples += decoder.decode(0xB0, wheels, t + 0.005 + dt)
+    samples += decoder.advance(2.0)
     assert decoder.rejects[("ENGINE_DATA", "duplicate")] == 100
     assert decoder.rejects[("WHEEL_SPEEDS", "duplicate")] == 50  # unprotected ones too
     assert len(samples) == 100 - 3 + 50  # the first 3 of the counter sequence held

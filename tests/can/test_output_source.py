@@ -45,17 +45,18 @@ def test_no_source_unless_valid_and_known(jaguar, est) -> None:
 def test_the_bundled_configs_accelerometer_is_nan_when_flagged_invalid(jaguar, valid) -> None:
     """ESC_DATA.LongAccelValid = 0 (self-test, fault: the ESC sends a substitute value)
     decodes to a NaN longitudinal_accel sample, which sends method fusion to its fallback."""
-    from gradientd.can.codec import RESYNC_FRAMES, FrameDecoder, MessagePacker
+    from gradientd.can.codec import CONFIRM_FRAMES, FrameDecoder, MessagePacker
     from gradientd.samples import Signal
 
     can, smap = jaguar
     decoder = FrameDecoder(can.db, smap, can_settings=can)
     packer = MessagePacker(can.db.get_message_by_name("ESC_DATA"))
-    accel = []
-    for k in range(RESYNC_FRAMES + 2):  # the counter is checked from the first frame
+    samples = []
+    for k in range(CONFIRM_FRAMES + 2):  # the counter is checked from the first frame
         payload = packer.pack({"LongitudinalAccel": 1.25, "LongAccelValid": valid}, counter=k)
-        samples = decoder.decode(packer.frame_id, payload, 1.0 + 0.02 * k)
-        accel += [s for s in samples if s.signal is Signal.LONGITUDINAL_ACCEL]
+        samples += decoder.decode(packer.frame_id, payload, 1.0 + 0.02 * k)
+    samples += decoder.advance(2.0)
+    accel = [s for s in samples if s.signal is Signal.LONGITUDINAL_ACCEL]
     assert accel
     if valid:
         assert all(s.value == pytest.approx(1.25) for s in accel)

@@ -7,7 +7,7 @@ integrity:
   gradientd's own DBC with the same vehicle values (within 0.05 deg mean |error|);
 - one corrupted frame (a payload bit flipped under its checksum, or, where the DBC's
   checksum algorithm is unpublished, a broken counter) is rejected, counted, and its
-  sample is not used;
+  sample is not used, and that costs at most the frames held when it came;
 - switched off: the same frames with gradientd's own checksum scheme (or with counters
   that do not count) are all rejected, and no estimate is valid.
 """
@@ -155,14 +155,11 @@ def test_corrupted_frame_is_rejected_counted_and_not_used(run: Run) -> None:
     assert f"{run.car.speed_message} {reason}: 1" in summary.format()
     if fast_mps:
         assert max(speeds) < 0.6 * fast_mps  # the corrupted speed never reached the estimator
-    # all that is lost: the frames around it, while the counter resynchronises (after a
-    # bad checksum), or for a second-sender window (a broken counter looks like a spoofer's
-    # frame between the real ones: gradientd.can.codec)
-    if run.car.checksum:
-        assert summary.frames_rejected <= 4
-    else:
-        assert summary.rejects[(run.car.speed_message, "second_sender")] > 0
-        assert summary.frames_rejected <= 60
+    # all that is lost: that frame (a bad checksum is a lost frame for the counter), and
+    # after a broken counter the frames held when it came (in_doubt: one stray frame is no
+    # second sender; gradientd.can.sequence)
+    assert summary.rejects[(run.car.speed_message, "second_sender")] == 0
+    assert summary.frames_rejected <= (1 if run.car.checksum else 4), summary.format()
     clean = run.clean()
     assert clean.frames_rejected == 0
     assert clean.frames_used - summary.frames_used == summary.frames_rejected
@@ -195,12 +192,13 @@ def test_switched_off_integrity_rejects_every_frame(run: Run) -> None:
     summary = replay([log], run.config)
     used = summary.frames_used
     # no valid estimate; none at all where the message carries the speed (a corrupted gear
-    # message gives estimates, all INPUT_MISSING)
+    # message gives estimates, all INPUT_MISSING), but for a frame that passes a wrong 4-bit
+    # checksum by chance (1 in 16) and continues the sequence as after lost frames
     carries_speed = any(
         s.signal is Signal.VEHICLE_SPEED for s in run.config.signals.messages[speed].sources
     )
     assert summary.valid_estimates == 0, summary.format()
-    assert summary.estimates <= 3 or not carries_speed, summary.format()
+    assert summary.estimates <= 20 or not carries_speed, summary.format()
     rejected = sum(n for (m, _), n in summary.rejects.items() if m == speed)
     frames = sum(1 for f in read_frames(log) if f[1] == run.config.signals.messages[speed].frame_id)
     # all but a few: a wrong checksum matches the right one by chance 1 in 2**bits (a gear
