@@ -266,7 +266,9 @@ def replay(
                 last_tick = tick + gap_ticks  # a gap in the log: at most MAX_OUTPUT_GAP_S
                 while tick * period <= t_s and tick < last_tick:
                     t_tick = tick * period
-                    on_output_frame(t_tick, encoder.encode(estimator.current(t_tick)))
+                    # the estimator runs the decoder's hold behind the log (can.codec)
+                    now = estimator.current(t_tick - decoder.hold_s)
+                    on_output_frame(t_tick, encoder.encode(now))
                     summary.output_frames += 1
                     tick += 1
                 if tick * period <= t_s:

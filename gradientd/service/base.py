@@ -128,7 +128,7 @@ class DaemonBase:
         self.metrics.hot.set_messages(self.pipe.names.values())
         self.metrics.listen_only.set(1 if self.config.daemon.listen_only else 0)
         self.metrics.set_scrape_sources(
-            self._input_ages, self._rejects, self._ignored, self._implausible
+            self._input_ages, self._rejects, self._ignored, self._implausible, self._lost
         )
         decoder = self.pipe.decoder
         decoder.on_event = self._on_integrity_event
@@ -173,6 +173,10 @@ class DaemonBase:
             t = self._last_sample_t.get(sig)
             ages[sig.value] = math.inf if t is None else max(0.0, (now - t) / self.clock.scale)
         return ages
+
+    def _lost(self) -> tuple[dict[str, int], float]:
+        decoder = self.pipe.decoder
+        return dict(decoder.lost), decoder.hold_s
 
     def _rejects(self) -> list[tuple[str, str, int]]:
         return list(decoder_rejects(self.pipe.decoder))

@@ -144,10 +144,13 @@ class DaemonMetrics:
         rejects: Callable[[], Iterable[tuple[str, str, int]]],
         ignored: Callable[[], Mapping[str, int]] | None = None,
         implausible: Callable[[], Mapping[str, int]] | None = None,
+        lost: Callable[[], tuple[Mapping[str, int], float]] | None = None,
     ) -> None:
         """Callbacks run at scrape time: signal -> age in s; (message, reason, count) rows;
-        samples the estimator ignored, by reason; IMPLAUSIBLE_INPUT estimates, by reason."""
+        samples the estimator ignored, by reason; IMPLAUSIBLE_INPUT estimates, by reason;
+        (frames lost by message, the decoder's hold in s)."""
         self._scrape.input_ages = input_ages
         self._scrape.rejects = rejects
         self._scrape.ignored = ignored
         self._scrape.implausible = implausible
+        self._scrape.lost = lost

@@ -114,6 +114,7 @@ class ScrapeCollector(Collector):
         self.rejects: Callable[[], Iterable[tuple[str, str, int]]] | None = None
         self.ignored: Callable[[], Mapping[str, int]] | None = None
         self.implausible: Callable[[], Mapping[str, int]] | None = None
+        self.lost: Callable[[], tuple[Mapping[str, int], float]] | None = None
 
     def describe(self):
         return [
@@ -132,6 +133,8 @@ class ScrapeCollector(Collector):
             CounterMetricFamily("gradientd_frames_rejected", "", labels=["message", "reason"]),
             CounterMetricFamily("gradientd_samples_ignored", "", labels=["reason"]),
             CounterMetricFamily("gradientd_implausible_estimates", "", labels=["reason"]),
+            CounterMetricFamily("gradientd_frames_lost", "", labels=["message"]),
+            GaugeMetricFamily("gradientd_integrity_hold_seconds", ""),
         ]
 
     def collect(self):
@@ -156,7 +159,22 @@ class ScrapeCollector(Collector):
             "Estimates made IMPLAUSIBLE_INPUT by the cross-signal plausibility checks, by check",
             labels=["reason"],
         )
+        lost = CounterMetricFamily(
+            "gradientd_frames_lost",
+            "Frames of messages with a rolling counter that never arrived intact (lost on "
+            "the bus or rejected for their checksum), by message, as the counter tells",
+            labels=["message"],
+        )
+        hold = GaugeMetricFamily(
+            "gradientd_integrity_hold_seconds",
+            "How long frames are held before use, so that a forged frame is found first",
+        )
         try:
+            if self.lost is not None:
+                by_message, hold_s = self.lost()
+                for message, count in sorted(by_message.items()):
+                    lost.add_metric([message], count)
+                hold.add_metric([], hold_s)
             if self.ignored is not None:
                 for reason, count in sorted(self.ignored().items()):
                     ignored.add_metric([reason], count)
@@ -175,6 +193,8 @@ class ScrapeCollector(Collector):
         yield rejected
         yield ignored
         yield implausible
+        yield lost
+        yield hold
 
     def _hot(self):
         h = self.hot

@@ -157,11 +157,41 @@ class OutputSender(DaemonBase):
                 return
         mono = time.monotonic()
         try:
+            now = self.clock.at(mono)
+            if self._release_held(now):
+                return  # the held samples' estimate went out and re-armed the cycle
             if self.bus is not None:
-                estimate = self.pipe.estimator.current(self.clock.at(mono))
+                # the estimator runs the decoder's hold behind the bus (gradientd.can.codec)
+                estimate = self.pipe.estimator.current(now - self.pipe.decoder.hold_s)
                 self._send(estimate, None, next_in=1.0)
             self._progress_seq += 1
         except Exception as exc:
             self._pipeline_error("output", exc)
         if self._tick_handle is None:
             self._arm_tick(mono + self._period_wall)
+
+    def _release_held(self, t_s: float) -> bool:
+        """The samples whose hold ended while no frame came (the decoder holds frames where
+        a message has a counter): estimated now, the newest estimate sent. True if sent."""
+        samples = self.pipe.decoder.advance(t_s)
+        if not samples:
+            return False
+        push = self.pipe.estimator.push
+        newest: Estimate | None = None
+        for sample in samples:
+            self._last_sample_t[sample.signal] = sample.t_s
+            try:
+                est = push(sample)
+            except Exception as exc:
+                self._pipeline_error("estimate", exc)
+                continue
+            if est is not None:
+                self.metrics.hot.estimates[est.status] += 1
+                newest = est
+        self._progress_seq += 1
+        if not self._traffic:
+            self._first_traffic()
+        if newest is None:
+            return False
+        self._send(newest, None)
+        return self._tick_handle is not None
