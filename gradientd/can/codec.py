@@ -33,7 +33,7 @@ it) arrives, at most a cycle later. So where a message has a counter, every mapp
 is used `hold_s` (HOLD_CYCLES of the slowest protected message's cycle) after it came,
 with its own time stamp (the estimator sees the same stream, that much later), and a
 message's held frames are dropped (`in_doubt`) when a bad counter comes: a forged frame
-is used only if the real sender's frame with its counter never came (lost).
+is used only if the real sender's frame with its counter and the one after it never came.
 
 Integrity cannot be switched off from the bus: a mapped message whose DBC has a counter
 or checksum is checked from the first frame with the scheme the config names
@@ -95,12 +95,14 @@ REASONS = (
 )
 INTEGRITY_MODES = ("strict", "lenient")
 CAN_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
-HOLD_CYCLES = 1.5  # the hold, in cycles of the slowest protected message: the real
+HOLD_CYCLES = 2.5  # the hold, in cycles of the slowest protected message: the real
 # sender's frame with a forged frame's counter is due at most one cycle after the forged
-# one (one cycle after the frame before it), half a cycle more for its jitter (bus
-# arbitration, the sender's task scheduling)
+# one (one cycle after the frame before it); where that real frame was lost, the real
+# sender's next one contradicts the forgery a cycle later; half a cycle more for jitter
+# (bus arbitration, the sender's task scheduling). Two real frames lost in a row let a
+# forged frame in their slot through (p^2: 0.25 % of frames at 5 % loss)
 MAX_HOLD_S = 0.25  # the hold at most (the output's added latency): a protected message
-# slower than 167 ms is held this long, and a forged frame of it may be used when the real
+# slower than 100 ms is held this long, and a forged frame of it may be used when the real
 # one comes later than that; the evidence that follows then withdraws its inputs
 TIME_BACK_S = 1.0  # time going back by more than this (another log, a clock step) drops
 # what is held (it belongs to the other time line)

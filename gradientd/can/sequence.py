@@ -13,8 +13,9 @@ sequence A and, after a frame that continues neither, a second one B:
   explain). Refused; it starts B. On its own it is not evidence: one frame corrupted
   under a checksum that still matched, or a sender that restarted its counter.
 - *evidence* of a second sender, which one sender cannot produce:
-  * a fork: a frame with the counter of one of A's last FORK_DEPTH frames (duplicates,
-    the same payload again, never get here): two frames claiming one counter;
+  * a fork: a frame with the counter of one of A's last FORK_DEPTH frames, less than
+    FORK_CYCLES after it (duplicates, the same payload again, never get here): two frames
+    claiming one counter within a cycle;
   * interleaving: a frame continues one sequence after the other one moved on since its
     last frame, and both have continued (B at least twice): two senders take turns.
 - Two pieces of evidence within the window: a second sender (`LOCKED`): every frame is
@@ -50,6 +51,14 @@ LOSS_MIN_SHARE = 0.5  # k - 1 lost frames take at least half their k - 1 cycles:
 EVIDENCE_COUNT = 2  # pieces of evidence within the window that mean a second sender
 SECOND_SENDER_WINDOW_S = 1.0  # at least; 10 message cycles where that is longer
 FORK_DEPTH = 4  # A's recent counters a fork is looked for in (a 3x spoofer's run ahead)
+FORK_CYCLES = 0.75  # a fork's two frames less than this many cycles apart is evidence: a
+# second sender's frame comes between two of the real sender's. A bit error in counter
+# bits the checksum leaves out (Hyundai's WHL_SPD11) repeats the counter of a frame a
+# whole cycle or more before (less a quarter cycle of jitter): such a far fork is
+# evidence only if another came within FAR_FORK_RUN cycles (a spoofer just after each
+# real frame makes one every cycle or two; bit errors in the counter, 4 of 64 bits at a
+# 5 % bit error rate, one in ~500 frames)
+FAR_FORK_RUN = 4.0
 PERIOD_GAPS = 16  # in-sequence gaps the learned period is the median of (no DBC cycle)
 PERIOD_MIN_GAPS = 2  # ... and how many it needs (the CONFIRM_FRAMES at a start give 2)
 
@@ -66,6 +75,7 @@ class CounterTrack:
         "confirm",
         "cycle_s",
         "evidence_t",
+        "far_fork_t",
         "gaps",
         "history",
         "locked_until",
@@ -90,6 +100,7 @@ class CounterTrack:
         self.b_n = 0  # its frames
         self.confirm = 0  # frames still to hold back at the start of A
         self.evidence_t = -math.inf  # the last piece of evidence of a second sender
+        self.far_fork_t = -math.inf  # the last far fork (FORK_CYCLES)
         self.locked_until = -math.inf  # a second sender is taken to be there until then
         self.lost = 0  # frames the counter says were lost
         self.gaps: deque[float] = deque(maxlen=PERIOD_GAPS)
@@ -170,7 +181,7 @@ class CounterTrack:
                 return START
             return ACCEPT
         fresh = self.a_c is not None and 0.0 <= t - self.a_t <= self.reset_s
-        fork = fresh and any(hc == c and t - ht <= self.reset_s for hc, ht in self.history)
+        fork = fresh and self._fork(c, t)
         kb = self._steps(self.b_c, self.b_t, c, t)
         if kb:
             interleaved = fork or self.a_t > self.b_t  # or A moved on since B's last frame
@@ -191,6 +202,17 @@ class CounterTrack:
         if fork:
             return self._evidence(t)
         return LOCKED if locked else STRAY
+
+    def _fork(self, c: int, t: float) -> bool:
+        """Whether `c` repeats a recent counter of A close enough to be evidence."""
+        ages = [t - ht for hc, ht in self.history if hc == c and t - ht <= self.reset_s]
+        if not ages:
+            return False
+        period = self.period_s
+        if not period or min(ages) < FORK_CYCLES * period:
+            return True
+        far, self.far_fork_t = self.far_fork_t, t
+        return t - far <= FAR_FORK_RUN * period
 
     def _start(self, c: int, t: float, confirm: int) -> None:
         self.a_c, self.a_t, self.b_c, self.b_n = c, t, None, 0

@@ -173,22 +173,23 @@ def test_rejects_are_counted_by_reason(jaguar) -> None:
         assert (
             decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=13 + k), -0.06 + k * 0.02) == []
         )
-    assert decoder.hold_s > 0.0  # BRAKE_DATA's 20 ms cycle: held 30 ms
+    assert decoder.hold_s == pytest.approx(0.05)  # BRAKE_DATA's 20 ms cycle: 2.5 cycles
     good = packed(can, "BRAKE_DATA", BrakePressure=12.3)
     assert decoder.decode(0xD0, good, 0.0) == []  # held
     assert decoder.decode(0x123, good, 0.01) == []
     assert decoder.decode(0x123, good, 0.01, is_extended=True) == []
     assert decoder.decode(0xD0, good[:3], 0.02) == []
-    # the hold ends with any frame (or `advance`): the sample keeps its frame's time
-    (released,) = decoder.decode(0xD0, good + b"\x00", 0.03)
+    assert decoder.decode(0xD0, good + b"\x00", 0.03) == []
+    # the hold ends with any frame, or `advance`: the sample keeps its frame's time
+    (released,) = decoder.advance(0.05)
     assert released.value == pytest.approx(12.3) and released.t_s == 0.0
     bad_sum = bytearray(packed(can, "BRAKE_DATA", counter=1, BrakePressure=1.0))
     bad_sum[3] ^= 0x55
-    assert decoder.decode(0xD0, bytes(bad_sum), 0.04) == []
-    assert decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=15), 0.05) == []  # a step back
+    assert decoder.decode(0xD0, bytes(bad_sum), 0.06) == []
+    assert decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=10), 0.07) == []  # 6 back
     out_of_range = (9001).to_bytes(2, "little", signed=True) + b"\x01\x00"  # 90.01 deg
-    assert decoder.decode(0xE0, out_of_range, 0.06) == []
-    assert decoder.decode(0xD0, None, 0.07) == []  # type: ignore[arg-type]
+    assert decoder.decode(0xE0, out_of_range, 0.08) == []
+    assert decoder.decode(0xD0, None, 0.09) == []  # type: ignore[arg-type]
     assert decoder.decode(0xD0, good, math.nan) == []
     assert decoder.advance(1.0) == []  # INCLINOMETER's frame: out of range when its hold ended
     expected = {

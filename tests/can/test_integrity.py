@@ -575,11 +575,11 @@ def test_lost_frames_keep_the_last_value_a_step_back_drops_what_is_held(config, 
     del frames[30 : 30 + lost]
     used = [s for t, data in frames for s in decoder.decode(0xA0, data, t)]
     assert not any(math.isnan(s.value) for s in used) and decoder.rejected_total == 0
-    assert len(used) == 60 - lost - 3 - 2  # the last two still held (15 ms)
+    assert len(used) == 60 - lost - 3 - 3  # the last three still held (2.5 cycles)
     back = packed(can, "ENGINE_DATA", 58 % 16, EngineTorque=50.0)  # counter 59 came last
-    assert decoder.decode(0xA0, back, 0.594) == []
+    assert decoder.decode(0xA0, back, 0.592) == []  # 58's counter, 1.2 cycles after it
     assert decoder.rejects[("ENGINE_DATA", "bad_counter")] == 1
-    assert decoder.rejects[("ENGINE_DATA", "in_doubt")] == 2
+    assert decoder.rejects[("ENGINE_DATA", "in_doubt")] == 3
     assert decoder.advance(1.0) == [] and not decoder.second_sender
 
 

@@ -17,6 +17,7 @@ BRAKE_DATA every 20 ms, both with a counter and a checksum):
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 import random
 from pathlib import Path
@@ -99,6 +100,7 @@ def test_random_loss_and_bit_errors_are_never_a_second_sender(faults, jitter_ms,
     decoder = FrameDecoder(can.db, smap, can_settings=can, on_event=lambda *e: events.append(e))
     used = []
     intact = flipped = 0
+    arrived: dict[int, list[float]] = {ENGINE: [], BRAKE: []}
     for i, (t, fid, data, _, _, _) in enumerate(frames):
         if hit.get(i) == "lost":
             continue
@@ -108,6 +110,7 @@ def test_random_loss_and_bit_errors_are_never_a_second_sender(faults, jitter_ms,
             flipped += 1
         else:
             intact += 1
+            arrived[fid].append(t)
         used += decoder.decode(fid, data, t)
     used += decoder.advance(10.0)
     reasons = {reason for _, reason in decoder.rejects}
@@ -119,8 +122,9 @@ def test_random_loss_and_bit_errors_are_never_a_second_sender(faults, jitter_ms,
     # starts one), with the very value it carried
     n_used = sum(decoder.used.values())
     assert n_used + sum(decoder.unconfirmed.values()) == intact
-    starts = sum(decoder.unconfirmed.values()) / CONFIRM_FRAMES
-    assert starts <= 2 + 2 * sum(1 for _, n, kind in faults if n >= 10)
+    # a sequence starts at the first frame and after a gap past the staleness (0.1 s)
+    starts = sum(1 + sum(b - a > 0.1 for a, b in itertools.pairwise(ts)) for ts in arrived.values())
+    assert sum(decoder.unconfirmed.values()) <= CONFIRM_FRAMES * starts
     sent = {round(t, 9): value for t, fid, _, _, value, _ in frames if fid == ENGINE}
     for s in used:
         if s.signal is Signal.ENGINE_TORQUE:
@@ -256,10 +260,24 @@ def test_the_period_is_learned_where_the_dbc_gives_none() -> None:
 
 def test_a_long_jump_without_the_time_for_it_is_a_stray() -> None:
     """Six steps back (10 ahead on a 4-bit counter) 2 ms after the last frame are not nine
-    lost frames, nor 3 steps ahead 1 ms after it two; one step back repeats the counter
-    of a recent frame: a fork, evidence of a second sender."""
-    for jump, dt, outcome in ((10, 0.002, STRAY), (3, 0.001, STRAY), (15, 0.002, EVIDENCE)):
+    lost frames, nor 3 steps ahead 1 ms after it two; one step back, the counter of the
+    frame 12 ms before, is a far fork: a stray on its own (a bit error in the counter
+    does that); the counter of the last frame again 2 ms after it is evidence."""
+    cases = ((10, 0.002, STRAY), (3, 0.001, STRAY), (15, 0.002, STRAY), (0, 0.002, EVIDENCE))
+    for jump, dt, outcome in cases:
         track = CounterTrack(16, 1, 0.01, 0.1)
         feed(track, [(k, k * 0.01) for k in range(10)])
         assert track.observe((9 + jump) % 16, 0.09 + dt) == outcome
         assert track.lost == 0
+
+
+def test_far_forks_in_a_run_are_evidence() -> None:
+    """A spoofer just after each real frame, with the counter the real one will carry:
+    every real frame then repeats a counter 0.9 cycles old (far forks, each a stray on
+    its own); two within FAR_FORK_RUN cycles are evidence, and a second sender is found."""
+    track = CounterTrack(16, 1, 0.01, 0.1)
+    frames = [(k, k * 0.01) for k in range(10)]
+    for k in range(10, 20):
+        frames += [(k, k * 0.01), (k + 1, k * 0.01 + 0.001)]
+    out = feed(track, sorted(frames, key=lambda f: f[1]))
+    assert EVIDENCE in out and out[-1] == LOCKED
