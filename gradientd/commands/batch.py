@@ -27,7 +27,13 @@ output is complete and whose logs and config are unchanged (--force redoes them)
 killed run is resumed by running it again. Progress (drives, frames/s, ETA) on stderr.
 
 Exit status: 0 every drive done, 65 some drives failed (listed; run again to retry
-them), 66 an input does not exist, 78 config error.
+them), 64 a bad argument, 66 an input does not exist, 69 the Dask scheduler cannot be
+reached (within --connect-timeout) or Dask is not installed, 71 no worker pool could be
+started, 73 --out cannot be created or written, 74 an I/O error while writing it, 75
+another batch is writing into --out (one batch per folder: a lock file there), 78 config
+error; stopped by SIGTERM, SIGINT or SIGHUP: 128 + the signal's number, the workers
+killed with it (the drives done are kept: the same command again does the rest). Every
+error is one line.
 
 Examples:
   gradientd batch recordings/ --out fleet/ --jobs 2
@@ -39,11 +45,34 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
+from gradientd.commands.exits import (
+    EX_CANTCREAT,
+    EX_DATAERR,
+    EX_IOERR,
+    EX_NOINPUT,
+    EX_OSERR,
+    EX_TEMPFAIL,
+    EX_UNAVAILABLE,
+    UsageError,
+)
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)  # SIGINT raises KeyboardInterrupt already
+
+
+class Stopped(BaseException):
+    """The batch got a stop signal: unwinds like KeyboardInterrupt, through the engines'
+    cleanup (they kill their workers), to one line and exit 128 + the signal."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -85,6 +114,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "address for a LocalCluster of --jobs workers",
     )
     parser.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="give up on a --scheduler ADDRESS that does not answer within S s (default 10)",
+    )
+    parser.add_argument(
         "--max-attempts",
         type=int,
         default=3,
@@ -108,38 +144,105 @@ def _say(the_plan: Any, engine: Any) -> None:
     print(f"batch: {len(the_plan.todo)} drive(s) to run on {engine.describe()}", file=sys.stderr)
 
 
+@contextmanager
+def _stop_signals() -> Iterator[None]:
+    """SIGTERM and SIGHUP raise Stopped in the main thread while the batch runs."""
+
+    def stop(signum: int, frame: object) -> None:
+        raise Stopped(signum)
+
+    old = {sig: signal.signal(sig, stop) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _error(message: object) -> None:
+    print(f"gradientd batch: error: {message}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     from gradientd.config import default_config_path
-    from gradientd.fleet.batch import RunProgress, finish, plan, report, run_batch
+    from gradientd.files import describe
+    from gradientd.fleet.batch import OutInUse, OutUnusable, locked
     from gradientd.fleet.drives import DriveSpecError, discover
-    from gradientd.fleet.engines import DaskEngine, LocalPool
+    from gradientd.fleet.engines import EngineError
 
+    jobs = args.jobs or len(os.sched_getaffinity(0))
+    if jobs < 1 or args.max_attempts < 1 or not args.connect_timeout > 0:
+        raise UsageError("--jobs and --max-attempts must be >= 1, --connect-timeout > 0")
     try:
         drives = discover(args.inputs, args.group)
     except DriveSpecError as exc:
         print(f"gradientd: error: {exc}", file=sys.stderr)
         return EX_NOINPUT if exc.missing else EX_DATAERR
     default_config = args.config or str(default_config_path())
+    done: list[Any] = []
+    total = [0]
+    try:
+        with _stop_signals(), locked(args.out):
+            return _run(args, drives, default_config, jobs, done, total)
+    except OutInUse as exc:
+        _error(exc)
+        return EX_TEMPFAIL
+    except OutUnusable as exc:
+        _error(exc)
+        return EX_CANTCREAT
+    except EngineError as exc:
+        _error(exc)
+        return EX_UNAVAILABLE if args.scheduler is not None else EX_OSERR
+    except ModuleNotFoundError as exc:
+        _error(f"{exc.name} is not installed: pip install 'gradientd[fleet]'")
+        return EX_UNAVAILABLE
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        _error(f"{where}{describe(exc)}")
+        return EX_IOERR
+    except (Stopped, KeyboardInterrupt) as exc:
+        signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+        name = signal.Signals(signum).name
+        print(
+            f"gradientd batch: stopped by {name}, its workers with it: {len(done)} of "
+            f"{total[0]} drive(s) done in this run and kept; the same command again does "
+            "the rest",
+            file=sys.stderr,
+        )
+        return 128 + signum
+
+
+def _run(
+    args: argparse.Namespace,
+    drives: Any,
+    default_config: str,
+    jobs: int,
+    done: list[Any],
+    total: list[int],
+) -> int:
+    from gradientd.fleet.batch import RunProgress, finish, plan, report, run_batch
+    from gradientd.fleet.engines import DaskEngine, LocalPool
+
     the_plan = plan(drives, args.out, default_config, force=args.force)
-    jobs = args.jobs or len(os.sched_getaffinity(0))
-    if jobs < 1 or args.max_attempts < 1:
-        print("gradientd: error: --jobs and --max-attempts must be >= 1", file=sys.stderr)
-        return EX_DATAERR
+    total[0] = len(the_plan.todo)
     show = not args.quiet and (args.progress or sys.stderr.isatty())
     progress = RunProgress(the_plan.todo, sys.stderr) if show and the_plan.todo else None
-    records = []
+    engine: Any
     if args.scheduler is not None:
         address = None if args.scheduler == "local" else args.scheduler
-        with DaskEngine(address, jobs, args.max_attempts) as dask_engine:
-            if not args.quiet:
-                _say(the_plan, dask_engine)
-            records = list(run_batch(the_plan, dask_engine, progress))
+        engine = DaskEngine(address, jobs, args.max_attempts, timeout_s=args.connect_timeout)
     else:
-        with LocalPool(jobs, args.max_attempts) as pool:
+        engine = LocalPool(jobs, args.max_attempts)
+    try:
+        with engine:
             if not args.quiet:
-                _say(the_plan, pool)
-            records = list(run_batch(the_plan, pool, progress))
-    everything = finish(the_plan, records)
+                _say(the_plan, engine)
+            for rec in run_batch(the_plan, engine, progress):
+                done.append(rec)
+    finally:
+        if progress is not None:
+            progress.close()  # ends a terminal's progress line
+    everything = finish(the_plan, done)
     if not args.quiet:
         report(everything, len(the_plan.done))
         print(f"fleet summary: {args.out / 'fleet_summary.parquet'} (and .csv)", file=sys.stderr)

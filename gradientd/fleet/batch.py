@@ -8,10 +8,18 @@ Idempotent and resumable: a drive is done when `drives/<id>.json` exists, says o
 empty, and carries the fingerprint of the drive's logs and config as they are now; a
 re-run skips it. Every file is written through a temporary name and renamed, the record
 last, so a run killed at any moment leaves only complete outputs under real names.
+
+One batch at a time per output folder (`locked`): a second one would take the first's
+temporary files for a killed run's and its drives in flight for lost workers.
 """
 
 from __future__ import annotations
 
+import contextlib
+import datetime as dt
+import fcntl
+import os
+import socket
 import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
@@ -33,6 +41,46 @@ class Plan:
     todo: list[DriveJob] = field(default_factory=list)
     done: list[DriveRecord] = field(default_factory=list)
     order: list[str] = field(default_factory=list)  # every drive id, input order
+
+
+LOCK_NAME = ".gradientd-batch.lock"  # in the output folder; holds the holder's pid
+
+
+class OutInUse(Exception):
+    """Another batch is writing into the output folder (one line: who, since when)."""
+
+
+class OutUnusable(Exception):
+    """The output folder cannot be created or its lock file written (one line)."""
+
+
+@contextlib.contextmanager
+def locked(out_dir: str | Path) -> Iterator[Path]:
+    """Hold the output folder for this batch (an flock on OUT/.gradientd-batch.lock, let go
+    when the process ends, however it ends); OutInUse if another batch holds it,
+    OutUnusable if the folder or the lock file cannot be made."""
+    out = Path(out_dir)
+    path = out / LOCK_NAME
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        raise OutUnusable(f"--out {out}: {exc.strerror or exc}") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "unknown"
+            raise OutInUse(
+                f"{out} is in use by another gradientd batch ({holder}): wait for it to "
+                "end, or give another --out"
+            ) from None
+        stamp = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {stamp}\n".encode(), 0)
+        yield path
+    finally:
+        os.close(fd)
 
 
 def config_digest(config_path: str) -> str:
@@ -142,7 +190,8 @@ class RunProgress:
 def run_batch(
     the_plan: Plan, engine: Any, progress: RunProgress | None = None
 ) -> Iterator[DriveRecord]:
-    """Run the plan's drives on the engine; yields each record as its drive finishes."""
+    """Run the plan's drives on the engine; yields each record as its drive finishes (the
+    caller closes `progress`)."""
     if not the_plan.todo:
         return
     if progress is not None:
@@ -151,8 +200,6 @@ def run_batch(
         if progress is not None:
             progress.update(rec)
         yield rec
-    if progress is not None:
-        progress.close()
 
 
 def finish(the_plan: Plan, records: Iterable[DriveRecord]) -> list[DriveRecord]:
