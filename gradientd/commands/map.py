@@ -37,6 +37,11 @@ grade_deg) it prints the map's accuracy against the truth as a function of the n
 drives (maps of the first 1, 2, ... N drives) and each single drive's, for the road the
 truth lies on.
 
+Exit status: 0 the map(s) written, 64 a bad argument, 65 an input it cannot use (a 0-byte,
+corrupt or cut-short Parquet file, one that is no drive table, a bad truth CSV, no drive
+with a GNSS position), 66 an input that does not exist, 73 --out cannot be created. Every
+error is one line naming the file.
+
 Example:
   gradientd simulate --scenario hilly_route --route-seed 3 --runs 10 --out route/
   gradientd batch route/ --out fleet/ --config configs/sim-xkr-calibrated.yaml
@@ -49,7 +54,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
+from gradientd.commands.exits import EX_CANTCREAT, EX_DATAERR, EX_NOINPUT, UsageError
+
+# what a drive's Parquet file must have for the map (gradientd.fleet.table's columns)
+MAP_COLUMNS = ("t_s", "speed_mps", "grade_deg", "valid", "grade_std_deg", "latitude_deg",
+               "longitude_deg", "altitude_m", "gnss_fix", "gnss_age_s")  # fmt: skip
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,26 +103,68 @@ def _parquet_files(inputs: list[str]) -> list[Path]:
     return files
 
 
-def run(args: argparse.Namespace) -> int:
+class BadInput(Exception):
+    """An input the map cannot use: one line naming it, exit 65 (EX_DATAERR)."""
+
+
+def _read_table(path: Path):
+    """A drive's Parquet table, or BadInput naming the file (0 bytes, not Parquet, cut
+    short: each a pyarrow traceback and exit 1 before, issue #28)."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from gradientd.fleet import mapmatch
+    try:
+        if path.stat().st_size == 0:
+            raise BadInput(f"{path}: empty file (0 bytes), not a drive's Parquet file")
+        return pq.read_table(path)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        reason = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise BadInput(
+            f"{path}: not a readable Parquet file ({reason}): remove it, or run gradientd "
+            "batch again for its drive"
+        ) from None
 
+
+def run(args: argparse.Namespace) -> int:
+    if not args.segment_m > 0 or not args.lag_s >= 0:
+        raise UsageError("--segment-m must be > 0 and --lag-s >= 0")
     try:
         files = _parquet_files(args.inputs)
     except FileNotFoundError as exc:
         print(f"gradientd: error: {exc}: no such file or folder", file=sys.stderr)
         return EX_NOINPUT
+    if args.truth is not None and not args.truth.is_file():
+        print(f"gradientd: error: {args.truth}: no such truth CSV", file=sys.stderr)
+        return EX_NOINPUT
+    try:
+        return _map(args, files)
+    except BadInput as exc:
+        print(f"gradientd map: error: {exc}", file=sys.stderr)
+        return EX_DATAERR
+    except OSError as exc:  # --out (or a road's folder) cannot be made
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"gradientd map: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EX_CANTCREAT
+
+
+def _map(args: argparse.Namespace, files: list[Path]) -> int:
+    from gradientd.fleet import mapmatch
+
     opt = mapmatch.MatchSettings(lag_s=args.lag_s)
     tracks = []
     projection = None
     for f in files:
-        table = pq.read_table(f)
+        table = _read_table(f)
         if "latitude_deg" not in table.column_names:
             print(
                 f"map: {f.name}: no position (its config maps no GNSS): left out", file=sys.stderr
             )
             continue
+        missing = [c for c in MAP_COLUMNS if c not in table.column_names]
+        if missing:
+            raise BadInput(
+                f"{f}: not a gradientd batch drive table (no {', '.join(missing)} column)"
+            )
         try:
             track, projection = mapmatch.track_from_table(f.stem, table, projection)
         except ValueError as exc:
@@ -153,7 +204,10 @@ def _map_road(args, tracks, projection, opt, out: Path, label: str) -> None:
     altitude = not args.no_altitude
     rm = roadmap.build_map(tracks, line, projection, args.segment_m, altitude=altitude)
     out.mkdir(parents=True, exist_ok=True)
-    truth = roadmap.truth_by_segment(args.truth, rm) if args.truth else None
+    try:
+        truth = roadmap.truth_by_segment(args.truth, rm) if args.truth else None
+    except (ValueError, KeyError, IndexError, TypeError) as exc:
+        raise BadInput(f"{args.truth}: not a simulator truth CSV ({exc})") from None
     if truth is not None and np.isfinite(truth[rm.covered]).mean() < 0.5:
         print(f"map: {label}{args.truth.name} is not a truth of this road", file=sys.stderr)
         truth = None
