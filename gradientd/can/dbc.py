@@ -34,7 +34,7 @@ import cantools
 from cantools.database import Database
 
 from gradientd import bundled
-from gradientd.can.dbc_bounds import check_dbc_bounds, signal_problem
+from gradientd.can.dbc_bounds import check_dbc_bounds, check_parse_cost, signal_problem
 from gradientd.can.dbc_text import compose
 from gradientd.validate import ConfigError
 
@@ -248,6 +248,8 @@ def read_dbc(path: str | Path, text: str | None = None, made: bool = False) -> D
     is a generator script's output, not the file's."""
     composed = compose(path, MAX_DBC_BYTES, text, made)
     try:
+        # its includes in place, before cantools sees any of it: bounded by its cost
+        check_parse_cost(composed.text, composed.path)
         dbc = _read_one(composed.path, composed.text)
     except ConfigError as exc:
         raise composed.relocate(exc) from None
@@ -371,6 +373,7 @@ def load_dbc(path: str | Path) -> Database:
 def parse_dbc(text: str, path: str | Path = "<dbc>") -> Database:
     """Parse DBC text strictly; errors name `path` and the line where one can be found."""
     check_dbc_bounds(text, path)  # before cantools: its strict check is slow on absurd sizes
+    check_parse_cost(text, path)
     try:
         db = _load_dbc(text, strict=True)
     except Exception as exc:  # cantools raises several types (Error, ValueError, KeyError...)

@@ -1,4 +1,10 @@
-"""Bounds a DBC must meet before cantools sees it.
+"""Bounds a DBC must meet before cantools sees it: its cost, and sizes cantools is slow on.
+
+Cost (issue #28): cantools' parse holds every token of the file as an object, about 250
+bytes each, and takes 5-7 us per token (scripts/dbc-cost.py): a 31 MB DBC under the 32 MiB
+file cap took 644 MB RSS where the unit allows 256 MB. `check_parse_cost` counts the
+tokens first (a regular expression over the bytes, stopping at the cap: 0.14 s at most)
+and refuses a DBC of more than MAX_DBC_TOKENS with one line, before any of it is parsed.
 
 cantools' strict check of a message is quadratic in the message's length: a `BO_` of
 20,000 bytes took 16 s, one of 100,000 over 120 s, so an absurd length in a config's DBC
@@ -19,6 +25,17 @@ from gradientd.validate import ConfigError
 
 MAX_MESSAGE_BYTES = 64  # CAN FD
 MAX_SIGNAL_BITS = 8 * MAX_MESSAGE_BYTES
+# The parse's budget: the unit's MemoryMax (256 MiB, systemd/gradientd.service) less the
+# running daemon (~50 MiB, the old pipeline included: a reload parses beside it) leaves
+# ~200 MiB; 400,000 tokens are ~100 MiB of parse (half of it: the rest is the margin) and
+# ~2.8 s on this machine, 3x the largest DBC opendbc ships (ford_lincoln_base_pt.dbc,
+# 0.8 MB: 132,203 tokens)
+MAX_DBC_TOKENS = 400_000
+COST_BYTES_PER_TOKEN = 260  # cantools, measured 238-259 B per token (scripts/dbc-cost.py)
+COST_SECONDS_PER_TOKEN = 7e-6  # measured 5.4-7.0 us per token
+LARGEST_OPENDBC_TOKENS = 132_203
+# a token as cantools' tokenizer sees one: a quoted string, a word or number, any other char
+_TOKEN = re.compile(rb'"(?:[^"\\]|\\.)*"|[A-Za-z0-9_.+\-]+|\S')
 
 _MESSAGE = re.compile(r"^[ \t]*BO_[ \t]+\S+[ \t]+(\w+)[ \t]*:[ \t]*(\d+)", re.MULTILINE)
 _SIGNAL = re.compile(
@@ -67,3 +84,37 @@ def check_dbc_bounds(text: str, path: str | Path) -> None:
         problem = _signal_problem(m.group(1), m.group(2), m.group(3))
         if problem is not None:
             raise ConfigError(f"invalid DBC: {problem}", file=path, line=_line(text, m.start()))
+
+
+def count_tokens(data: bytes, limit: int | None = None) -> int:
+    """The DBC's tokens, counting stops past `limit` (then limit + 1)."""
+    n = 0
+    for _ in _TOKEN.finditer(data):
+        n += 1
+        if limit is not None and n > limit:
+            break
+    return n
+
+
+def parse_cost(data: bytes | str) -> int:
+    """Estimated bytes cantools' parse of this DBC takes (COST_BYTES_PER_TOKEN a token)."""
+    raw = data.encode("utf-8", "replace") if isinstance(data, str) else data
+    return COST_BYTES_PER_TOKEN * count_tokens(raw)
+
+
+def check_parse_cost(data: bytes | str, path: str | Path, limit: int | None = None) -> None:
+    """Raise a ConfigError if parsing the DBC would cost more than the budget (at most
+    `limit` tokens; default MAX_DBC_TOKENS)."""
+    limit = MAX_DBC_TOKENS if limit is None else limit
+    if isinstance(data, str):
+        data = data.encode("utf-8", "replace")
+    if count_tokens(data, limit) <= limit:
+        return
+    mib = COST_BYTES_PER_TOKEN * limit / 2**20
+    raise ConfigError(
+        f"DBC too large to parse within the memory budget: more than {limit:,} tokens "
+        f"(~{mib:.0f} MiB and ~{COST_SECONDS_PER_TOKEN * limit:.0f} s for cantools; the "
+        f"largest DBC opendbc ships has {LARGEST_OPENDBC_TOKENS:,}): cut it down to the "
+        "messages the config maps (and the output message)",
+        file=path,
+    )

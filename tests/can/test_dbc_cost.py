@@ -1,0 +1,95 @@
+"""A DBC's parse is bounded by its cost, not only by its size (issue #28), measured in a
+fresh process each (getrusage's peak RSS, wall time):
+
+- a DBC just under MAX_DBC_TOKENS loads, within the parse budget (~100 MiB over the
+  interpreter's own ~31 MiB) and in seconds;
+- one over it, and one of 31 MB (under the 32 MiB file cap: 1.3 GB and 38 s for cantools),
+  are refused with one line naming the file, before cantools sees them, in well under a
+  second and without growing the process beyond reading the file;
+- the largest DBC opendbc ships is well inside the bound;
+- the cost estimate (tokens x COST_BYTES_PER_TOKEN) is within 25 % of what the parse took.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+from gradientd.can.dbc import read_dbc
+from gradientd.can.dbc_bounds import (
+    LARGEST_OPENDBC_TOKENS,
+    MAX_DBC_TOKENS,
+    check_parse_cost,
+    count_tokens,
+    parse_cost,
+)
+from gradientd.validate import ConfigError
+
+REPO = Path(__file__).resolve().parents[2]
+BASE_RSS_MIB = 31.0  # python + cantools imported, before any DBC (scripts/dbc-cost.py)
+BUDGET_MIB = 100.0  # the parse's share of the unit's 256 MiB (gradientd.can.dbc_bounds)
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("dbc_cost", REPO / "scripts" / "dbc-cost.py")
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("dbc_cost", module)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _near_cap(path: Path, share: float) -> Path:
+    """A synthetic DBC of `share` x MAX_DBC_TOKENS tokens."""
+    dc = _script()
+    size = 1 << 20
+    dc.write_dbc(path, size, "signals")
+    per_byte = count_tokens(path.read_bytes()) / path.stat().st_size
+    dc.write_dbc(path, int(share * MAX_DBC_TOKENS / per_byte), "signals")
+    return path
+
+
+def test_a_dbc_just_under_the_bound_loads_within_the_budget(tmp_path) -> None:
+    path = _near_cap(tmp_path / "near.dbc", 0.95)
+    tokens = count_tokens(path.read_bytes())
+    assert 0.85 * MAX_DBC_TOKENS < tokens <= MAX_DBC_TOKENS
+    r = _script().measure(path, "bounded")
+    grew = r["rss_mib"] - BASE_RSS_MIB
+    estimate = parse_cost(path.read_bytes()) / 2**20
+    print(f"{tokens:,} tokens, {path.stat().st_size / 2**20:.2f} MiB: peak RSS "
+          f"{r['rss_mib']:.0f} MiB, {r['s']:.2f} s; estimate {estimate:.0f} MiB")  # fmt: skip
+    assert r["error"] is None
+    assert grew < BUDGET_MIB * 1.1
+    assert r["s"] < 8.0  # within the reload's 10 s (daemon.reload_timeout_s)
+    assert abs(estimate - grew) < 0.25 * grew
+
+
+@pytest.mark.parametrize("size_mib", [4, 31])
+def test_a_dbc_over_the_bound_is_refused_fast_with_one_line(tmp_path, size_mib) -> None:
+    path = tmp_path / f"big-{size_mib}.dbc"
+    _script().write_dbc(path, size_mib << 20, "signals")
+    r = _script().measure(path, "bounded")
+    print(
+        f"{size_mib} MiB: refused in {r['s']:.2f} s, peak RSS {r['rss_mib']:.0f} MiB: {r['error']}"
+    )
+    assert r["error"] is not None and "too large to parse within the memory budget" in r["error"]
+    assert r["s"] < 1.5  # 0.27-0.30 s unloaded
+    assert r["rss_mib"] < BASE_RSS_MIB + 2.2 * size_mib + 20  # the file read (twice at most)
+    with pytest.raises(ConfigError) as info:
+        read_dbc(path)
+    message = str(info.value)
+    assert str(path) in message and "\n" not in message
+    assert f"more than {MAX_DBC_TOKENS:,} tokens" in message
+
+
+def test_the_largest_opendbc_dbc_is_well_inside_the_bound() -> None:
+    opendbc = pytest.importorskip("opendbc")
+    dbc = next(Path(opendbc.__file__).parent.rglob("ford_lincoln_base_pt.dbc"))
+    tokens = count_tokens(dbc.read_bytes())
+    assert tokens == LARGEST_OPENDBC_TOKENS
+    assert tokens < MAX_DBC_TOKENS / 3 + 1
+    check_parse_cost(dbc.read_bytes(), dbc)  # not refused
+    assert read_dbc(dbc).db.messages
