@@ -183,7 +183,17 @@ def run(args: argparse.Namespace) -> int:
     daemon = Daemon(config, overrides=overrides)  # a config it cannot build: ConfigError
     log.info("gradientd starting with %s", path)
     try:
-        return asyncio.run(daemon.run())
+        code = asyncio.run(daemon.run())
+        if daemon.reloading_in_background:
+            # SIGTERM mid-reload: everything is stopped and saved; the thread still loading
+            # the new config (a DBC's parse: seconds) must not hold the exit (issue #28:
+            # 8.8 s): end now, the logs flushed
+            log.info("exiting while a reload was still loading: it is dropped")
+            logging.shutdown()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+        return code
     except ConfigError:  # e.g. an interface python-can cannot load: exit 78 (commands.cli)
         raise
     except MetricsBindError as exc:

@@ -41,6 +41,12 @@ log = logging.getLogger("gradientd")
 class Reloader(DaemonBase):
     """The Daemon's SIGHUP (see the module docstring)."""
 
+    @property
+    def reloading_in_background(self) -> bool:
+        """A reload's load is still running on its thread (or a stuck one is): the process
+        must end without waiting for it (a thread parsing a DBC holds the interpreter)."""
+        return self._worker.busy
+
     def reload(self) -> None:
         """Re-read the config file (SIGHUP); a bad one is refused and the old one kept."""
         if self._loop is not None:

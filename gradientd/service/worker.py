@@ -39,6 +39,13 @@ class Worker:
         self._jobs: queue.SimpleQueue | None = None
         self._thread: threading.Thread | None = None
         self._abandoned: list[threading.Thread] = []
+        self._running: set[int] = set()  # idents of the threads running a job now
+
+    @property
+    def busy(self) -> bool:
+        """A job is running (on the current thread, or on an abandoned one): exiting must
+        not wait for it (gradientd.commands.run ends the process without it)."""
+        return bool(self._running) or self.stuck > 0
 
     @property
     def stuck(self) -> int:
@@ -53,7 +60,9 @@ class Worker:
         if self.stuck >= self.max_abandoned:
             raise WorkerUnavailable(f"{self.stuck} earlier jobs are still stuck")
         jobs: queue.SimpleQueue = queue.SimpleQueue()
-        thread = threading.Thread(target=self._main, args=(jobs,), name=self.name, daemon=True)
+        thread = threading.Thread(
+            target=self._main, args=(jobs, self._running), name=self.name, daemon=True
+        )
         try:
             thread.start()
         except RuntimeError as exc:  # "can't start new thread": a task limit
@@ -80,15 +89,19 @@ class Worker:
         self._thread = self._jobs = None
 
     @staticmethod
-    def _main(jobs: queue.SimpleQueue) -> None:
+    def _main(jobs: queue.SimpleQueue, running: set[int]) -> None:
+        me = threading.get_ident()
         while True:
             item = jobs.get()
             if item is _STOP:
                 return
             job, done = item
+            running.add(me)
             try:
                 result = job()
             except Exception as exc:  # handed to the caller, who decides
+                running.discard(me)
                 done(None, exc)
             else:
+                running.discard(me)
                 done(result, None)
