@@ -9,6 +9,8 @@ opening any bus:
           conversion, gear codes, staleness timeout
   sends   the output frame (ID, name, length, period), or nothing when listen-only
   bus     interface and channel; where /metrics is served
+  state   the learned-state file (methods robust, fusion): what a start would do with
+          it (restore, ignore, or set a bad one aside)
 
 FILE defaults to what `gradientd run` uses: $GRADIENTD_CONFIG, else
 /etc/gradientd/gradientd.yaml. `gradientd:NAME.yaml` names a config bundled with gradientd.
@@ -172,7 +174,32 @@ def describe(config: Any) -> list[str]:
             f"estimator method {est.method}, model {est.model}, speed gate "
             f"{est.speed_gate_mps:g} m/s"
         )
+        state = _state(config)
+        if state is not None:
+            lines.append(state)
     return lines
+
+
+def _state(config: Any) -> str | None:
+    """What a start would do with the learned-state file (read only: nothing is renamed)."""
+    import time
+
+    from gradientd.estimation import make_estimator
+    from gradientd.service.state import StateStore
+
+    store = StateStore(config.state, config.vehicle, config.estimator.method)
+    if not store.learns(make_estimator(config.vehicle, config.estimator)):
+        return None
+    verdict, _, reason = store.inspect(time.time())
+    where = store.path if store.path is not None else "-"
+    what = {
+        "none": reason,
+        "restore": f"restored at start ({reason})",
+        "ignore": f"ignored at start ({reason}); the next save replaces it",
+        "set aside": f"BAD, set aside at start as {where}.bad-<time> ({reason}); the "
+        "daemon then starts from the config's priors",
+    }[verdict]
+    return f"state   {where}: {what}"
 
 
 def _all_inputs() -> set[Any]:

@@ -242,6 +242,10 @@ class Lifecycle(DaemonBase):
                 log.info("learned state not kept: no state.file and no $STATE_DIRECTORY")
             return None
         store.restore(self.pipe.estimator, time.time())
+        if store.set_aside:
+            self.metrics.state_rejected.labels("set_aside").inc(store.set_aside)
+        if store.ignored:
+            self.metrics.state_rejected.labels("ignored").inc(store.ignored)
         return store
 
     def _save_learned(self) -> None:

@@ -86,6 +86,13 @@ class DaemonMetrics:
             ["result"],
             registry=r,
         )
+        self.state_rejected = Counter(
+            "gradientd_learned_state_rejected_total",
+            "Learned-state files not restored at start: set_aside (a bad file, renamed "
+            "STATE.bad-<time>) or ignored (another car's or method's, too old)",
+            ["action"],
+            registry=r,
+        )
         self.ready = Gauge(
             "gradientd_ready",
             "1 once the config is loaded and the bus was opened (READY=1)",
@@ -114,6 +121,8 @@ class DaemonMetrics:
             self.pipeline_errors.labels(stage)
         for result in ("applied", "refused"):
             self.reloads.labels(result)
+        for action in ("set_aside", "ignored"):
+            self.state_rejected.labels(action)
         self.protection = Gauge(
             "gradientd_message_protection",
             "1 for each mapped message, labelled with what is checked on it (e.g. "

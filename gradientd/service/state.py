@@ -16,14 +16,21 @@ daemon stops. Where: ``state.file`` in the config, else ``$STATE_DIRECTORY`` (se
 systemd for the unit's ``StateDirectory=``) / learned-state.json, else nowhere (kept in
 memory only; said once at start).
 
-Restore at start, with checks; any failure ignores the file with ONE warning and the
-estimator starts from the config's priors:
-- the format and version are this module's, the file is under 64 KiB and parses;
-- it belongs to this car and method: `car_fingerprint` of the vehicle section (another
-  car's config, or a recalibrated one, does not take this car's mass or offsets);
-- every value is finite and physically plausible (`_PLAUSIBLE`);
-- the time since it was saved is not negative (clock stepped back) and under
-  ``state.max_age_s``.
+Restore at start: the file is an input like any other (issue #28: a FIFO hung the start,
+a 30,000-deep array or a 400-digit number crashed it, and as the file stayed, systemd's
+Restart=on-failure looped for ever). Any failure means ONE warning and a start from the
+config's priors:
+- a bad file (`BadStateFile`) is set aside, renamed STATE.bad-<UTC time> (the newest
+  KEEP_BAD kept), and counted (`StateStore.set_aside`): not a regular file (a FIFO, a
+  device, a directory: refused without blocking, gradientd.files), over 64 KiB, nested
+  deeper than MAX_DEPTH, a number of more than MAX_NUMBER_CHARS characters, NaN or
+  Infinity, not this module's format or version, a key it does not know, a value that is
+  not a finite number in its physically plausible range (`_PLAUSIBLE`);
+- a sound file that is not for now is ignored and left (the next save replaces it;
+  `StateStore.ignored`): another car's or method's (`car_fingerprint` of the vehicle
+  section: a recalibrated config does not take this car's mass or offsets), saved in
+  the future (the clock stepped back), older than ``state.max_age_s``.
+`inspect` says which, reading only (check-config prints it).
 Then what the car may have changed while the daemon was not watching is re-opened: after
 more than ``state.resume_within_s`` the load (mass) and the resistance bias (wind, road,
 a trailer) go back to their priors, and the car's own constants (offset, pitch, delay,
@@ -37,6 +44,7 @@ only give (`learned()`) and take (`restore()`) plain numbers.
 from __future__ import annotations
 
 import contextlib
+import datetime as dt
 import hashlib
 import json
 import logging
@@ -48,11 +56,13 @@ from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 from typing import Any
 
+from gradientd.files import describe, read_regular
 from gradientd.settings import StateSettings
 
 __all__ = [
     "FORMAT",
     "VERSION",
+    "BadStateFile",
     "LearnedState",
     "StateStore",
     "car_fingerprint",
@@ -62,7 +72,67 @@ log = logging.getLogger(__name__)
 
 FORMAT = "gradientd learned state"
 VERSION = 1
-MAX_BYTES = 65536
+MAX_BYTES = 65536  # a state is ~1 KiB
+MAX_DEPTH = 4  # the format nests two levels (the document, its values)
+MAX_NUMBER_CHARS = 32  # json.dumps writes a float in at most 24 (repr); an int in 20
+MAX_NAME_CHARS = 64  # the car's digest is 32 hex characters, a method's name shorter
+KEEP_BAD = 3  # files set aside that are kept (the newest): the disk of a box nobody
+# logs in to does not fill with them
+_KEYS = frozenset({"format", "version", "car", "method", "saved_unix_s", "values"})
+
+
+class BadStateFile(ValueError):
+    """The state file itself is bad (see the module doc): it is set aside."""
+
+
+def _depth(text: str) -> int:
+    """The deepest nesting of [ and { outside strings (before json parses anything)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def _number(kind: type) -> Any:
+    def parse(text: str) -> Any:
+        if len(text) > MAX_NUMBER_CHARS:
+            raise BadStateFile(f"a number of {len(text)} characters ({text[:12]}...)")
+        return kind(text)
+
+    return parse
+
+
+def _constant(name: str) -> Any:
+    raise BadStateFile(f"{name} is not a value")
+
+
+def parse_document(text: str) -> Any:
+    """The JSON document, bounded: depth, number length, no NaN/Infinity."""
+    depth = _depth(text)
+    if depth > MAX_DEPTH:
+        raise BadStateFile(f"nested {depth} deep (at most {MAX_DEPTH})")
+    try:
+        return json.loads(
+            text, parse_int=_number(int), parse_float=_number(float), parse_constant=_constant
+        )
+    except BadStateFile:
+        raise
+    except (ValueError, RecursionError) as exc:
+        raise BadStateFile(f"not JSON ({exc})") from None
 
 # Plausible ranges of what a method may hand back; mass is relative to the config's.
 _PLAUSIBLE: dict[str, tuple[float, float]] = {
@@ -132,30 +202,37 @@ class LearnedState:
 
     @classmethod
     def from_json(cls, text: str) -> LearnedState:
-        """Parse and check a state document; ValueError says what is wrong."""
-        doc = json.loads(text)
+        """Parse and check a state document; BadStateFile says what is wrong."""
+        doc = parse_document(text)
         if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-            raise ValueError("not a gradientd learned-state file")
+            raise BadStateFile("not a gradientd learned-state file")
         if doc.get("version") != VERSION:
-            raise ValueError(f"version {doc.get('version')!r}, this gradientd reads {VERSION}")
+            raise BadStateFile(f"version {doc.get('version')!r}, this gradientd reads {VERSION}")
+        if unknown := sorted(set(doc) - _KEYS):
+            raise BadStateFile(f"unknown key {unknown[0][:40]!r}")
         car, method, saved = doc.get("car"), doc.get("method"), doc.get("saved_unix_s")
         values = doc.get("values")
         if not (isinstance(car, str) and isinstance(method, str)):
-            raise ValueError("no car or method")
-        if not isinstance(saved, (int, float)) or not math.isfinite(saved):
-            raise ValueError("no valid save time")
+            raise BadStateFile("no car or method")
+        if len(car) > MAX_NAME_CHARS or len(method) > MAX_NAME_CHARS:
+            raise BadStateFile("car or method longer than any")
+        if isinstance(saved, bool) or not isinstance(saved, (int, float)):
+            raise BadStateFile("no valid save time")
+        if not math.isfinite(float(saved)):
+            raise BadStateFile("no valid save time")
         if not isinstance(values, dict):
-            raise ValueError("no values")
+            raise BadStateFile("no values")
         clean: dict[str, float] = {}
         for key, value in values.items():
             if key not in _PLAUSIBLE:
-                raise ValueError(f"unknown value {key!r}")
+                raise BadStateFile(f"unknown value {key[:40]!r}")
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{key} is not a number")
+                raise BadStateFile(f"{key} is not a number")
             lo, hi = _PLAUSIBLE[key]
-            if not (math.isfinite(value) and lo <= value <= hi):
-                raise ValueError(f"{key} = {value!r} is outside {lo:g}..{hi:g}")
-            clean[key] = float(value)
+            number = float(value)  # at most MAX_NUMBER_CHARS digits: never overflows
+            if not (math.isfinite(number) and lo <= number <= hi):
+                raise BadStateFile(f"{key} = {value!r} is outside {lo:g}..{hi:g}")
+            clean[key] = number
         return cls(car, method, float(saved), clean)
 
 
@@ -193,6 +270,8 @@ class StateStore:
         self.method = method
         self.saves = 0
         self.save_errors = 0
+        self.set_aside = 0  # bad files renamed aside
+        self.ignored = 0  # sound files not for now (another car's, too old)
         self._warned_save = False
 
     @staticmethod
@@ -201,46 +280,84 @@ class StateStore:
         m = getattr(estimator, "method", None)
         return callable(getattr(m, "learned", None)) and callable(getattr(m, "restore", None))
 
+    def inspect(self, now_unix_s: float) -> tuple[str, LearnedState | None, str]:
+        """What a start would do with the file, reading only: (verdict, state, reason);
+        verdict is "none" (no file, or no path), "restore", "ignore" or "set aside"."""
+        path = self.path
+        if path is None:
+            return "none", None, "not kept (no state.file and no $STATE_DIRECTORY)"
+        try:
+            raw = read_regular(path, MAX_BYTES)  # a FIFO or device: refused, never opened
+        except FileNotFoundError:
+            return "none", None, "no file yet"
+        except OSError as exc:
+            return "set aside", None, describe(exc)
+        try:
+            state = LearnedState.from_json(raw.decode("utf-8"))
+        except (BadStateFile, UnicodeDecodeError) as exc:
+            return "set aside", None, str(exc)
+        if state.car != self.car or state.method != self.method:
+            return "ignore", state, (
+                f"it is another car's or method's (saved for {state.method!r}, car "
+                f"{state.car[:8]}; this is {self.method!r}, car {self.car[:8]})"
+            )
+        age = now_unix_s - state.saved_unix_s
+        if age < 0.0:
+            return "ignore", state, f"saved {-age:.0f} s in the future (clock stepped back?)"
+        if age > self.settings.max_age_s:
+            return "ignore", state, f"{age / 86400.0:.1f} days old"
+        return "restore", state, f"saved {age:.0f} s ago"
+
     def load(self, now_unix_s: float) -> tuple[dict[str, float], bool] | None:
-        """(values, reset_load) from the file, or None (no file, or ignored with a warning).
+        """(values, reset_load) from the file, or None (no file, or ignored or set aside
+        with one warning).
 
         reset_load: the daemon was away longer than resume_within_s, so the load and the
         bias may have changed."""
         path = self.path
-        if path is None:
+        verdict, state, reason = self.inspect(now_unix_s)
+        if verdict == "none":
+            if path is not None:
+                log.info("no learned state at %s yet: starting from the config's priors", path)
             return None
-        try:
-            with open(path, "rb") as fh:
-                raw = fh.read(MAX_BYTES + 1)
-        except FileNotFoundError:
-            log.info("no learned state at %s yet: starting from the config's priors", path)
+        if verdict == "set aside":
+            assert path is not None
+            self._set_aside(path, reason, now_unix_s)
             return None
-        except OSError as exc:
-            log.warning("learned state %s ignored: %s", path, exc.strerror or exc)
+        if verdict == "ignore" or state is None:
+            self.ignored += 1
+            log.warning("learned state %s ignored: %s", path, reason)
             return None
-        try:
-            if len(raw) > MAX_BYTES:
-                raise ValueError(f"larger than {MAX_BYTES} bytes")
-            state = LearnedState.from_json(raw.decode("utf-8"))
-            if state.car != self.car or state.method != self.method:
-                raise ValueError(
-                    f"it is another car's or method's (saved for {state.method!r}, car "
-                    f"{state.car[:8]}; this is {self.method!r}, car {self.car[:8]})"
-                )
-            age = now_unix_s - state.saved_unix_s
-            if age < 0.0:
-                raise ValueError(f"saved {-age:.0f} s in the future (clock stepped back?)")
-            if age > self.settings.max_age_s:
-                raise ValueError(f"{age / 86400.0:.1f} days old")
-        except (ValueError, UnicodeDecodeError) as exc:
-            log.warning("learned state %s ignored: %s", path, exc)
-            return None
+        age = now_unix_s - state.saved_unix_s
         reset = age > self.settings.resume_within_s
         log.info(
             "learned state restored from %s (saved %.0f s ago%s)", path, age,
             "; load and bias re-opened" if reset else "",
         )  # fmt: skip
         return state.values, reset
+
+    def _set_aside(self, path: Path, reason: str, now_unix_s: float) -> None:
+        """Rename a bad file out of the way (one warning); the oldest aside go."""
+        self.set_aside += 1
+        stamp = dt.datetime.fromtimestamp(now_unix_s, dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+        aside = path.with_name(f"{path.name}.bad-{stamp}")
+        try:
+            os.replace(path, aside)  # renames the entry: a FIFO or a link, never opened
+        except OSError as exc:
+            log.warning(
+                "learned state %s ignored (%s), and it cannot be set aside: %s; starting "
+                "from the config's priors",
+                path, reason, describe(exc),
+            )  # fmt: skip
+            return
+        log.warning(
+            "learned state %s is bad (%s): set aside as %s; starting from the config's priors",
+            path, reason, aside.name,
+        )  # fmt: skip
+        old = sorted(path.parent.glob(f"{path.name}.bad-*"))
+        for extra in old[:-KEEP_BAD]:
+            with contextlib.suppress(OSError):
+                extra.unlink()
 
     def restore(self, estimator: Any, now_unix_s: float) -> bool:
         """Load the file into the estimator's method; True if something was restored."""

@@ -96,37 +96,115 @@ def _write(tmp_path: Path, text: str) -> None:
     (tmp_path / STATE_FILE_NAME).write_text(text)
 
 
+def _one_warning(caplog, tmp_path: Path, action: str, text: str) -> str:
+    """The one warning says what happened, and the file is where that leaves it: set
+    aside (renamed STATE.bad-<time>, its bytes kept) or ignored (left for the next save)."""
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1, [r.getMessage() for r in warnings]
+    message = warnings[0].getMessage()
+    path = tmp_path / STATE_FILE_NAME
+    aside = sorted(tmp_path.glob(f"{STATE_FILE_NAME}.bad-*"))
+    if action == "set aside":
+        assert "set aside as" in message and not path.exists() and len(aside) == 1
+        assert aside[0].read_text() == text
+    else:
+        assert "ignored" in message and path.read_text() == text and not aside
+    return message
+
+
 @pytest.mark.parametrize(
-    "mangle",
+    "mangle, action",
     [
-        lambda doc: "not json at all {",
-        lambda doc: json.dumps(doc)[:40],  # truncated (power cut mid-write elsewhere)
-        lambda doc: json.dumps({**doc, "format": "something else"}),
-        lambda doc: json.dumps({**doc, "version": 99}),  # another gradientd version
-        lambda doc: json.dumps({**doc, "car": "0" * 32}),  # another car's config
-        lambda doc: json.dumps({**doc, "method": "robust"}),
-        lambda doc: json.dumps({**doc, "values": {**doc["values"], "mass_ratio": 7.0}}),
-        lambda doc: json.dumps({**doc, "values": {**doc["values"], "bias_mps2": "high"}}),
-        lambda doc: json.dumps({**doc, "values": {**doc["values"], "nonsense": 1.0}}),
-        lambda doc: json.dumps({**doc, "saved_unix_s": NOW + 100.0}),  # clock stepped back
-        lambda doc: json.dumps({**doc, "saved_unix_s": NOW - 400 * 86400.0}),  # too old
-        lambda doc: "x" * 70000,
+        (lambda doc: "not json at all {", "set aside"),
+        (lambda doc: json.dumps(doc)[:40], "set aside"),  # truncated
+        (lambda doc: json.dumps({**doc, "format": "something else"}), "set aside"),
+        (lambda doc: json.dumps({**doc, "version": 99}), "set aside"),  # another version
+        (lambda doc: json.dumps({**doc, "car": "0" * 32}), "ignored"),  # another car's
+        (lambda doc: json.dumps({**doc, "method": "robust"}), "ignored"),
+        (
+            lambda doc: json.dumps({**doc, "values": {**doc["values"], "mass_ratio": 7.0}}),
+            "set aside",
+        ),
+        (
+            lambda doc: json.dumps({**doc, "values": {**doc["values"], "bias_mps2": "high"}}),
+            "set aside",
+        ),
+        (
+            lambda doc: json.dumps({**doc, "values": {**doc["values"], "nonsense": 1.0}}),
+            "set aside",
+        ),
+        (lambda doc: json.dumps({**doc, "saved_unix_s": NOW + 100.0}), "ignored"),  # clock back
+        (lambda doc: json.dumps({**doc, "saved_unix_s": NOW - 400 * 86400.0}), "ignored"),
+        (lambda doc: "x" * 70000, "set aside"),
+        # issue #28: each crashed the start (exit 1), and the file stayed: a restart loop
+        (lambda doc: "[" * 30000 + "]" * 30000, "set aside"),
+        (
+            lambda doc: json.dumps(doc).replace('"saved_unix_s": ', '"saved_unix_s": ' + "9" * 400),
+            "set aside",
+        ),
+        (
+            lambda doc: json.dumps({**doc, "values": {**doc["values"], "mass_ratio": 1e308 * 10}}),
+            "set aside",
+        ),  # Infinity
+        (lambda doc: json.dumps({**doc, "extra": {"a": [[[[1]]]]}}), "set aside"),
     ],
 )
-def test_corrupt_or_foreign_files_are_ignored_with_one_warning(
-    tmp_path, config, fusion_settings, learned, caplog, mangle
+def test_corrupt_files_are_set_aside_foreign_ones_ignored_with_one_warning(
+    tmp_path, config, fusion_settings, learned, caplog, mangle, action
 ) -> None:
     s = store(tmp_path, config)
     s.save(saved_estimator(config, fusion_settings, learned), NOW - 10.0)
     doc = json.loads((tmp_path / STATE_FILE_NAME).read_text())
-    _write(tmp_path, mangle(doc))
+    text = mangle(doc)
+    _write(tmp_path, text)
     fresh = make_estimator(config.vehicle, fusion_settings)
     prior = fresh.method.learned()
     with caplog.at_level(logging.INFO, logger="gradientd.service.state"):
         assert not s.restore(fresh, NOW)
-    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
-    assert len(warnings) == 1 and "ignored" in warnings[0].getMessage()
+    _one_warning(caplog, tmp_path, action, text)
+    assert (s.set_aside, s.ignored) == ((1, 0) if action == "set aside" else (0, 1))
     assert fresh.method.learned() == prior  # the priors, untouched
+    # and a save after that writes a good file in its place
+    assert s.save(saved_estimator(config, fusion_settings, learned), NOW)
+    assert store(tmp_path, config).load(NOW + 1.0) is not None
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "directory"])
+def test_a_state_file_that_is_no_regular_file_never_blocks_and_is_set_aside(
+    tmp_path, config, fusion_settings, caplog, kind
+) -> None:
+    """A FIFO as state.file hung the start (issue #28): it is refused without being opened,
+    renamed aside (the entry, never the device behind a link), and the start goes on."""
+    path = tmp_path / STATE_FILE_NAME
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "device":
+        path.symlink_to("/dev/zero")
+    else:
+        path.mkdir()
+    s = store(tmp_path, config)
+    fresh = make_estimator(config.vehicle, fusion_settings)
+    t0 = time.monotonic()
+    with caplog.at_level(logging.INFO, logger="gradientd.service.state"):
+        assert not s.restore(fresh, NOW)
+    assert time.monotonic() - t0 < 1.0
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "set aside as" in warnings[0], warnings
+    assert "not a regular file" in warnings[0]
+    assert not os.path.lexists(path) and len(list(tmp_path.glob("*.bad-*"))) == 1
+    if kind == "device":
+        assert os.path.islink(next(tmp_path.glob("*.bad-*")))  # the link moved, not /dev/zero
+
+
+def test_only_the_newest_bad_files_are_kept(tmp_path, config, fusion_settings, caplog) -> None:
+    from gradientd.service.state import KEEP_BAD
+
+    s = store(tmp_path, config)
+    for k in range(KEEP_BAD + 3):
+        _write(tmp_path, f"bad {k}")
+        s.restore(make_estimator(config.vehicle, fusion_settings), NOW + 60.0 * k)
+    aside = sorted(tmp_path.glob(f"{STATE_FILE_NAME}.bad-*"))
+    assert [p.read_text() for p in aside] == [f"bad {k}" for k in range(3, KEEP_BAD + 3)]
 
 
 def test_no_file_yet_is_not_a_warning(tmp_path, config, fusion_settings, caplog) -> None:
@@ -216,27 +294,36 @@ def test_robust_after_a_long_absence_starts_from_the_priors(tmp_path, config, ro
 
 
 @pytest.mark.parametrize(
-    "mangle",
+    "mangle, action",
     [
-        lambda doc: json.dumps(doc)[:40],
-        lambda doc: json.dumps({**doc, "method": "fusion"}),  # the other method's file
-        lambda doc: json.dumps({**doc, "car": car_fingerprint({"mass_kg": 1.0}, "robust")}),
-        lambda doc: json.dumps({**doc, "values": {**doc["values"], "mass_ratio": 2.5}}),
-        lambda doc: json.dumps({**doc, "values": {**doc["values"], "bias_mps2": math.nan}}),
+        (lambda doc: json.dumps(doc)[:40], "set aside"),
+        (lambda doc: json.dumps({**doc, "method": "fusion"}), "ignored"),  # the other method's
+        (
+            lambda doc: json.dumps({**doc, "car": car_fingerprint({"mass_kg": 1.0}, "robust")}),
+            "ignored",
+        ),
+        (
+            lambda doc: json.dumps({**doc, "values": {**doc["values"], "mass_ratio": 2.5}}),
+            "set aside",
+        ),
+        (
+            lambda doc: json.dumps({**doc, "values": {**doc["values"], "bias_mps2": math.nan}}),
+            "set aside",
+        ),
     ],
 )
-def test_robust_ignores_a_corrupt_or_foreign_file_with_one_warning(
-    tmp_path, config, robust_settings, caplog, mangle
+def test_robust_sets_a_corrupt_file_aside_ignores_a_foreign_one(
+    tmp_path, config, robust_settings, caplog, mangle, action
 ) -> None:
     s = _robust_saved(tmp_path, config, robust_settings)
     doc = json.loads((tmp_path / STATE_FILE_NAME).read_text())
-    _write(tmp_path, mangle(doc))
+    text = mangle(doc)
+    _write(tmp_path, text)
     fresh = make_estimator(config.vehicle, robust_settings)
     prior = fresh.method.learned()
     with caplog.at_level(logging.INFO, logger="gradientd.service.state"):
         assert not s.restore(fresh, NOW + 5.0)
-    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
-    assert len(warnings) == 1 and "ignored" in warnings[0].getMessage()
+    _one_warning(caplog, tmp_path, action, text)
     assert fresh.method.learned() == prior
 
 
@@ -318,3 +405,46 @@ def test_the_daemon_restores_at_start_and_saves_at_stop(tmp_path, method) -> Non
     kept = m.robust if method == "fusion" else m
     key = "fallback_mass_ratio" if method == "fusion" else "mass_ratio"
     assert saved["values"][key] == pytest.approx(kept.mass_kg / cfg.vehicle.mass_kg)
+
+
+@pytest.mark.parametrize("bad", ["deep", "digits", "fifo"])
+def test_the_daemon_starts_from_the_config_beside_a_bad_state_file(tmp_path, bad, capsys) -> None:
+    """Issue #28: a 30,000-deep array or a 400-digit number crashed the start (exit 1) and a
+    FIFO hung it; the file stayed, so systemd restarted it for ever. Now check-config says
+    what a start will do, and the daemon sets the file aside, counts it
+    (gradientd_learned_state_rejected_total{action="set_aside"}), starts from the config's
+    priors, and its next save writes a good file in the place."""
+    from test_daemon import Harness, drive_frames
+
+    from gradientd.commands.cli import main
+
+    state_file = tmp_path / "state" / STATE_FILE_NAME
+    state_file.parent.mkdir()
+    if bad == "deep":
+        state_file.write_text("[" * 30000 + "]" * 30000)
+    elif bad == "digits":
+        state_file.write_text('{"format": "gradientd learned state", "version": ' + "9" * 400 + "}")
+    else:
+        os.mkfifo(state_file)
+    config_path = _daemon_config(tmp_path, state_file)
+    assert main(["check-config", str(config_path)]) == 0
+    out = capsys.readouterr().out
+    assert f"state   {state_file}: BAD, set aside at start" in out
+    assert stat.S_ISFIFO(os.lstat(state_file).st_mode) if bad == "fifo" else state_file.exists()
+    cfg = load_config(config_path)
+
+    async def run(channel: str):
+        async with Harness(cfg, channel) as h:
+            await h.play(drive_frames(cfg, 2.0, h.t0))
+            await asyncio.sleep(0.1)
+        return h
+
+    h = asyncio.run(asyncio.wait_for(run(f"t-badstate-{bad}"), 30.0))
+    metrics = h.final_metrics
+    key = ("gradientd_learned_state_rejected_total", (("action", "set_aside"),))
+    assert metrics[key] == 1
+    assert len(list(state_file.parent.glob(f"{STATE_FILE_NAME}.bad-*"))) == 1
+    m = h.daemon.pipe.estimator.method
+    assert m.mass_kg == pytest.approx(cfg.vehicle.mass_kg, rel=0.05)  # the config's prior
+    saved = json.loads(state_file.read_text())  # saved at stop: a good file again
+    assert saved["format"] == "gradientd learned state"
