@@ -8,7 +8,7 @@ value table, a comment and an attribute each, as a supplier's export has them;
 `comments`: the same messages with long comments, few tokens per byte), then loads it in
 a fresh process three ways: cantools on the whole file (what 0.1.0 did), and
 `gradientd.can.dbc.read_dbc` with and without its cost bound; prints the peak RSS
-(getrusage of the child) and the wall time of each, and the cost estimate of the
+(the child's VmHWM) and the wall time of each, and the cost estimate of the
 pre-scan (gradientd.can.dbc_bounds.parse_cost).
 """
 
@@ -64,7 +64,7 @@ def write_dbc(path: Path, size_bytes: int, kind: str) -> int:
 
 
 CHILD = r"""
-import json, resource, sys, time
+import json, sys, time
 sys.path.insert(0, sys.argv[1])
 path, how = sys.argv[2], sys.argv[3]
 t0 = time.perf_counter()
@@ -79,10 +79,11 @@ try:
             dbc_bounds.MAX_DBC_TOKENS = 10**12
         dbc.read_dbc(path)
 except Exception as exc:
-    error = str(exc).splitlines()[0][:160]
+    error = str(exc).splitlines()[0][:400]
 elapsed = time.perf_counter() - t0
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(json.dumps({"s": elapsed, "rss_mib": rss, "error": error}))
+# VmHWM: this process image's peak (getrusage's ru_maxrss keeps the forking parent's)
+hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]
+print(json.dumps({"s": elapsed, "rss_mib": int(hwm) / 1024, "error": error}))
 """
 
 

@@ -1,14 +1,18 @@
 """Bounds a DBC must meet before cantools sees it: its cost, and sizes cantools is slow on.
 
 Cost (issue #28): cantools' parse holds every token of the file as an object, about 250
-bytes each, and takes 5-7 us per token (scripts/dbc-cost.py): a 31 MB DBC under the 32 MiB
-file cap took 644 MB RSS where the unit allows 256 MB. `check_parse_cost` counts the
-tokens first (a regular expression over the bytes, stopping at the cap: 0.14 s at most)
-and refuses a DBC of more than MAX_DBC_TOKENS with one line, before any of it is parsed.
+bytes each, and takes 5-7 us per token; and while it reads a quoted string (a comment) it
+holds ~220 bytes per character of it (scripts/dbc-cost.py: a 31 MB DBC under the 32 MiB
+file cap took 1.3 GB RSS and 38 s here, 644 MB in the issue, where the unit allows 256 MB;
+a DBC of one 2 MB comment, 447 MB). `check_parse_cost` counts the tokens first (one
+regular expression over the bytes whose quantifiers are possessive, so that it holds no
+such state itself; it stops at the cap: 0.1 s at most) and refuses, with one line, a DBC
+of more than MAX_DBC_TOKENS tokens or with a string longer than MAX_STRING_BYTES, before
+any of it is parsed (gradientd.can.dbc, on every DBC it reads).
 
-cantools' strict check of a message is quadratic in the message's length: a `BO_` of
-20,000 bytes took 16 s, one of 100,000 over 120 s, so an absurd length in a config's DBC
-would stall a start or a SIGHUP reload. A CAN frame carries at most 64 bytes (CAN FD);
+Sizes: cantools' strict check of a message is quadratic in the message's length: a `BO_`
+of 20,000 bytes took 16 s, one of 100,000 over 120 s, so an absurd length in a config's
+DBC would stall a start or a SIGHUP reload. A CAN frame carries at most 64 bytes (CAN FD);
 a signal starts within them and is at most 64 bytes long. These limits are checked here
 with one regular-expression pass over the text (milliseconds for the largest opendbc
 DBC, 0.8 MB), and the file itself is read bounded (gradientd.files). gradientd.can.dbc
@@ -26,16 +30,20 @@ from gradientd.validate import ConfigError
 MAX_MESSAGE_BYTES = 64  # CAN FD
 MAX_SIGNAL_BITS = 8 * MAX_MESSAGE_BYTES
 # The parse's budget: the unit's MemoryMax (256 MiB, systemd/gradientd.service) less the
-# running daemon (~50 MiB, the old pipeline included: a reload parses beside it) leaves
-# ~200 MiB; 400,000 tokens are ~100 MiB of parse (half of it: the rest is the margin) and
-# ~2.8 s on this machine, 3x the largest DBC opendbc ships (ford_lincoln_base_pt.dbc,
-# 0.8 MB: 132,203 tokens)
-MAX_DBC_TOKENS = 400_000
+# running daemon (~50 MiB; the old pipeline stays until the new one is built) leaves
+# ~200 MiB; 250,000 tokens are ~62 MiB of parse (the rest is the margin: a slower box,
+# the new pipeline beside the old one), ~1.8 s on this machine (7-10 s in user-mode-linux
+# under load, within daemon.reload_timeout_s), twice the largest DBC opendbc ships
+# (ford_lincoln_base_pt.dbc, 0.8 MB: 132,203 tokens)
+MAX_DBC_TOKENS = 250_000
 COST_BYTES_PER_TOKEN = 260  # cantools, measured 238-259 B per token (scripts/dbc-cost.py)
 COST_SECONDS_PER_TOKEN = 7e-6  # measured 5.4-7.0 us per token
 LARGEST_OPENDBC_TOKENS = 132_203
-# a token as cantools' tokenizer sees one: a quoted string, a word or number, any other char
-_TOKEN = re.compile(rb'"(?:[^"\\]|\\.)*"|[A-Za-z0-9_.+\-]+|\S')
+MAX_STRING_BYTES = 16384  # 30x opendbc's longest string (516 bytes): ~3.5 MiB while read
+# a token as cantools' tokenizer sees one: a quoted string (possessive: no backtracking
+# state per character; an unterminated one runs to the end), a word or number, any other
+_TOKEN = re.compile(rb'"(?:[^"\\]++|\\.)*+"?|[A-Za-z0-9_.+\-]+|\S')
+_TOKEN_TEXT = re.compile(_TOKEN.pattern.decode())  # the same over text (a composed DBC)
 
 _MESSAGE = re.compile(r"^[ \t]*BO_[ \t]+\S+[ \t]+(\w+)[ \t]*:[ \t]*(\d+)", re.MULTILINE)
 _SIGNAL = re.compile(
@@ -86,14 +94,30 @@ def check_dbc_bounds(text: str, path: str | Path) -> None:
             raise ConfigError(f"invalid DBC: {problem}", file=path, line=_line(text, m.start()))
 
 
-def count_tokens(data: bytes, limit: int | None = None) -> int:
+def count_tokens(data: bytes | str, limit: int | None = None) -> int:
     """The DBC's tokens, counting stops past `limit` (then limit + 1)."""
-    n = 0
-    for _ in _TOKEN.finditer(data):
+    return _scan(data, limit)[0]
+
+
+def _scan(data: bytes | str, limit: int | None) -> tuple[int, int, int]:
+    """(tokens, the longest string's length, its offset); stops past `limit` tokens or
+    at the first string longer than MAX_STRING_BYTES."""
+    n = longest = at = 0
+    if isinstance(data, str):
+        pattern, quote = _TOKEN_TEXT, '"'
+    else:
+        pattern, quote = _TOKEN, 0x22  # type: ignore[assignment]
+    for m in pattern.finditer(data):  # type: ignore[arg-type]
         n += 1
+        if data[m.start()] == quote:
+            size = m.end() - m.start()
+            if size > longest:
+                longest, at = size, m.start()
+                if size > MAX_STRING_BYTES:
+                    break
         if limit is not None and n > limit:
             break
-    return n
+    return n, longest, at
 
 
 def parse_cost(data: bytes | str) -> int:
@@ -103,17 +127,26 @@ def parse_cost(data: bytes | str) -> int:
 
 
 def check_parse_cost(data: bytes | str, path: str | Path, limit: int | None = None) -> None:
-    """Raise a ConfigError if parsing the DBC would cost more than the budget (at most
-    `limit` tokens; default MAX_DBC_TOKENS)."""
+    """Raise a ConfigError if parsing the DBC (its bytes, or its text with its includes in
+    place) would cost more than the budget: more than `limit` tokens, default
+    MAX_DBC_TOKENS, or a string over MAX_STRING_BYTES."""
     limit = MAX_DBC_TOKENS if limit is None else limit
-    if isinstance(data, str):
-        data = data.encode("utf-8", "replace")
-    if count_tokens(data, limit) <= limit:
+    tokens, longest, at = _scan(data, limit)
+    if longest > MAX_STRING_BYTES:
+        newline = "\n" if isinstance(data, str) else b"\n"
+        raise ConfigError(
+            f"DBC too large to parse within the memory budget: a quoted string of more than "
+            f"{MAX_STRING_BYTES:,} bytes (cantools holds ~220 bytes per character while it "
+            "reads one): shorten that comment",
+            file=path,
+            line=data.count(newline, 0, at) + 1,  # type: ignore[arg-type]
+        )
+    if tokens <= limit:
         return
     mib = COST_BYTES_PER_TOKEN * limit / 2**20
     raise ConfigError(
         f"DBC too large to parse within the memory budget: more than {limit:,} tokens "
-        f"(~{mib:.0f} MiB and ~{COST_SECONDS_PER_TOKEN * limit:.0f} s for cantools; the "
+        f"(~{mib:.0f} MiB and ~{COST_SECONDS_PER_TOKEN * limit:.1f} s for cantools; the "
         f"largest DBC opendbc ships has {LARGEST_OPENDBC_TOKENS:,}): cut it down to the "
         "messages the config maps (and the output message)",
         file=path,

@@ -1,8 +1,10 @@
 """A DBC's parse is bounded by its cost, not only by its size (issue #28), measured in a
 fresh process each (getrusage's peak RSS, wall time):
 
-- a DBC just under MAX_DBC_TOKENS loads, within the parse budget (~100 MiB over the
+- a DBC just under MAX_DBC_TOKENS loads, within the parse budget (~62 MiB over the
   interpreter's own ~31 MiB) and in seconds;
+- one long comment (cantools: ~220 B per character while it reads a string) is refused
+  by its length, naming its line;
 - one over it, and one of 31 MB (under the 32 MiB file cap: 1.3 GB and 38 s for cantools),
   are refused with one line naming the file, before cantools sees them, in well under a
   second and without growing the process beyond reading the file;
@@ -30,7 +32,7 @@ from gradientd.validate import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
 BASE_RSS_MIB = 31.0  # python + cantools imported, before any DBC (scripts/dbc-cost.py)
-BUDGET_MIB = 100.0  # the parse's share of the unit's 256 MiB (gradientd.can.dbc_bounds)
+BUDGET_MIB = 65.0  # the parse's share of the unit's 256 MiB (gradientd.can.dbc_bounds)
 
 
 def _script():
@@ -63,7 +65,7 @@ def test_a_dbc_just_under_the_bound_loads_within_the_budget(tmp_path) -> None:
           f"{r['rss_mib']:.0f} MiB, {r['s']:.2f} s; estimate {estimate:.0f} MiB")  # fmt: skip
     assert r["error"] is None
     assert grew < BUDGET_MIB * 1.1
-    assert r["s"] < 8.0  # within the reload's 10 s (daemon.reload_timeout_s)
+    assert r["s"] < 5.0  # within the reload's 10 s (daemon.reload_timeout_s), with margin
     assert abs(estimate - grew) < 0.25 * grew
 
 
@@ -85,11 +87,26 @@ def test_a_dbc_over_the_bound_is_refused_fast_with_one_line(tmp_path, size_mib) 
     assert f"more than {MAX_DBC_TOKENS:,} tokens" in message
 
 
+def test_one_long_comment_is_refused_fast_with_its_line(tmp_path) -> None:
+    """cantools holds ~220 B per character of a string while it reads it: a DBC of one
+    2 MiB comment took 447 MiB RSS. Refused by the string's length, with its line."""
+    path = tmp_path / "comment.dbc"
+    text = (REPO / "dbc" / "gradientd.dbc").read_text()
+    path.write_text(text + '\nCM_ BO_ 160 "' + "x" * (2 << 20) + '";\n')
+    r = _script().measure(path, "bounded")
+    print(f"2 MiB comment: refused in {r['s']:.2f} s, peak RSS {r['rss_mib']:.0f} MiB")
+    assert r["error"] is not None and "a quoted string of more than 16,384 bytes" in r["error"]
+    assert r["s"] < 1.5 and r["rss_mib"] < BASE_RSS_MIB + 2.2 * 2 + 20
+    with pytest.raises(ConfigError) as info:
+        read_dbc(path)
+    assert info.value.line == text.count("\n") + 2
+
+
 def test_the_largest_opendbc_dbc_is_well_inside_the_bound() -> None:
     opendbc = pytest.importorskip("opendbc")
     dbc = next(Path(opendbc.__file__).parent.rglob("ford_lincoln_base_pt.dbc"))
     tokens = count_tokens(dbc.read_bytes())
     assert tokens == LARGEST_OPENDBC_TOKENS
-    assert tokens < MAX_DBC_TOKENS / 3 + 1
+    assert tokens < MAX_DBC_TOKENS / 1.8
     check_parse_cost(dbc.read_bytes(), dbc)  # not refused
     assert read_dbc(dbc).db.messages
