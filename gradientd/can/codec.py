@@ -361,19 +361,19 @@ class FrameDecoder:
         out: list[Sample] = []
         while q and q[0][0] <= cutoff:
             t_s, plan, gen, data = q.popleft()
+            if data is None:  # withdrawn: a NaN sample for each input it carries
+                out.extend(Sample(t_s, signal, math.nan) for signal in plan.signals)
+                continue
             if gen != plan.gen:
                 continue  # dropped (counted then)
             plan.pending -= 1
-            if data is None:  # withdrawn: a NaN sample for each input it carries
-                out.extend(Sample(t_s, signal, math.nan) for signal in plan.signals)
-            else:
-                out.extend(self._use(plan, data, t_s))
+            out.extend(self._use(plan, data, t_s))
         return out
 
     def _restart(self) -> None:
         """Time went back (another log, a clock step): what is held is not used."""
         for _, plan, gen, data in self._queue:
-            if gen == plan.gen and data is not None:
+            if data is not None and gen == plan.gen:
                 self.unconfirmed[plan.name] += 1
         self._queue.clear()
         for plan in self._plans.values():
@@ -390,11 +390,10 @@ class FrameDecoder:
 
     def _withdraw(self, plan: _Plan, t_s: float) -> None:
         """The message's last values are not to be used: a NaN sample for each input, in
-        the stream's order."""
+        the stream's order (never dropped with the held frames: `_release`)."""
         if plan.live and self._holding:
             plan.live = False
             self._queue.append((t_s, plan, plan.gen, None))
-            plan.pending += 1
 
     @property
     def used(self) -> Counter[str]:

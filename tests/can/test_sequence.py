@@ -178,6 +178,10 @@ def test_a_forged_interleaved_sequence_is_found_and_never_used(
     used += decoder.advance(10.0)
     assert ("ENGINE_DATA", "second_sender", True) in events, dict(decoder.rejects)
     assert ("ENGINE_DATA", "second_sender", False) in events  # it went, a window later
+    # while it was there the torque was withdrawn (INPUT_INVALID), not held until stale
+    torque = [s for s in used if s.signal is Signal.ENGINE_TORQUE]
+    assert any(math.isnan(s.value) for s in torque)
+    assert not any(math.isnan(s.value) for s in torque if s.t_s < (start - 3) * 0.01)
     forged_used = [s for s in used if s.value == FORGED_NM]
     by_t = {round(f[0], 9): f for f in forged}
     for s in forged_used:  # only where the real frame of its counter was lost

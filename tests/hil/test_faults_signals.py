@@ -19,7 +19,6 @@ import hilkit
 import pytest
 from faultkit import MESSAGE_SIGNALS, Car, OutputMonitor
 
-from gradientd.can.codec import RESYNC_FRAMES
 from gradientd.config import load_config
 from gradientd.samples import Signal, Status
 
@@ -147,11 +146,10 @@ def test_malformed_frames_counted_by_reason_never_used(vcan, daemon_config, star
         }
         t_inject = time.monotonic()
         for (message, reason), make in expected.items():
-            # after a bad counter the next RESYNC_FRAMES in-sequence frames are dropped too
-            # (so a spoofer's runs are never used): space those out so the torque stays fresh
-            car.add_extra(
-                message, make, n, every=RESYNC_FRAMES + 2 if reason == "bad_counter" else 1
-            )
+            # a replayed counter is a fork (two frames on one counter: evidence of a second
+            # sender, gradientd.can.sequence): one every 4 frames keeps ENGINE_DATA refused
+            # while they come; the other faults next to every good frame
+            car.add_extra(message, make, n, every=4 if reason == "bad_counter" else 1)
         hilkit.wait_until(lambda: car.extras_pending() == 0, 20.0, 0.1, "injection done")
         time.sleep(0.3)
         after = d.metrics()
@@ -191,14 +189,13 @@ def test_spoofing_sender_at_twice_the_rate_is_never_used(
 ):
     """A second node sends ENGINE_DATA at twice its rate with its own valid counter and
     checksum sequence (MessagePacker fills both) and a forged torque. Interleaved with the
-    real ECU's frames the counter breaks at least once per real frame, and runs shorter
-    than RESYNC_FRAMES are dropped: the output must never carry a gradient computed from
-    the forged torque; it says INPUT_INVALID (the torque withdrawn at the break) or
-    INPUT_STALE instead. The spoofer's first frame continues the real sequence by chance
-    once in 16 runs, and always when its counters follow the real ones (`follow`): it is
-    used until the real ECU's next frame (10 ms) breaks the sequence and withdraws it, so
-    at most one output (an estimate per 20 ms speed frame) can see its torque, and the
-    plausibility check refuses it (IMPLAUSIBLE_INPUT)."""
+    real ECU's frames the two sequences fork or take turns at every real frame (evidence
+    of a second sender, gradientd.can.sequence): the output must never carry a gradient
+    computed from the forged torque; it says INPUT_INVALID (the torque withdrawn at the
+    verdict) or INPUT_STALE instead. The spoofer's first frame continues the real
+    sequence by chance once in 16 runs, and always when its counters follow the real ones
+    (`follow`): it is held 2.5 cycles like every frame (gradientd.can.codec) and dropped
+    when the real ECU's next frame contradicts it, so no output sees its torque."""
     with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
@@ -237,7 +234,7 @@ def test_spoofing_sender_at_twice_the_rate_is_never_used(
     # real frames got through while the spoofer's thread lagged), never a value computed
     # from the forgery
     assert {Status.INPUT_INVALID, Status.INPUT_STALE} & {o.status for o in during}
-    assert statuses["IMPLAUSIBLE_INPUT"] <= 1
+    assert statuses["IMPLAUSIBLE_INPUT"] == 0  # (one could, before the hold: the forgery)
     assert {o.status for o in during} <= {
         Status.VALID, Status.INPUT_STALE, Status.INPUT_INVALID, Status.WARMING_UP,
         Status.IMPLAUSIBLE_INPUT,
