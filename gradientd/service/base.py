@@ -106,6 +106,7 @@ class DaemonBase:
         # estimation_loop.py: what the estimator took
         self._progress_seq = 0  # +1 whenever the estimator took a sample or a cycle ran
         self._last_sample_t: dict[Signal, float] = {}
+        self._rx_mono = -math.inf  # monotonic time frames were last taken off the queue
         self.frames_in = 0
         # output.py: the token bucket, the cycle timer, what went out
         self._tokens = OUTPUT_BURST  # output token bucket (see OUTPUT_BURST)

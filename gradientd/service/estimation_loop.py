@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 
 from gradientd.can.socket_reader import (
     CAN_EFF_FLAG,
@@ -40,6 +41,7 @@ class EstimationLoop(DaemonBase):
         q = self._rxq
         if not q or self._stopping:
             return
+        self._rx_mono = time.monotonic()  # frames came (the hold's quiet-bus release)
         pipe = self.pipe
         decode = pipe.decoder.decode
         push = pipe.estimator.push

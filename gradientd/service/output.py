@@ -172,7 +172,14 @@ class OutputSender(DaemonBase):
 
     def _release_held(self, t_s: float) -> bool:
         """The samples whose hold ended while no frame came (the decoder holds frames where
-        a message has a counter): estimated now, the newest estimate sent. True if sent."""
+        a message has a counter): estimated now, the newest estimate sent. True if sent.
+
+        Only on a bus quiet for a whole hold by the wall clock, with nothing queued: while
+        frames come they release what is due themselves, and a frame still to be decoded
+        may be the real one that contradicts a held forgery."""
+        hold = self.pipe.decoder.hold_s
+        if not hold or self._rxq or time.monotonic() - self._rx_mono < hold:
+            return False
         samples = self.pipe.decoder.advance(t_s)
         if not samples:
             return False

@@ -79,12 +79,29 @@ def _staleness_by_id(config: Path) -> dict[int, float]:
     }
 
 
+def _hold_s(config: Path) -> float:
+    """How long the decoder holds frames (gradientd.can.codec: HOLD_CYCLES of the slowest
+    protected message's DBC cycle) before their samples are used."""
+    from gradientd.can.codec import HOLD_CYCLES, MAX_HOLD_S
+
+    cfg = load_config(config)
+    cycles = [
+        cfg.signals.messages[name].cycle_time_s or 0.0
+        for name, spec in cfg.can.protections.items()
+        if spec.counter and name in cfg.signals.messages
+    ]
+    return min(MAX_HOLD_S, HOLD_CYCLES * max(cycles, default=0.0))
+
+
 def _compare_with_replay(
     run: hilkit.LiveRun, rows: list[hilkit.ReplayRow], config: Path
 ) -> tuple[list[tuple[int, float, int]], dict[str, float]]:
     """Pair each live output frame with the replay's estimate it carries.
 
-    Replay gives one estimate per WHEEL_SPEEDS frame (row k for the k-th in the capture).
+    Replay gives one estimate per WHEEL_SPEEDS frame (row k for the k-th in the capture)
+    once its hold ended (`_hold_s` after it: the decoder uses a frame when a frame that
+    much later has come; the last ones of the capture stay held). Speed frame k is the
+    newest one whose hold had ended by the mapped input frame before the output frame.
     A live frame that follows speed frame k carries row k (the estimate it triggered), or
     an earlier row (speed frame at most LAG_WINDOW_S old) when the cycle timer fired
     before the daemon had read the newest frames: inside UML the guest is sometimes
@@ -99,8 +116,12 @@ def _compare_with_replay(
     """
     outputs = hilkit.decode_outputs(run.capture, OUTPUT_ID)
     speed_idx = [i for i, f in enumerate(run.capture) if f.can_id == SPEED_ID]
-    assert len(rows) == len(speed_idx), "replay gives one estimate per WHEEL_SPEEDS frame"
+    hold = _hold_s(config)
     stale_after = _staleness_by_id(config)
+    t_last = max(f.t_s for f in run.capture if f.can_id in stale_after)
+    held = sum(1 for i in speed_idx if run.capture[i].t_s > t_last - hold)
+    assert len(rows) == len(speed_idx) - held, "one estimate per WHEEL_SPEEDS frame used"
+    speed_t = [run.capture[i].t_s for i in speed_idx]
     last_seen: dict[int, float] = {}
     gap_ends: list[float] = []  # times at which a message came back after a stale gap
     paired = []
@@ -112,6 +133,7 @@ def _compare_with_replay(
     max_diff = 0.0
     k = -1
     pos = 0
+    t_now = -math.inf  # the newest mapped input frame so far
     for i, grade, status in outputs:
         while pos < i:  # inputs up to this output frame, in bus order
             f = run.capture[pos]
@@ -119,10 +141,11 @@ def _compare_with_replay(
                 if f.t_s - last_seen.get(f.can_id, f.t_s) > stale_after[f.can_id]:
                     gap_ends.append(f.t_s)
                 last_seen[f.can_id] = f.t_s
-            if f.can_id == SPEED_ID:
-                k += 1
+                t_now = max(t_now, f.t_s)
             pos += 1
-        if k < 0 or k >= len(speed_idx) - 1:
+        while k + 1 < len(speed_t) and speed_t[k + 1] <= t_now - hold:
+            k += 1  # the newest speed frame whose hold has ended
+        if k < 0 or k >= len(rows) - 1:
             continue  # before the drive's first speed frame or after its last one
         t_out = run.capture[i].t_s
         if prev_out == -math.inf:
@@ -222,8 +245,10 @@ def _check_counts(
 
 
 def _rows_agreement(a: list[hilkit.ReplayRow], b: list[hilkit.ReplayRow]) -> dict[str, float]:
-    """Row-by-row (same speed frame) agreement of two replays of the same drive."""
-    assert len(a) == len(b), "both logs carry the same speed frames"
+    """Row-by-row (same speed frame) agreement of two replays of the same drive (the last
+    speed frames of a log stay held: up to 3 more in one of them, 2.5 cycles of 20 ms)."""
+    assert abs(len(a) - len(b)) <= 3, "both logs carry the same speed frames"
+    a, b = a[: min(len(a), len(b))], b[: min(len(a), len(b))]
     va = np.array([r.valid for r in a])
     vb = np.array([r.valid for r in b])
     both = va & vb
