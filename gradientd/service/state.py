@@ -134,6 +134,7 @@ def parse_document(text: str) -> Any:
     except (ValueError, RecursionError) as exc:
         raise BadStateFile(f"not JSON ({exc})") from None
 
+
 # Plausible ranges of what a method may hand back; mass is relative to the config's.
 _PLAUSIBLE: dict[str, tuple[float, float]] = {
     "mass_ratio": (0.5, 2.0),
@@ -297,9 +298,13 @@ class StateStore:
         except (BadStateFile, UnicodeDecodeError) as exc:
             return "set aside", None, str(exc)
         if state.car != self.car or state.method != self.method:
-            return "ignore", state, (
-                f"it is another car's or method's (saved for {state.method!r}, car "
-                f"{state.car[:8]}; this is {self.method!r}, car {self.car[:8]})"
+            return (
+                "ignore",
+                state,
+                (
+                    f"it is another car's or method's (saved for {state.method!r}, car "
+                    f"{state.car[:8]}; this is {self.method!r}, car {self.car[:8]})"
+                ),
             )
         age = now_unix_s - state.saved_unix_s
         if age < 0.0:
