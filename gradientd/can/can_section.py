@@ -19,6 +19,7 @@ from gradientd.can.forms import SIGNAL_ALIASES, SignalSource
 from gradientd.can.integrity import ProtectionSpec
 from gradientd.can.integrity_section import parse_integrity, protection
 from gradientd.can.mapping import CanSettings, MessageMapping, SignalMap
+from gradientd.can.ranges import parse_ranges
 from gradientd.can.signals_section import (
     MAX_STALENESS_S,
     cycle_time_s,
@@ -119,6 +120,7 @@ def parse_can(
         "output_period_s", 0.02, ge=MIN_OUTPUT_PERIOD_S, le=MAX_OUTPUT_PERIOD_S
     )
     integrity = parse_integrity(sec, dbc)
+    ranges = parse_ranges(sec, db)
     cycles = sec.number("staleness_cycles", 5.0, ge=1.0, le=100.0)
     min_s = sec.number("staleness_min_s", 0.1, gt=0.0, le=MAX_STALENESS_S)
     default_s = sec.number("staleness_default_s", 1.0, gt=0.0, le=MAX_STALENESS_S)
@@ -214,6 +216,7 @@ def parse_can(
         protections=protections,
         unprotected=unprotected,
         protection_reasons=reasons,
+        ranges=ranges,
     )
     smap = SignalMap(messages=messages, staleness_s=staleness, mapped=frozenset(sources))
     return settings, smap

@@ -9,7 +9,8 @@ raised:
     bad_dlc       more payload than the DBC message has, or not a CAN/CAN FD length
     short_data    less payload than the DBC message has
     out_of_range  a mapped signal's raw value outside the DBC's [min|max] (not checked
-                  when the DBC says [0|0], which means "no range")
+                  when the DBC says [0|0], which means "no range"; the config's
+                  `can.ranges` replaces a wrong one: gradientd.can.ranges)
     duplicate     the same payload again: on a message with a counter, the same frame
                   whenever it comes back; without one, within a tenth of its cycle (a log
                   with every frame twice, a gateway echo): dropped, never estimated twice
@@ -55,6 +56,7 @@ from gradientd.can.bits import BitField
 from gradientd.can.extract import Codec, _generic_extractor, _in_range, compile_extractor
 from gradientd.can.integrity import Protection, ProtectionSpec, detect_fields
 from gradientd.can.mapping import CanSettings, MessageMapping, SignalMap, SignalSource
+from gradientd.can.ranges import Ranges, apply_range
 from gradientd.can.sequence import (
     ACCEPT,
     CONFIRM_FRAMES,
@@ -171,11 +173,15 @@ class _Plan:
         protection: Protection | None,
         reset_s: float,
         lenient: bool = False,
+        ranges: Ranges | None = None,
     ) -> None:
         self.name = mm.name
         self.frame_id = mm.frame_id
         self.length = mm.length
         self.codecs = tuple(Codec(message.get_signal_by_name(n), mm.length) for n in mm.dbc_signals)
+        for codec in self.codecs:  # can.ranges: the config's range where the DBC's is wrong
+            if ranges and (mm.name, codec.field.name) in ranges:
+                apply_range(codec, ranges[(mm.name, codec.field.name)])
         index = {c.field.name: i for i, c in enumerate(self.codecs)}
         self.sources: tuple[tuple[SignalSource, tuple[int, ...]], ...] = tuple(
             (s, tuple(index[n] for n in s.needed)) for s in mm.sources
@@ -257,7 +263,8 @@ class FrameDecoder:
             reset_s = max(
                 (signal_map.staleness_s.get(s.signal, 0.0) for s in mm.sources), default=0.0
             )
-            plan = _Plan(mm, message, protection, max(reset_s, 0.1), self.lenient)
+            ranges = can_settings.ranges if can_settings is not None else None
+            plan = _Plan(mm, message, protection, max(reset_s, 0.1), self.lenient, ranges)
             self._plans[frame_key(mm.frame_id, mm.is_extended)] = plan
         self._tracked = tuple(p for p in self._plans.values() if p.track is not None)
         # frames are held (all of them, so that the stream keeps its order) where a

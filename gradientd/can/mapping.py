@@ -18,6 +18,7 @@ from cantools.database import Database
 
 from gradientd.can.forms import SignalSource
 from gradientd.can.integrity import ProtectionSpec
+from gradientd.can.ranges import Ranges
 from gradientd.samples import Sample, Signal
 
 __all__ = ["UNPROTECTED", "CanSettings", "MessageMapping", "SignalMap", "SignalSource"]
@@ -49,6 +50,8 @@ class CanSettings:
     # per mapped message: what protects it (each field and the naming convention, or the
     # config, that found it) or why nothing does
     protection_reasons: Mapping[str, str] = field(default_factory=dict)
+    # `can.ranges`: DBC signal ranges the config overrides (None: not checked)
+    ranges: Ranges = field(default_factory=dict)
 
     @property
     def output_database(self) -> Database:
