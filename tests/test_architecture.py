@@ -34,6 +34,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...], str], ...] = (
      "frames <-> samples (DBC, codec, logs, socket); the pure estimator"),
     ("assembly", ("config", "replay", "evaluation"),
      "one config from every section; the offline pipeline; scores on simulated drives"),
+    ("commissioning", ("commissioning",),
+     "a config's mapping checked against a recording of the car, and corrected"),
     ("applications", ("calibration", "service", "fleet"),
      "calibration from recorded drives; the daemon; batch replay and road maps"),
     ("commands", ("commands",),
