@@ -12,15 +12,24 @@ opening any bus:
   state   the learned-state file (methods robust, fusion): what a start would do with
           it (restore, ignore, or set a bad one aside)
 
+With --log RECORDING (any log `gradientd replay` reads; repeat for several), the mapping
+is checked against a drive of the car (gradientd.commissioning): cycle times, counters and
+checksums, DBC ranges, each input's sign and scale, the gear codes, final drive and tyre
+radius; each finding is one line with its fix, and --write-config OUT writes the config
+with those fixes (comments and order kept; what changed listed at its top).
+
 FILE defaults to what `gradientd run` uses: $GRADIENTD_CONFIG, else
 /etc/gradientd/gradientd.yaml. `gradientd:NAME.yaml` names a config bundled with gradientd.
-Exit status: 0 the config is valid, 78 it is not (one line naming the file, line and key).
-A config whose `vehicle:` section is not complete yet (a first mapping of a car) has its
-CAN side checked and printed all the same, with the vehicle keys still missing (exit 78).
+Exit status: 0 the config is valid (and, with --log, nothing found), 65 --log found
+something, 66 a log cannot be read, 78 the config is not valid (one line naming the file,
+line and key). A config whose `vehicle:` section is not complete yet (a first mapping of a
+car) has its CAN side checked and printed all the same, with the vehicle keys still
+missing (exit 78).
 
 Example:
   gradientd check-config /etc/gradientd/gradientd.yaml
   gradientd check-config gradientd:jaguar-xkr.yaml
+  gradientd check-config my-car.yaml --log track.log --write-config my-car.fixed.yaml
 """
 
 from __future__ import annotations
@@ -43,6 +52,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--quiet", "-q", action="store_true", help="print only the one-line verdict"
     )
+    parser.add_argument(
+        "--log", action="append", dest="logs", metavar="RECORDING",
+        help="check the mapping against this recording of the car (candump, ASC, BLF, "
+        "TRC; repeat for several): each finding one line with its fix",
+    )  # fmt: skip
+    parser.add_argument(
+        "--write-config", metavar="OUT",
+        help="with --log: write the config with the fixes applied to OUT",
+    )  # fmt: skip
 
 
 def _ms(seconds: float | None) -> str:
@@ -215,6 +233,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.file and args.config_opt and args.file != args.config_opt:
         raise UsageError("give the config once: FILE or --config FILE")
+    if args.write_config and not args.logs:
+        raise UsageError("--write-config needs --log RECORDING (the drive it corrects from)")
     path = daemon_config_path(args.file or args.config_opt)
     try:
         config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.commands.cli)
@@ -226,6 +246,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         for line in describe(config):
             print(line)
+    if args.logs:
+        from gradientd.commands._commission import check_log
+
+        return check_log(path, config, args.logs, args.write_config, args.quiet)
     return 0
 
 
