@@ -28,6 +28,8 @@ from gradientd.commissioning.frame_checks import (
 )
 from gradientd.commissioning.gears import check_gear
 from gradientd.commissioning.inputs import mapped_inputs
+from gradientd.commissioning.motion import MIN_DRIVING_S, MOVING_MPS
+from gradientd.commissioning.motion import motion as motion_view
 from gradientd.commissioning.protection import Holding
 from gradientd.commissioning.recording import Recording, from_frames, read_recording
 from gradientd.commissioning.rewrite import raw_config, rewrite
@@ -38,6 +40,7 @@ from gradientd.commissioning.units import (
     check_speed,
     check_wheels,
 )
+from gradientd.samples import Signal
 
 MAX_PASSES = 3
 
@@ -137,11 +140,21 @@ def check_recording(
     """One pass of every check; (findings, the recording's summary lines)."""
     ctx = Context(config, raw_config(text), recording, mapped_inputs(config, recording))
     ctx.notes = notes
-    check_timing(ctx)
-    held = check_integrity(ctx)
-    check_ranges(ctx)
-    for check in PHYSICS:
-        check(ctx)
+    held: dict[str, Holding] = {}
+
+    def integrity(c: Context) -> None:
+        held.update(check_integrity(c))
+
+    for check in (check_timing, integrity, check_ranges, *PHYSICS):
+        try:
+            check(ctx)
+        except Exception as exc:  # one check's bug must not hide the others' findings
+            name = getattr(check, "__name__", "check")
+            ctx.findings.note("internal", name, f"the check failed: {type(exc).__name__}: {exc}")
+    if Signal.VEHICLE_SPEED in ctx.inputs and motion_view(ctx) is None:
+        ctx.findings.note("physics", "recording",
+                          f"less than {MIN_DRIVING_S:g} s of driving above {MOVING_MPS:g} m/s: "
+                          "signs, scales, gears and driveline not checked")  # fmt: skip
     return ctx.findings, _summary(ctx, held)
 
 

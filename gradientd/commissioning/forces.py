@@ -26,10 +26,16 @@ from gradientd.commissioning.units import scale_edits, snap
 from gradientd.model.vehicle import resistance_coefficients, road_load_n
 from gradientd.samples import Signal
 
-TORQUE_GAIN = {True: 0.8, False: 0.6}  # with / without the accelerometer (the slope's bias)
-TORQUE_OK = {True: (0.5, 1.3), False: (0.3, 1.3)}
-BRAKE_OK = (0.6, 1.7)
-MIN_SAMPLES = 50
+# the ratio expected, and the band it keeps on the shipped cars' simulated drives (country,
+# urban, a_road, motorway, stop-and-go on slopes, 300 kg more): with the accelerometer
+# 0.58-0.96; with dv/dt alone (the slope in it, and the car climbs at full load) 0.16-0.69
+TORQUE_GAIN = {True: 0.8, False: 0.4}  # with / without the accelerometer
+TORQUE_OK = {True: (0.4, 1.4), False: (0.12, 1.5)}
+BRAKE_OK = (0.6, 1.7)  # within: the brake coefficient fits (30 s drives vary 1.3-2.0 x)
+BRAKE_FAULT = (0.4, 2.5)  # beyond: a fault (a unit's factor, or the coefficient far off)
+MIN_SAMPLES = 50  # braking
+MIN_DRIVE_SAMPLES = 250  # driving in gear at load (5 s at 50 Hz)
+CALM_MPS2 = 0.7
 RAD_PER_S = 2.0 * math.pi / 60.0
 
 
@@ -67,13 +73,20 @@ def check_torque(ctx: Context) -> None:
     full = veh.engine.max_torque_nm if veh.engine is not None else np.nanpercentile(torque, 99)
     ratio = rotation_ratio(ctx, m, Signal.ENGINE_SPEED)
     locked = steady(m.t_s, ratio) if ratio is not None else np.ones(v.shape, dtype=bool)
-    sel = (m.moving & (v > 5.0) & ~_braking(ctx, m) & locked & np.isfinite(p_need)
+    turbine = held(ctx, Signal.TURBINE_SPEED, m)
+    if turbine is not None:  # a slipping converter or clutch passes less than T omega_e
+        with np.errstate(invalid="ignore"):
+            locked &= np.abs(rpm - turbine) < 0.03 * np.abs(rpm)
+    # little change of speed: the engine's and driveline's rotating parts then take little
+    # of the power (in 1st gear at full throttle they take more than the car)
+    calm = np.abs(m.dvdt_mps2) < CALM_MPS2
+    sel = (m.moving & (v > 5.0) & ~_braking(ctx, m) & locked & calm & np.isfinite(p_need)
            & np.isfinite(p_engine) & (np.abs(torque) > 0.25 * abs(full)))  # fmt: skip
-    if sel.sum() < MIN_SAMPLES:
+    if sel.sum() < MIN_DRIVE_SAMPLES:
         strong = np.abs(torque) > 0.25 * np.nanmax(np.abs(torque))
-        sel = (m.moving & (v > 5.0) & ~_braking(ctx, m) & np.isfinite(p_need)
+        sel = (m.moving & (v > 5.0) & ~_braking(ctx, m) & calm & np.isfinite(p_need)
                & np.isfinite(p_engine) & strong)  # fmt: skip
-        if sel.sum() < MIN_SAMPLES:
+        if sel.sum() < MIN_DRIVE_SAMPLES:
             return
     g = float(np.sum(p_need[sel] * p_engine[sel]) / np.sum(p_engine[sel] ** 2))
     lo, hi = TORQUE_OK[has_ax]
@@ -133,12 +146,23 @@ def check_brake(ctx: Context) -> None:
     f_need = -(veh.mass_kg * a + road_load_n(v, coeffs)) + drive
     f_brake = p * veh.brake_coefficient_n_per_bar
     top = float(np.nanpercentile(p, 99)) if np.isfinite(p).any() else 0.0
+    # real braking: the brake on, and more deceleration than the road load and the
+    # engine explain (0.5 m/s^2 beyond), so that the ratio is not of two small numbers
     sel = (m.moving & np.isfinite(f_need) & np.isfinite(f_brake) & (p > 0.1 * top)
-           & (top > 0))  # fmt: skip
+           & (top > 0) & (f_need > 0.05 * veh.mass_kg * 9.80665))  # fmt: skip
     if sel.sum() < MIN_SAMPLES:
         return
     g = float(np.sum(f_need[sel] * f_brake[sel]) / np.sum(f_brake[sel] ** 2))
     if BRAKE_OK[0] <= g <= BRAKE_OK[1]:
+        return
+    if BRAKE_FAULT[0] <= g <= BRAKE_FAULT[1]:
+        ctx.findings.note(
+            "brake", "vehicle",
+            f"the decelerations need {fmt(g, 3)} x the brake force the config's "
+            f"brake_coefficient_n_per_bar ({veh.brake_coefficient_n_per_bar:g} N/bar) gives: "
+            f"about {fmt(veh.brake_coefficient_n_per_bar * g, 3)} N/bar (gradientd calibrate "
+            "fits it)",
+        )  # fmt: skip
         return
     key = ctx.signal_key(Signal.BRAKE_PRESSURE)
     kb = veh.brake_coefficient_n_per_bar

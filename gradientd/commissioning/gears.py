@@ -71,7 +71,7 @@ def _ratio(ctx: Context, m: Motion) -> _Ratio | None:
     ok = steady(m.t_s, r)
     lr = np.log(r[ok])
     rm = match(peaks(lr), expected_ratios(ctx))
-    if rm is None or rm.n < 2:
+    if rm is None:
         return None
     e = {g: math.log(x * rm.factor) for g, x in expected_ratios(ctx).items()}
     gears, le = np.array(list(e)), np.array(list(e.values()))
@@ -120,12 +120,38 @@ def check_gear(ctx: Context) -> None:
         return
     series = ctx.inputs.get(Signal.GEAR)
     codes = series.code_at(ratio.t_s) if series is not None else np.full(ratio.t_s.shape, -1.0)
-    learned = learn(codes[np.isfinite(codes)], _subset(ratio, np.isfinite(codes)))
+    fin = np.isfinite(codes)
+    learned = _pulling(ctx, src, learn(codes[fin], _subset(ratio, fin)), codes[fin],
+                       ratio.t_s[fin])  # fmt: skip
     busy = [lv for lv in learned.values() if lv.n >= MIN_CODE_SAMPLES]
-    if len(busy) <= 1 and ratio.match.n >= 2:
+    if len(busy) <= 1:
         _stuck(ctx, src, ratio, busy[0] if busy else None)
         return
     _codes(ctx, src, learned)
+
+
+def _pulling(
+    ctx: Context, src: Any, learned: dict[int, Learned], codes: np.ndarray, t_s: np.ndarray
+) -> dict[int, Learned]:
+    """A code the config maps to neutral, park or reverse is relearned as a forward gear
+    only while the engine pulls through it: with the clutch open, a DCT's input shaft (or
+    a gearbox's turbine) still turns with the wheels through a gear that is engaged and
+    shows its ratio, while the engine idles (braking or coasting in N)."""
+    n_fwd = ctx.config.vehicle.forward_gears
+    torque = ctx.corrected(Signal.ENGINE_TORQUE)
+    tq = torque.at(t_s) if torque is not None else None
+    engine = ctx.config.vehicle.engine
+    full = (engine.max_torque_nm if engine is not None
+            else float(np.nanpercentile(tq, 99)) if tq is not None else math.nan)  # fmt: skip
+    out = dict(learned)
+    for c, lv in learned.items():
+        target = src.gear_codes.get(c)
+        if lv.gear is None or target is None or 1 <= target <= n_fwd:
+            continue
+        pulls = tq is not None and float(np.nanmedian(tq[codes == c])) > 0.15 * full
+        if not pulls:
+            out[c] = Learned(lv.code, None, lv.n, lv.ratio, lv.purity)
+    return out
 
 
 def _subset(ratio: _Ratio, keep: np.ndarray) -> _Ratio:

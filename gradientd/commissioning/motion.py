@@ -20,12 +20,14 @@ from gradientd.commissioning.context import Context
 from gradientd.samples import Signal
 
 MOVING_MPS = 3.0  # ratios and gains are read above this speed
+MIN_DRIVING_S = 20.0  # less driving than this (above MOVING_MPS) gives no physics check
 STEADY_LOG = 0.01  # the ratio within 1 % of itself STEADY_S before and after: no shift
 STEADY_S = 0.3
 BIN_LOG = 0.004  # histogram bins of ln(ratio): 0.4 %
 PEAK_MIN_SHARE = 0.02  # a peak holds at least this share of the steady samples...
 PEAK_MIN_N = 20  # ... and this many
 MATCH_LOG = 0.02  # a peak is a gear when within 2 % of its ratio x the common factor
+MIN_GEARS = 3  # peaks on fewer gears than this can match a wrong factor by chance
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
 
@@ -41,6 +43,12 @@ class Motion:
     def moving(self) -> np.ndarray:
         return np.isfinite(self.speed_mps) & (self.speed_mps > MOVING_MPS)
 
+    @property
+    def driving_s(self) -> float:
+        """Time spent above MOVING_MPS (gaps of over a second not counted)."""
+        dt = np.diff(self.t_s)
+        return float(np.sum(dt[(dt < 1.0) & self.moving[1:]]))
+
 
 def derivative(t: np.ndarray, x: np.ndarray, window_s: float = 0.5) -> np.ndarray:
     """Central difference over `window_s` (interpolated; NaN-free x assumed)."""
@@ -51,7 +59,8 @@ def derivative(t: np.ndarray, x: np.ndarray, window_s: float = 0.5) -> np.ndarra
 
 
 def motion(ctx: Context) -> Motion | None:
-    """The speed's time base, with the corrections measured so far (None: no speed)."""
+    """The speed's time base, with the corrections measured so far (None: no speed, or
+    less than MIN_DRIVING_S of driving)."""
     speed = ctx.corrected(Signal.VEHICLE_SPEED)
     if speed is None or speed.t_s.size < 10:
         return None
@@ -59,7 +68,8 @@ def motion(ctx: Context) -> Motion | None:
     t, v = speed.t_s[ok], np.abs(speed.value[ok])
     if t.size < 10:
         return None
-    return Motion(t, v, derivative(t, v))
+    m = Motion(t, v, derivative(t, v))
+    return m if m.driving_s >= MIN_DRIVING_S else None
 
 
 def held(ctx: Context, signal: Signal, m: Motion) -> np.ndarray | None:
@@ -113,7 +123,7 @@ def peaks(log_ratio: np.ndarray) -> list[Peak]:
     lo, hi = float(x.min()), float(x.max())
     nbins = max(1, math.ceil((hi - lo) / BIN_LOG) + 1)
     hist, edges = np.histogram(x, bins=nbins, range=(lo - BIN_LOG / 2, lo + nbins * BIN_LOG))
-    smooth = np.convolve(hist, [1, 2, 3, 2, 1], mode="same") / 9.0
+    smooth = np.convolve(np.pad(hist, 2), [1, 2, 3, 2, 1], mode="valid") / 9.0
     need = max(PEAK_MIN_N, PEAK_MIN_SHARE * x.size)
     out: list[Peak] = []
     order = np.argsort(smooth)[::-1]
@@ -153,8 +163,10 @@ def expected_ratios(ctx: Context) -> dict[int, float]:
 
 
 def match(found: list[Peak], expected: dict[int, float]) -> RatioMatch | None:
-    """The common factor that puts most peaks on a gear (at least two; None: no such)."""
-    if len(found) < 2 or len(expected) < 2:
+    """The common factor that puts most peaks on a gear (at least MIN_GEARS, or every
+    gear of a gearbox with fewer; None: no such)."""
+    need = min(MIN_GEARS, len(expected))
+    if len(found) < need or need < 2:
         return None
     e = {g: math.log(r) for g, r in expected.items()}
     best: tuple[tuple[int, int, float], float, dict[int, Peak]] | None = None
@@ -167,7 +179,7 @@ def match(found: list[Peak], expected: dict[int, float]) -> RatioMatch | None:
                            key=lambda x: x[1])  # fmt: skip
                 if d < MATCH_LOG and (g not in gears or gears[g].n < q.n):
                     gears[g] = q
-            if len(gears) < 2:
+            if len(gears) < need:
                 continue
             res = [q.log_ratio - e[g] for g, q in gears.items()]
             kk = float(np.average(res, weights=[q.n for q in gears.values()]))

@@ -101,14 +101,16 @@ def accel_gain(ctx: Context, m: Motion) -> tuple[float, float]:
     ax = held(ctx, Signal.LONGITUDINAL_ACCEL, m)
     if ax is None:
         return math.nan, math.nan
-    ok = m.moving & np.isfinite(ax)
+    ok = m.moving & np.isfinite(ax) & np.isfinite(m.dvdt_mps2)
+    if ok.sum() < 50 or np.std(m.dvdt_mps2[ok]) < 0.15:
+        return math.nan, math.nan  # too little speeding up and slowing down to tell
     return gain(m.dvdt_mps2[ok], ax[ok])
 
 
 def _rotation_match(ctx: Context, m: Motion) -> tuple[Signal, RatioMatch] | None:
     for signal in (Signal.TURBINE_SPEED, Signal.ENGINE_SPEED):
         rm = ratio_match(ctx, m, signal)
-        if rm is not None and rm.n >= 2:
+        if rm is not None:
             return signal, rm
     return None
 
