@@ -178,6 +178,8 @@ daemon:
   log_level: info                 # debug, info, warning, error
   listen_only: false              # true: estimate and serve metrics, never transmit (bring-up)
   reload_timeout_s: 10            # a SIGHUP reload still loading after this is abandoned
+  commissioning_after_s: 120      # log the mapping's findings (as check-config --log) once
+                                  # after this much driving on a config; 0 = never
 
 metrics:
   enabled: true

@@ -47,6 +47,9 @@ class DaemonSettings:
     # A SIGHUP reload (reading the config and DBC, building the pipeline) that takes longer
     # is abandoned and refused: a config on a hung file system cannot stall later reloads.
     reload_timeout_s: float = 10.0
+    # Log the mapping's findings (gradientd.commissioning, as `check-config --log` makes
+    # them) once, after this much driving on a config; 0 = never.
+    commissioning_after_s: float = 120.0
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,9 @@ def parse_daemon(section: Section) -> DaemonSettings:
         listen_only=section.boolean("listen_only", d.listen_only),
         reload_timeout_s=section.number(
             "reload_timeout_s", d.reload_timeout_s, ge=0.5, le=300.0
+        ),
+        commissioning_after_s=section.number(
+            "commissioning_after_s", d.commissioning_after_s, ge=0.0, le=86400.0
         ),
     )
     section.finish()

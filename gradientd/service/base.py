@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from gradientd.can.socket_reader import Frame, Reader
+from gradientd.commissioning.live import live_commissioning
 from gradientd.config import Config
 from gradientd.samples import Estimate, Signal, Status
 from gradientd.service.clock import Clock
@@ -108,6 +109,9 @@ class DaemonBase:
         self._last_sample_t: dict[Signal, float] = {}
         self._rx_mono = -math.inf  # monotonic time frames were last taken off the queue
         self.frames_in = 0
+        # ... and the one-shot commissioning of the config's first drive (issue #26)
+        self._commission = live_commissioning(self.config)
+        self._commission_keep = self._commission.keep if self._commission else None
         # output.py: the token bucket, the cycle timer, what went out
         self._tokens = OUTPUT_BURST  # output token bucket (see OUTPUT_BURST)
         self._token_t = -math.inf  # clock time of its last refill

@@ -7,7 +7,10 @@ counted by reason, never raises), each Sample pushed through the streaming estim
 (the very code replay and the tests run), and the newest Estimate of the batch handed to
 the output (OutputSender._send). An exception in decode or estimate is counted, logged
 (rate limited) and that frame or sample skipped. `_check_clock_step` (every second)
-restarts the estimator when the wall clock steps.
+restarts the estimator when the wall clock steps. Until a config's first
+`daemon.commissioning_after_s` of driving, each frame is also kept for its one-shot
+commissioning (`_commission_tick`: handed to the worker thread, which logs the findings;
+gradientd.commissioning.live).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from gradientd.can.socket_reader import (
 )
 from gradientd.samples import Estimate
 from gradientd.service.base import DaemonBase
+from gradientd.service.worker import WorkerUnavailable
 
 log = logging.getLogger("gradientd")
 
@@ -54,6 +58,7 @@ class EstimationLoop(DaemonBase):
         newest_rx_t = 0.0
         decoded_any = progressed = False
         budget = self.config.daemon.rx_batch_frames
+        keep = self._commission_keep  # frames for the one-shot commissioning, until it runs
         while q and budget:
             budget -= 1
             t_s, can_id, data = q.popleft()
@@ -66,6 +71,8 @@ class EstimationLoop(DaemonBase):
             fid = can_id & (CAN_EFF_MASK if ext else CAN_SFF_MASK)
             self.frames_in += 1
             received[names.get((fid, ext), "unmapped")] += 1
+            if keep is not None:
+                keep((t_s, fid, ext, data))
             try:
                 samples = decode(fid, data, t_s, ext)
             except Exception as exc:
@@ -89,10 +96,30 @@ class EstimationLoop(DaemonBase):
         if decoded_any and not self._traffic:
             self._first_traffic()
         if newest is not None:
+            if keep is not None:
+                self._commission_tick(newest)
             self._send(newest, newest_rx_t)
         if q and self._loop is not None and not self._wake_pending:
             self._wake_pending = True
             self._loop.call_soon(self._drain)
+
+    def _commission_tick(self, est: Estimate) -> None:
+        """Count driving time; once there is enough, hand the frames to the worker thread
+        for the one-shot commissioning (gradientd.commissioning.live), which logs."""
+        c = self._commission
+        if c is None or not c.moving(est.t_s, est.speed_mps):
+            return
+        frames = c.take()
+        self._commission_keep = None
+
+        def done(result: object, exc: BaseException | None) -> None:  # on the worker
+            if exc is not None:
+                log.warning("commissioning: the check failed: %s: %s", type(exc).__name__, exc)
+
+        try:
+            self._worker.submit(lambda: c.run(frames), done)
+        except WorkerUnavailable as exc:
+            log.warning("commissioning: no worker thread (%s): not checked", exc)
 
     def _check_clock_step(self) -> None:
         """A stepped wall clock (NTP, RTC) would make new frames look out of order or stale

@@ -30,6 +30,7 @@ import gc
 import logging
 from typing import Any
 
+from gradientd.commissioning.live import live_commissioning
 from gradientd.config import Config, load_config
 from gradientd.service.base import DaemonBase
 from gradientd.service.pipeline import Pipeline, build_pipeline
@@ -146,6 +147,8 @@ class Reloader(DaemonBase):
         if pipe.estimator is not old.estimator or new.state != old.config.state:
             self._learned = self._restore_learned()
         self._rxq_max = new.daemon.rx_queue_frames
+        self._commission = live_commissioning(new)  # a new mapping: its own first drive
+        self._commission_keep = self._commission.keep if self._commission else None
         self._limit.interval_s = new.daemon.send_error_log_interval_s
         self._bind_metric_children()
         if reopen:

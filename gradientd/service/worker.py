@@ -1,4 +1,5 @@
-"""One long-lived worker thread for the daemon's blocking jobs (SIGHUP reloads).
+"""One long-lived worker thread for the daemon's blocking jobs (SIGHUP reloads, and the
+one-shot commissioning of a config's first drive: gradientd.commissioning.live).
 
 A reload reads the config and the DBC and builds a pipeline: 0.1-1 s of work that must
 not stall the event loop, so it runs on a thread. Two things went wrong with a thread
