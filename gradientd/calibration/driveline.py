@@ -28,7 +28,7 @@ acceleration and flat-road prediction), so calibration sees what the estimator s
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,8 +45,10 @@ from gradientd.model.vehicle import (
 from gradientd.samples import Sample
 
 __all__ = [
+    "Design",
     "DrivelineFit",
     "DrivelineRows",
+    "driveline_design_rows",
     "driveline_rows",
     "driveline_rows_from_front",
     "driveline_yaml",
@@ -217,6 +219,14 @@ def _design(rows: DrivelineRows, vehicle: VehicleParams, eff0: np.ndarray, gears
     return np.column_stack(cols), y
 
 
+def driveline_design_rows(
+    rows: DrivelineRows, vehicle: VehicleParams, eff0: np.ndarray, gears: Sequence[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The fit's design and target of `rows` (all in `gears`): the columns per gear
+    [eff_g, dM_g], then [loss, P_acc, T_off]; overrun rows linearised at eff0."""
+    return _design(rows, vehicle, eff0, gears)
+
+
 def _wheel_per_engine(vehicle: VehicleParams) -> np.ndarray:
     """i_g i_d / r by gear code (gear_table layout): wheel force (N) per engine-side N m."""
     ratios = np.array(gear_ratio_table(vehicle))
@@ -265,8 +275,19 @@ def gears_with_data(rows: DrivelineRows, vehicle: VehicleParams) -> list[int]:
     ]
 
 
-def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
-    """Least-squares fit of the driveline (see the module docstring)."""
+# (efficiency per gear so far, the gears fitted) -> (design, target) of the least squares
+Design = Callable[[np.ndarray, Sequence[int]], tuple[np.ndarray, np.ndarray]]
+
+
+def fit_driveline(
+    rows: DrivelineRows, vehicle: VehicleParams, design: Design | None = None
+) -> DrivelineFit:
+    """Least-squares fit of the driveline (see the module docstring).
+
+    `design`: the least squares' rows other than `rows` themselves (`rows` then only
+    count the gears' data and report the fit), e.g. the GNSS-referenced fit's bins
+    (gradientd.calibration.gnss_fit), whose columns are `_design`'s smoothed over road
+    distance."""
     notes: list[str] = []
     n_gears = vehicle.forward_gears
     counts = {g: int(np.sum(rows.gear == g)) for g in range(1, n_gears + 1)}
@@ -287,7 +308,7 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
     eff_std: dict[int, float] = {}
     if len(r):
         for _ in range(3):
-            x, y = _design(r, vehicle, eff, gears)
+            x, y = _design(r, vehicle, eff, gears) if design is None else design(eff, gears)
             coef, cov = _solve_with_priors(x, y, [typical_inertia_kg(vehicle, g) for g in gears])
             for k, g in enumerate(gears):
                 eff[g - 1] = float(np.clip(coef[2 * k], 0.6, 1.0))
@@ -302,8 +323,8 @@ def fit_driveline(rows: DrivelineRows, vehicle: VehicleParams) -> DrivelineFit:
     if len(gears) >= 2:
         w = np.array([counts[g] for g in gears], dtype=float) ** 0.5
         dmv = np.array([dm[g] for g in gears])
-        design = np.column_stack([np.ones(len(gears)), k2 * eff[np.array(gears) - 1]])
-        c0, c1 = np.linalg.lstsq(design * w[:, None], dmv * w, rcond=None)[0]
+        phys = np.column_stack([np.ones(len(gears)), k2 * eff[np.array(gears) - 1]])
+        c0, c1 = np.linalg.lstsq(phys * w[:, None], dmv * w, rcond=None)[0]
     else:
         c0, c1 = 0.0, 0.0
         notes.append("fewer than two gears fitted: no rotating inertia")

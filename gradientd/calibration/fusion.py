@@ -100,20 +100,43 @@ def _calibration_options(base: FusionOptions) -> FusionOptions:
     )
 
 
+def _ordinary_options(base: FusionOptions, offset: tuple[float, float]) -> FusionOptions:
+    """Ordinary drives (gradientd.calibration.gnss_fit): the offset known from the GNSS
+    gradient (value, one-sigma), the resistance as calibrated from such drives (wind on
+    some days: the bias as wide as the method's own prior), the mass with people in it."""
+    return dataclasses.replace(
+        _calibration_options(base),
+        accel_offset_mps2=offset[0],
+        accel_offset_std_mps2=offset[1],
+        bias_std_mps2=base.bias_std_mps2,
+        bias_drift_mps2_per_sqrt_s=base.bias_drift_mps2_per_sqrt_s,
+        bias_speed_std_per_s=base.bias_speed_std_per_s,
+        mass_std_kg=base.mass_std_kg,
+    )
+
+
 def calibrate_accelerometer(
     drives: Sequence[Sequence[Sample]],
     vehicle: VehicleParams,
     settings: EstimatorSettings,
     level: Sequence[bool] | None = None,
+    offset_prior: tuple[float, float] | None = None,
 ) -> AccelCalibration:
     """Learn the accelerometer's constants from calibration drives (see the module doc).
 
     level[i]: drive i is on a road known to be level (the gradient is then 0, not
-    estimated: the offset needs no force balance at all); default: all of them."""
+    estimated: the offset needs no force balance at all); default: all of them.
+    offset_prior: ordinary drives instead, the offset (value, one-sigma) known from
+    elsewhere (the GNSS gradient): pitch, delay and slip are learned with it."""
     from gradientd.estimation.frontend import Estimator
 
     base = settings.options if isinstance(settings.options, FusionOptions) else FusionOptions()
-    st = dataclasses.replace(settings, method="fusion", options=_calibration_options(base))
+    options = (
+        _calibration_options(base)
+        if offset_prior is None
+        else _ordinary_options(base, offset_prior)
+    )
+    st = dataclasses.replace(settings, method="fusion", options=options)
     learned: dict[str, float] | None = None
     updates = fused = 0
     flags = [True] * len(drives) if level is None else [bool(x) for x in level]

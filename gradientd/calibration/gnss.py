@@ -363,11 +363,14 @@ class GradeProfile:
     def smooth(
         self, d_m: np.ndarray, values: np.ndarray, valid: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Per bin: the slope's weights put on `values` over road distance (rows at road
-        distances d_m in order, each standing for the distance to the next), and the
-        share of those weights on valid rows. Invalid rows are left out and the rest
-        weighted up: where the share is near 1, the result is what the GNSS slope
-        would be if `values` were the road's sin(grade)."""
+        """Per bin: the slope's weights put on `values` of the valid rows (rows at road
+        distances d_m in order, each standing for the distance to the next; invalid or
+        non-finite rows count as 0), and the share of the weights on valid rows.
+
+        Were `values` the road's sin(grade) on every row, the first is the GNSS slope
+        exactly; a model that holds on the valid rows only is compared with the GNSS
+        slope less the invalid rows' part (gradientd.calibration.gnss_fit puts the GNSS
+        gradient itself in for them, a tenth of the weight at most)."""
         n, half = len(self.x_m), self.half
         if n == 0 or len(d_m) < 2:
             return np.full(n, np.nan), np.zeros(n)
@@ -382,8 +385,9 @@ class GradeProfile:
         num = (k * _band(total, half)[:, 1:]).sum(1)
         den = (k * _band(length, half)[:, 1:]).sum(1)
         whole = (k * _band(full, half)[:, 1:]).sum(1)
-        share = np.where(whole > 0, den / np.where(whole > 0, whole, 1.0), 0.0)
-        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan), share
+        has = whole > 0
+        share = np.where(has, den / np.where(has, whole, 1.0), 0.0)
+        return np.where(has, num / np.where(has, whole, 1.0), np.nan), share
 
 
 def grade_profile(

@@ -134,9 +134,12 @@ def test_smooth_leaves_out_invalid_rows_and_says_so() -> None:
     x = np.where(valid, 1.0, 1e6)  # what the invalid rows carry must not count
     sm, share = prof.smooth(d, x, valid)
     k = np.searchsorted(prof.x_m, 18.0 * 102.0)
-    assert sm[k] == pytest.approx(1.0)
     assert 0.3 < share[k] < 0.8
-    assert share[k + 80] == pytest.approx(1.0)  # 400 m on
+    assert sm[k] == pytest.approx(share[k])  # the valid rows' part of the weights
+    assert share[k + 80] == pytest.approx(1.0) and sm[k + 80] == pytest.approx(1.0)  # 400 m on
+    # the valid rows' part and the invalid rows' part make the whole
+    rest, _ = prof.smooth(d, np.ones(len(t)), ~valid)
+    assert sm[k] + rest[k] == pytest.approx(1.0)
 
 
 def curved_path(seed: int, scale: float, grade_deg: float):
