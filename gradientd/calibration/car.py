@@ -15,8 +15,8 @@ gradient), never from a simulator, in this order:
    the method that uses it is in this build (gradientd.calibration.fusion),
    from every level-road drive (coastdown, braking and level runs);
 7. what the data did not cover (gradientd.calibration.coverage): each gear's speed and
-   torque range seen against the range of the usage drives, lock-up never seen, no
-   braking runs, ...
+   torque range seen against the range of the usage drives and against what the gear
+   is driven at, lock-up never seen, no braking runs, ...
 
 The result is one config that runs the recommended method as it is: `method: robust`
 with the fitted driveline (the README's recommendation) once the driveline is fitted,
@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from gradientd.calibration import paper as cal
-from gradientd.calibration.coverage import Coverage, coverage_warnings, operating_range
+from gradientd.calibration.coverage import calibration_coverage
 from gradientd.calibration.driveline import (
     DrivelineFit,
     DrivelineRows,
@@ -152,7 +152,12 @@ def calibrate_car(
         # the more of them, the better the car's offset)
         flat = [*coast, *brakes, *level]
         _step_accelerometer(out, settings, flat, refd, write_block=fusion)
-    out.warnings += _coverage(out, st, _of(drives, "usage"), fronts, bool(level or refd))
+    warnings, out.report["coverage"] = calibration_coverage(
+        out.vehicle, st, [d.samples for d in _of(drives, "usage")], fronts, out.fitted,
+        out.report, bool(level or refd),
+        out.driveline.notes if out.driveline is not None else (),
+    )  # fmt: skip
+    out.warnings += warnings
     return out
 
 
@@ -425,46 +430,3 @@ def _step_accelerometer(
     )
     out.report["accelerometer"] = dataclasses.asdict(acc)
     out.fitted.append("accelerometer")
-
-
-# -- 7. coverage ----------------------------------------------------------------------
-
-
-def _coverage(
-    out: Calibration,
-    settings: EstimatorSettings,
-    usage: Sequence[RecordedDrive],
-    fronts: Sequence[FrontBatch],
-    has_reference: bool,
-) -> list[str]:
-    """Warnings about what the calibration data did not cover (gradientd.calibration.coverage)."""
-    vehicle = out.vehicle
-    plain = dataclasses.replace(vehicle, driveline=None)
-    used = [front_end_batch(d.samples, plain, settings) for d in usage]
-    coast = out.report.get("coastdown")
-    cov = Coverage(
-        vehicle=vehicle,
-        seen=operating_range(fronts, vehicle),
-        usage=operating_range(used, vehicle) if used else None,
-        has_coastdown="coastdown" in out.fitted,
-        has_braking="braking" in out.fitted,
-        has_reference=has_reference,
-        lockup_checkable=_lockup_checkable(vehicle, settings),
-        coastdown_max_mps=coast["speed_range_mps"][1] if coast else None,
-        usage_max_mps=max(
-            (float(np.percentile(f.speed_mps, 99.5)) for f in used if len(f)), default=None
-        ),
-        driveline_notes=out.driveline.notes if out.driveline is not None else (),
-    )
-    out.report["coverage"] = cov.as_dict()
-    return coverage_warnings(cov)
-
-
-def _lockup_checkable(vehicle: VehicleParams, settings: EstimatorSettings) -> bool:
-    """Is there a converter and a way to see its slip (engine and turbine speed or slip)?"""
-    mapped = settings.mapped_signals
-    return (
-        vehicle.converter is not None
-        and Signal.ENGINE_SPEED in mapped
-        and (Signal.TURBINE_SPEED in mapped or Signal.TC_SLIP in mapped)
-    )

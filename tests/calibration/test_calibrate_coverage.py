@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from gradientd.calibration.coverage import (
     LOCKED_SLIP_RPM,
     Coverage,
     GearRange,
     coverage_warnings,
+    gear_span_mps,
     operating_range,
 )
 from gradientd.estimation import FrontBatch
@@ -43,7 +46,9 @@ def coverage(seen, usage=None, **kw) -> Coverage:
 
 
 def full(**over):
-    out = {g: gear_range(g, (8.0, 30.0), locked=100) for g in range(1, 6)}
+    """Every gear over 8-38 m/s: every speed band, and each gear's span of ordinary
+    driving (coverage.gear_span_mps) too."""
+    out = {g: gear_range(g, (8.0, 38.0), locked=100) for g in range(1, 6)}
     return out | over
 
 
@@ -57,16 +62,19 @@ def test_a_gear_seen_only_in_part_of_its_speed_range_is_named() -> None:
     usage = full()
     usage[5] = gear_range(5, (12.0, 33.0))
     warnings = coverage_warnings(coverage(seen, usage))
-    assert len(warnings) == 1
+    assert len(warnings) == 2
     assert "gear 5 seen only at 18.0-26.0 m/s" in warnings[0]
     assert "12.0-33.0 m/s in the usage drives" in warnings[0]
+    # and, usage drives or not, the part of 5th gear's ordinary span not seen
+    assert warnings[1].startswith("gear 5 driven at 18-26 m/s in the calibration drives, "
+                                  "not at 26-36 m/s")  # fmt: skip
 
 
 def test_a_torque_range_not_seen_is_named() -> None:
     seen = full()
-    seen[3] = gear_range(3, (8.0, 30.0), tq=(0.0, 120.0))
+    seen[3] = gear_range(3, (8.0, 38.0), tq=(0.0, 120.0))
     usage = full()
-    usage[3] = gear_range(3, (8.0, 30.0), tq=(-50.0, 400.0))
+    usage[3] = gear_range(3, (8.0, 38.0), tq=(-50.0, 400.0))
     (w,) = coverage_warnings(coverage(seen, usage))
     assert w.startswith("gear 3 seen only at 0..120 N*m engine torque")
 
@@ -85,12 +93,12 @@ def test_a_gear_never_seen_is_named_with_or_without_usage_drives() -> None:
 
 
 def test_lockup_never_seen_and_missing_tests() -> None:
-    seen = {g: gear_range(g, (8.0, 30.0), locked=0) for g in range(1, 6)}
+    seen = {g: gear_range(g, (8.0, 38.0), locked=0) for g in range(1, 6)}
     (w,) = coverage_warnings(coverage(seen, lockup_checkable=True))
     assert w.startswith("lock-up never seen")
     # without a converter slip on the bus, nothing can be said about lock-up
     assert coverage_warnings(coverage(seen, lockup_checkable=False)) == []
-    seen[3] = gear_range(3, (8.0, 30.0), locked=500)
+    seen[3] = gear_range(3, (8.0, 38.0), locked=500)
     (w,) = coverage_warnings(coverage(seen, full(), lockup_checkable=True))
     assert w.startswith("lock-up never seen in gear 1, 2, 4, 5")
     w = coverage_warnings(
@@ -126,3 +134,36 @@ def test_operating_range_counts_valid_rows_by_gear() -> None:
     assert out[2].speed_mps[0] >= 5.0 and out[2].speed_mps[1] <= speed[599]
     assert out[4].locked_rows == 160  # even rows, not the shifting tenth
     assert out[2].torque_nm == (150.0, 150.0)
+
+
+def test_the_speeds_a_gear_is_driven_at_but_was_not_seen_at() -> None:
+    # 3rd gear of the XKR runs 1200-3000 rpm at 9.8-24.4 m/s; seen at 10-15 only
+    assert gear_span_mps(VEHICLE, 3, 8.0) == pytest.approx((9.757, 24.392), abs=0.01)
+    assert gear_span_mps(VEHICLE, 5, 8.0) == pytest.approx((16.575, 36.0), abs=0.01)
+    seen = full()
+    seen[3] = gear_range(3, (10.0, 15.0))
+    (w,) = coverage_warnings(coverage(seen))
+    assert w.startswith("gear 3 driven at 10-15 m/s in the calibration drives, not at "
+                        "15-24 m/s where it is driven")  # fmt: skip
+    c = coverage(seen)
+    assert c.gear_gaps() == {3: [(15.0, pytest.approx(24.392, abs=0.01))]}
+    assert c.as_dict()["not_spanned"]["gears"] == {"3": [[15.0, c.gear_gaps()[3][0][1]]]}
+
+
+def test_speed_bands_the_drives_did_not_span() -> None:
+    seen = {g: gear_range(g, (8.0, 20.0)) for g in range(1, 6)}
+    w = coverage_warnings(coverage(seen))
+    assert w[-1].startswith("speeds not spanned by the calibration drives: 20-35 m/s")
+    assert any(x.startswith("gear 5 driven at 8-20 m/s") for x in w)
+    # faster usage drives widen what is asked for
+    assert coverage(seen, usage_max_mps=44.0).band_gaps()[-1] == (40.0, 44.0)
+
+
+def test_resistance_and_brakes_from_gnss_drives() -> None:
+    c = coverage(full(), has_coastdown=False, has_braking=False, resistance_from_gnss=True,
+                 brake_from_gnss_std=5.0)  # fmt: skip
+    (w,) = coverage_warnings(c)
+    assert w.startswith("no coastdown runs: A, B, C fitted on the ordinary drives")
+    c = dataclasses.replace(c, brake_from_gnss_std=40.0)  # of 253 N/bar: little braking
+    assert coverage_warnings(c)[1].startswith("little braking on the ordinary drives: kb "
+                                              "known to +/- 40 N/bar")  # fmt: skip
