@@ -69,7 +69,9 @@ if [ "$CAR" = xkr ]; then
     # the paper's model alone (issue #3): coastdown, brakes, eta (exact and the paper's GA)
     calibrate --no-driveline --eta-method both --out configs/sim-xkr-calibrated.yaml
 fi
-calibrate --out "$OUT"
+# --method robust: the configs run the sensorless method (the data sheet configs map the
+# ESC accelerometer, for which calibrate would recommend fusion: configs/sim-xkr-fusion.yaml)
+calibrate --method robust --out "$OUT"
 # say where the written config comes from, above the base config's own header
 {
     echo "# WRITTEN by scripts/sim-calibrate.sh $CAR: \`gradientd calibrate\` on the simulated"

@@ -16,11 +16,20 @@ gradient), never from a simulator, in this order:
    from every level-road drive (coastdown, braking and level runs);
 7. what the data did not cover (gradientd.calibration.coverage): each gear's speed and
    torque range seen against the range of the usage drives and against what the gear
-   is driven at, lock-up never seen, no braking runs, ...
+   can be driven at, lock-up never seen, no braking runs, ...
 
-The result is one config that runs the recommended method as it is: `method: robust`
-with the fitted driveline (the README's recommendation) once the driveline is fitted,
-the paper's method otherwise.
+Ordinary drives with GNSS (kind "gnss": the bus's GNSS or a track beside the log) stand
+in for the references a user does not have (gradientd.calibration.gnss_steps): the GNSS
+altitude over road distance is the gradient, and against it A, B, C (those no coastdown
+fixed), kb (without braking runs), eta, the driveline and the accelerometer's offset
+are fitted. A level road or a surveyed gradient is exact where GNSS is not: with level
+or --drive logs, eta and the driveline come from those, and the GNSS drives count for
+the coverage only.
+
+The result is one config that runs the recommended method as it is: `method: fusion`
+where the ESC accelerometer is mapped (the gradient from kinematics, the force balance
+for what they do not tell), else `method: robust` with the fitted driveline, and the
+paper's method without one (or the method asked for, `CalibrationOptions.method`).
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from gradientd.calibration import gnss_steps
 from gradientd.calibration import paper as cal
 from gradientd.calibration.coverage import calibration_coverage
 from gradientd.calibration.driveline import (
@@ -41,6 +51,7 @@ from gradientd.calibration.driveline import (
     fit_driveline,
     gears_with_data,
 )
+from gradientd.calibration.gnss import GnssFixes
 from gradientd.estimation import FrontBatch, front_end_batch
 from gradientd.estimation.benchmark import (
     BenchmarkParams,
@@ -60,7 +71,8 @@ __all__ = [
 ]
 
 # what a recorded drive is for (the `gradientd calibrate` flag it was given with)
-KINDS = ("coastdown", "braking", "level", "drive", "usage")
+KINDS = ("coastdown", "braking", "level", "drive", "usage", "gnss")
+METHODS = ("auto", "mangan2007", "robust", "fusion")  # what CalibrationOptions.method takes
 # The robust method's shift hold-off with a fitted driveline: its rotating mass per gear
 # explains most of a shift's transient, so it settles sooner than the paper's model (0.5 s).
 DRIVELINE_SHIFT_HOLDOFF_S = 0.3
@@ -72,17 +84,22 @@ class RecordedDrive:
 
     kind: coastdown / braking (level-road tests), level (a drive on a level road),
     drive (a drive with a reference gradient: `reference`, else the inclinometer
-    benchmark), usage (ordinary driving, no reference: the operating range to cover).
+    benchmark), usage (ordinary driving, no reference: the operating range to cover),
+    gnss (ordinary driving with `gnss`, its fixes on the log's clock: the reference).
     """
 
     name: str
     kind: str
     samples: Sequence[Sample]
     reference: tuple[np.ndarray, np.ndarray] | None = None  # (t_s, grade_deg) surveyed
+    gnss: GnssFixes | None = None
+    gnss_source: str = "the bus"  # where the fixes came from (the report says)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"unknown kind of drive {self.kind!r}; one of {', '.join(KINDS)}")
+        if self.kind == "gnss" and self.gnss is None:
+            raise ValueError(f"{self.name}: a GNSS drive without GNSS fixes")
 
 
 @dataclass(frozen=True)
@@ -92,6 +109,7 @@ class CalibrationOptions:
     eta_window_s: float = 0.2  # short enough for the shifting code to have rows of its own
     min_speed_mps: float | None = None  # rows for eta at or above this; default the gate
     driveline: bool = True  # fit the driveline (and recommend the robust method)
+    method: str = "auto"  # METHODS: auto recommends (fusion, robust); else that one
 
 
 @dataclass
@@ -100,8 +118,10 @@ class Calibration:
 
     vehicle: VehicleParams
     estimator: dict[str, Any] = field(default_factory=dict)  # keys of `estimator:` to set
+    estimator_comments: dict[str, str] = field(default_factory=dict)  # why, above a key
     estimator_blocks: list[str] = field(default_factory=list)  # sub-sections (YAML text)
     fitted: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # for the vehicle section's comment
     lines: list[str] = field(default_factory=list)  # the fit report, one line each
     warnings: list[str] = field(default_factory=list)  # what the data did not cover
     report: dict[str, Any] = field(default_factory=dict)  # the same as data (--json)
@@ -125,6 +145,7 @@ def calibrate_car(
     brakes = _of(drives, "braking")
     level = _of(drives, "level")
     refd = _of(drives, "drive")
+    gset = _step_gnss(out, _of(drives, "gnss"))
     if coast:
         _step_coastdown(out, coast)
     if brakes:
@@ -132,33 +153,169 @@ def calibrate_car(
     bench = _step_benchmark(out, level) if level else BenchmarkParams()
     if level or refd:
         _step_eta(out, settings, level, refd, bench, options)
+    elif gset is not None:
+        _step_paper_gnss(out, settings, gset, options)
     # the front end's rows of every drive with a known gradient, before the driveline
-    known = [d for d in drives if d.kind != "usage"]
+    known = [d for d in drives if d.kind not in ("usage", "gnss")]
     st = dataclasses.replace(settings, model="coastdown")
     plain = dataclasses.replace(out.vehicle, driveline=None)
     fronts = [front_end_batch(d.samples, plain, st) for d in known]
-    if options.driveline and known:
+    gnss_fronts = gnss_steps.fronts(out.vehicle, settings, gset) if gset is not None else []
+    by_gnss = gset is not None and not (level or refd)  # GNSS is the reference
+    if options.driveline and by_gnss:
+        assert gset is not None
+        _step_driveline_gnss(out, settings, gset, gnss_fronts)
+    elif options.driveline and known:
         _step_driveline(out, settings, known, fronts, bench)
-    # the method written: a config that asks for the accelerometer's method keeps it (with
-    # the accelerometer calibrated below); else robust once the driveline is fitted
-    fusion = settings.method == "fusion"
-    if out.driveline is not None:
-        out.estimator["method"] = "fusion" if fusion else "robust"
-        out.estimator["model"] = "coastdown"  # both take vehicle.driveline themselves
-        out.estimator["shift_holdoff_s"] = DRIVELINE_SHIFT_HOLDOFF_S
-    if Signal.LONGITUDINAL_ACCEL in settings.mapped_signals:
+    accel = Signal.LONGITUDINAL_ACCEL in settings.mapped_signals
+    method = _choose_method(out, settings, options, accel)
+    fusion = method == "fusion"
+    if accel:
         # every level-road test shows the offset: the coastdown and braking runs as well
         # as the level drives (the sensor's turn-on bias differs from drive to drive, so
-        # the more of them, the better the car's offset)
+        # the more of them, the better the car's offset); else the GNSS gradient's
         flat = [*coast, *brakes, *level]
-        _step_accelerometer(out, settings, flat, refd, write_block=fusion)
+        if flat or gset is None:
+            _step_accelerometer(out, settings, flat, refd, write_block=fusion)
+        else:
+            _step_accelerometer_gnss(out, settings, gset, gnss_fronts, write_block=fusion)
+    # 7. what the drives did not cover (the GNSS drives are usage where not the reference)
+    seen = [*fronts, *(gnss_fronts if by_gnss else [])]
+    usage = [*_of(drives, "usage"), *(() if by_gnss else _of(drives, "gnss"))]
     warnings, out.report["coverage"] = calibration_coverage(
-        out.vehicle, st, [d.samples for d in _of(drives, "usage")], fronts, out.fitted,
-        out.report, bool(level or refd),
+        out.vehicle, st, [d.samples for d in usage], seen, out.fitted, out.report,
+        bool(level or refd or by_gnss),
         out.driveline.notes if out.driveline is not None else (),
     )  # fmt: skip
     out.warnings += warnings
     return out
+
+
+def _choose_method(
+    out: Calibration, settings: EstimatorSettings, options: CalibrationOptions, accel: bool
+) -> str:
+    """The method the config is to run, set in out.estimator with why (a comment above it).
+
+    auto: fusion where the ESC accelerometer is mapped, robust with the fitted driveline
+    otherwise; without a driveline (--no-driveline, or no data for it) the config's own
+    method stays. Another method asked for is written as it is."""
+    asked = options.method
+    if asked not in METHODS:
+        raise ValueError(f"unknown method {asked!r}; one of {', '.join(METHODS)}")
+    dl = out.driveline is not None
+    if asked == "auto":
+        if not dl:
+            return settings.method
+        method = "fusion" if accel else "robust"
+        why = (
+            "fusion: the ESC accelerometer is mapped (signals.longitudinal_accel): the "
+            "gradient from kinematics, immune to wind, load and resistance errors, with the "
+            "force balance of the fitted driveline for its offset and as the fallback"
+            if accel
+            else "robust: no accelerometer mapped; the fitted driveline's force balance, "
+            "with the mass (and optionally a lasting force) learned online"
+        )
+    else:
+        method = asked
+        why = f"{asked}: asked for (--method {asked})"
+    out.estimator["method"] = method
+    out.estimator_comments["method"] = "gradientd calibrate chose " + why
+    if dl and method in ("robust", "fusion"):
+        out.estimator["model"] = "coastdown"  # both take vehicle.driveline themselves
+        out.estimator["shift_holdoff_s"] = DRIVELINE_SHIFT_HOLDOFF_S
+    return method
+
+
+# -- 0. GNSS ----------------------------------------------------------------------------
+
+
+def _step_gnss(out: Calibration, drives: Sequence[RecordedDrive]) -> gnss_steps.GnssSet | None:
+    """The wheel speeds' scale and each ordinary drive's GNSS gradient profile."""
+    if not drives:
+        return None
+    given = [(d.name, d.samples, d.gnss, d.gnss_source) for d in drives if d.gnss is not None]
+    gset = gnss_steps.prepare(given, out.vehicle)
+    out.lines += gset.lines
+    out.warnings += gset.warnings
+    if gset.scale is not None:
+        out.report["gnss_speed_scale"] = dataclasses.asdict(gset.scale)
+        radius = out.vehicle.tyre_radius_m / gset.k
+        out.report["effective_tyre_radius_m"] = radius
+        out.notes.append(
+            f"against GNSS the wheel speeds read {100.0 * (gset.k - 1.0):+.2f} %: the "
+            f"effective rolling radius is {radius:.4f} m (tyre_radius_m kept, the fits "
+            "carry the scale)"
+        )
+    out.report["gnss_drives"] = {
+        d.name: {"source": d.source, "fixes": d.profile.fixes, "covered": d.profile.covered_share}
+        for d in gset.drives
+    }
+    return gset
+
+
+def _step_paper_gnss(
+    out: Calibration,
+    settings: EstimatorSettings,
+    gset: gnss_steps.GnssSet,
+    options: CalibrationOptions,
+) -> None:
+    """The paper's model against the GNSS gradient: eta, and A, B, C, kb where no
+    coastdown or braking runs fitted them."""
+    forces = [*(() if "coastdown" in out.fitted else ("A", "B", "C")),
+              *(() if "braking" in out.fitted else ("kb",))]  # fmt: skip
+    fit, out.vehicle = gnss_steps.fit_paper(
+        out.vehicle, settings, gset, forces, options.min_speed_mps
+    )
+    out.lines += fit.format().splitlines()
+    out.report["paper_gnss"] = dataclasses.asdict(fit)
+    out.fitted += [f"{'resistance' if n in 'ABC' else n} (GNSS)" for n in dict.fromkeys(
+        "ABC" if n in "ABC" else n for n in fit.fitted)]  # fmt: skip
+    out.fitted.append("eta (GNSS)")
+
+
+def _step_driveline_gnss(
+    out: Calibration,
+    settings: EstimatorSettings,
+    gset: gnss_steps.GnssSet,
+    fronts: Sequence[FrontBatch],
+) -> None:
+    fit = gnss_steps.fit_driveline_gnss(out.vehicle, settings, gset, fronts)
+    if fit is None:
+        out.lines.append("driveline: no gear with enough valid rows on the GNSS gradient")
+        return
+    out.vehicle = dataclasses.replace(out.vehicle, driveline=fit.params)
+    out.driveline = fit
+    out.lines += fit.format().splitlines()
+    out.report["driveline"] = fit.as_dict()
+    out.fitted.append("driveline (GNSS)")
+
+
+def _step_accelerometer_gnss(
+    out: Calibration,
+    settings: EstimatorSettings,
+    gset: gnss_steps.GnssSet,
+    fronts: Sequence[FrontBatch],
+    write_block: bool,
+) -> None:
+    got = gnss_steps.fit_accelerometer(out.vehicle, settings, gset, fronts)
+    if got is None:
+        out.warnings.append(
+            "the accelerometer and the GNSS gradient are never there together: its offset "
+            "is not calibrated"
+        )
+        return
+    off, acc = got
+    if write_block:
+        out.estimator_blocks.append(acc.yaml())
+    out.lines.append(
+        f"accelerometer: offset {off.offset_mps2:+.4f} +/- {off.std_mps2:.4f} m/s^2 against "
+        f"the GNSS gradient ({off.bins} bins); pitch {acc.pitch_deg_per_mps2:.3f} deg per "
+        f"m/s^2, delay {1000.0 * acc.accel_delay_s:.0f} ms, tyre slip "
+        f"{acc.tyre_slip_per_mps2:.4f} per m/s^2 from the fusion filter on the drives"
+        + ("" if write_block else "; written with method: fusion only")
+    )
+    out.report["accelerometer"] = dataclasses.asdict(acc)
+    out.fitted.append("accelerometer (GNSS)")
 
 
 # -- 1., 2. coastdown and brakes ---------------------------------------------------

@@ -11,6 +11,7 @@ replaced, everything else of the user's file (comments, other sections) kept as 
 from __future__ import annotations
 
 import re
+import textwrap
 from collections.abc import Mapping, Sequence
 
 from gradientd.model.params import VehicleParams
@@ -134,10 +135,19 @@ def _section_span(lines: list[str], section: str) -> tuple[int, int] | None:
 
 
 def set_section_keys(
-    config_text: str, section: str, keys: Mapping[str, object], note: str = ""
+    config_text: str,
+    section: str,
+    keys: Mapping[str, object],
+    note: str = "",
+    comments: Mapping[str, str] | None = None,
 ) -> str:
     """Config text with scalar keys of a top-level section set (replaced where present,
-    else added after the section's first line; the section is appended if missing)."""
+    else added after the section's first line; the section is appended if missing).
+
+    comments: per key, a comment (it should start "gradientd calibrate") put in lines of
+    its own above the key, in place of such a comment left there by an earlier run."""
+    if comments:
+        config_text = _drop_comments(config_text, section, comments)
     lines = config_text.splitlines(keepends=True)
     if lines and not lines[-1].endswith("\n"):
         lines[-1] += "\n"
@@ -159,6 +169,51 @@ def set_section_keys(
         else:
             lines[at] = text
     lines[start + 1 : start + 1] = missing
+    text = "".join(lines)
+    for key, comment in (comments or {}).items():
+        text = _comment_above(text, section, key, comment)
+    return text
+
+
+_MARK = "gradientd calibrate"
+
+
+def _drop_comments(config_text: str, section: str, comments: Mapping[str, str]) -> str:
+    """The text without the comment lines an earlier run put above these keys."""
+    lines = config_text.splitlines(keepends=True)
+    span = _section_span(lines, section)
+    if span is None:
+        return config_text
+    start, end = span
+    drop: set[int] = set()
+    for key in comments:
+        at = next((i for i in range(start + 1, end)
+                   if re.match(rf"^  {re.escape(key)}\s*:", lines[i])), None)  # fmt: skip
+        if at is None:
+            continue
+        j = at - 1
+        block: list[int] = []
+        while j > start and lines[j].startswith("  # "):
+            block.append(j)
+            if lines[j].startswith(f"  # {_MARK}"):
+                drop.update(block)
+                break
+            j -= 1
+    return "".join(ln for i, ln in enumerate(lines) if i not in drop)
+
+
+def _comment_above(config_text: str, section: str, key: str, comment: str) -> str:
+    lines = config_text.splitlines(keepends=True)
+    span = _section_span(lines, section)
+    if span is None:
+        return config_text
+    start, end = span
+    at = next((i for i in range(start + 1, end)
+               if re.match(rf"^  {re.escape(key)}\s*:", lines[i])), None)  # fmt: skip
+    if at is None:
+        return config_text
+    wrapped = textwrap.wrap(comment, width=86)
+    lines[at:at] = [f"  # {w}\n" for w in wrapped]
     return "".join(lines)
 
 

@@ -2,21 +2,28 @@
 
 `load_drive` reads one drive: a sample CSV (columns t_s,signal,value) or a CAN log
 (candump/ASC/BLF/TRC) decoded through the config's DBC and signal map, as `gradientd
-replay` decodes it; `read_reference` a reference gradient (t_s, grade_deg). Used by
-`gradientd calibrate` and the accelerometer's calibration (gradientd.calibration.fusion).
+replay` decodes it; `read_reference` a reference gradient (t_s, grade_deg);
+`drive_gnss` a drive's GNSS fixes: from the bus, or from a track (given, or beside the log
+by name: gradientd.calibration.tracks) put on the log's clock. Used by `gradientd
+calibrate` and the accelerometer's calibration (gradientd.calibration.fusion).
 """
 
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gradientd.calibration.gnss import GnssFixes, fixes_from_samples
+from gradientd.calibration.tracks import align_track, read_track, sidecar_track
 from gradientd.samples import Sample, Signal
 
-__all__ = ["load_drive", "read_reference"]
+__all__ = ["MIN_FIXES", "drive_gnss", "load_drive", "read_reference"]
+
+MIN_FIXES = 10  # fewer GNSS fixes on the bus than this: look for a track
 
 
 def _read_sample_csv(path: Path) -> list[Sample]:
@@ -56,3 +63,34 @@ def read_reference(path: Path) -> tuple[np.ndarray, np.ndarray]:
         rows = [(float(r["t_s"]), float(r["grade_deg"])) for r in reader]
     arr = np.array(rows, float).reshape(-1, 2)
     return arr[:, 0], arr[:, 1]
+
+
+def drive_gnss(
+    path: Path, samples: Sequence[Sample], track: Path | None = None
+) -> tuple[GnssFixes, str]:
+    """(fixes on the log's clock, where they came from) of one drive: the given track;
+    else the bus's GNSS (the config's latitude, longitude, altitude [, gnss_fix]); else a
+    track beside the log by name (LOG's stem + .gpx, .nmea or .track.csv). ValueError
+    when there is none or a track does not fit the drive."""
+    if track is None:
+        bus = fixes_from_samples(samples)
+        if bus is not None and len(bus.good()) >= MIN_FIXES:
+            return bus, "the bus"
+        track = sidecar_track(path)
+        if track is None:
+            raise ValueError(
+                f"{path}: no GNSS: none on the bus (map signals latitude, longitude, altitude "
+                "and gnss_fix in the config) and no track (--track, or "
+                f"{path.stem}.gpx, .nmea or .track.csv beside the log)"
+            )
+    fixes = read_track(track)
+    speed = [(s.t_s, s.value) for s in samples if s.signal is Signal.VEHICLE_SPEED]
+    t, v = (np.array(c, float) for c in zip(*speed, strict=True)) if speed else (np.zeros(0),) * 2
+    try:
+        where = align_track(fixes, t, v)
+    except ValueError as exc:
+        raise ValueError(f"{track}: {exc} ({path})") from None
+    return fixes.shifted(where.offset_s), (
+        f"track {track}, {where.offset_s:+.2f} s onto the log's clock ({where.how}, speed "
+        f"correlation {where.correlation:.3f})"
+    )

@@ -18,6 +18,15 @@ and the references a user has, never from a simulator:
   --usage LOG      ordinary drives (no reference needed): the operating range the
                    calibration must cover; each gear's speed and torque range seen in the
                    calibration drives is checked against theirs
+  --gnss LOG       ordinary drives with GNSS, instead of the tests and references above:
+                   the GNSS on the bus (signals latitude, longitude, altitude, gnss_fix),
+                   or a GPX / NMEA / CSV track (--track, one per --gnss in the same order,
+                   or LOG's name with .gpx, .nmea or .track.csv beside it). The altitude
+                   over road distance is the gradient's reference, the GNSS path against
+                   the wheel speeds their scale (the effective tyre radius); against it A,
+                   B, C (from coasting, and every other stretch, where no --coastdown),
+                   kb (where no --braking), eta, the driveline and the accelerometer's
+                   offset are fitted (docs/calibration.md)
 
 Then eta per gear, the exact minimiser of the paper's mean absolute error (4): per gear
 the median of a_flat - a_meas - g sin(theta_ref) (--eta-method ga: the paper's genetic
@@ -25,10 +34,12 @@ algorithm; both: side by side); the driveline of gradientd.model.driveline (rota
 efficiency and loss per gear, accessory power, the engine-side torque offset) on every
 drive whose gradient is known (the level-road tests included); and, where
 longitudinal_accel is mapped and a method of this build uses it, the accelerometer's
-mounting offset. The written config runs the recommended method as it is: `method:
-robust` with the fitted driveline (--no-driveline: the paper's model only, the method
-left as it is). Warnings say what the data did not cover (a gear seen only in part of
-its speed range, lock-up never seen, no braking runs, ...).
+mounting offset. The written config runs the recommended method as it is (--method
+auto): `method: fusion` where the ESC accelerometer is mapped, else `method: robust`,
+both with the fitted driveline, a comment in the config saying why (--no-driveline: the
+paper's model only, the method left as it is). Warnings say what the data did not cover
+(a gear seen only in part of its speed range or never, speeds not driven, lock-up never
+seen, no braking runs, ...).
 
 The fit quality is printed (coastdown R^2 and residuals, kb residuals, AME per gear, the
 driveline's acceleration error); the updated config (the --config file with its
@@ -36,9 +47,11 @@ vehicle: section and the estimator's method replaced) goes to --out, or the vehi
 section to stdout. Exit status: 0 done, 65 not enough data to fit, 66 a file cannot be
 read, 78 config error.
 
-Example:
+Examples:
   gradientd calibrate --config car.yaml --coastdown cd.log --braking brakes.log \\
       --level level.log --drive hills.log --usage commute.log --out car-calibrated.yaml
+  gradientd calibrate --config car.yaml --gnss commute-*.log --out car-calibrated.yaml
+  gradientd calibrate --config car.yaml --gnss a.log b.log --track a.gpx b.nmea --out car.yaml
 """
 
 from __future__ import annotations
@@ -54,6 +67,8 @@ import numpy as np
 
 from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
 
+METHOD_CHOICES = ("auto", "mangan2007", "robust", "fusion")  # calibration.car.METHODS
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -66,11 +81,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for flag, what in (
         ("--coastdown", "coastdown runs in neutral on a level road (fits A, B, C)"),
         ("--braking", "braking tests on a level road (fits kb)"),
-        ("--level", "drives on a level road (gradient 0 for eta, the driveline and the "
-         "accelerometer; the inclinometer's gain/zero where one is fitted)"),
-        ("--drive", "drives with a reference gradient (eta per gear; the driveline only "
-         "where the level drives show fewer than two gears)"),
+        (
+            "--level",
+            "drives on a level road (gradient 0 for eta, the driveline and the "
+            "accelerometer; the inclinometer's gain/zero where one is fitted)",
+        ),
+        (
+            "--drive",
+            "drives with a reference gradient (eta per gear; the driveline only "
+            "where the level drives show fewer than two gears)",
+        ),
         ("--usage", "ordinary drives, no reference: the operating range to cover (warnings)"),
+        (
+            "--gnss",
+            "ordinary drives with GNSS (on the bus, or --track / a track beside the "
+            "log): the reference for everything the other kinds of drive do not give",
+        ),
     ):
         parser.add_argument(
             flag,
@@ -89,6 +115,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         help="reference gradient for each --drive, in the same order (CSV with columns t_s "
         "and grade_deg); without it the drives' inclinometer benchmark is the reference",
+    )
+    parser.add_argument(
+        "--track",
+        metavar="FILE",
+        type=Path,
+        nargs="+",
+        action="extend",
+        default=[],
+        help="a GNSS track (GPX, NMEA 0183, or CSV with t_s or time, latitude_deg, "
+        "longitude_deg, altitude_m [, fix]) for each --gnss, in the same order; without "
+        "it the bus's GNSS, else LOG.gpx / .nmea / .track.csv beside the log",
+    )
+    parser.add_argument(
+        "--method",
+        choices=METHOD_CHOICES,
+        default="auto",
+        help="the method the config is to run: auto (default) recommends fusion where "
+        "the ESC accelerometer is mapped, else robust (with the fitted driveline)",
     )
     parser.add_argument(
         "--eta-method",
@@ -141,17 +185,22 @@ def run(args: argparse.Namespace) -> int:
         vehicle_yaml,
     )
     from gradientd.calibration.driveline import driveline_yaml
-    from gradientd.calibration.drives import load_drive, read_reference
+    from gradientd.calibration.drives import drive_gnss, load_drive, read_reference
     from gradientd.config import ConfigError, default_config_path, load_config, parse_config
+    from gradientd.files import describe
 
     config_path = args.config or default_config_path()
     config = load_config(config_path)
     if args.reference and len(args.reference) != len(args.drive):
         print("gradientd: error: give one --reference per --drive", file=sys.stderr)
         return 64
-    if not (args.coastdown or args.braking or args.level or args.drive):
-        print("gradientd: error: nothing to fit: give --coastdown, --braking, --level or "
-              "--drive", file=sys.stderr)  # fmt: skip
+    if args.track and len(args.track) != len(args.gnss):
+        print("gradientd: error: give one --track per --gnss (or none: the bus's GNSS, "
+              "or a track beside each log)", file=sys.stderr)  # fmt: skip
+        return 64
+    if not (args.coastdown or args.braking or args.level or args.drive or args.gnss):
+        print("gradientd: error: nothing to fit: give --coastdown, --braking, --level, "
+              "--drive or --gnss", file=sys.stderr)  # fmt: skip
         return 64
     options = CalibrationOptions(
         eta_method=args.eta_method,
@@ -159,6 +208,7 @@ def run(args: argparse.Namespace) -> int:
         eta_window_s=args.window_s,
         min_speed_mps=args.min_speed,
         driveline=not args.no_driveline,
+        method=args.method,
     )
     try:
         drives = []
@@ -168,27 +218,35 @@ def run(args: argparse.Namespace) -> int:
                 if kind == "drive" and args.reference:
                     ref = read_reference(Path(args.reference[i]))
                 drives.append(RecordedDrive(str(path), kind, load_drive(path, config), ref))
+        for i, path in enumerate(args.gnss):
+            samples = load_drive(path, config)
+            track = args.track[i] if args.track else None
+            fixes, source = drive_gnss(Path(path), samples, track)
+            drives.append(RecordedDrive(str(path), "gnss", samples, gnss=fixes,
+                                        gnss_source=source))  # fmt: skip
         result = calibrate_car(config.vehicle, config.estimator, drives, options)
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"gradientd: error: {exc}", file=sys.stderr)
-        return EX_NOINPUT
     except ValueError as exc:
         print(f"gradientd: error: {exc}", file=sys.stderr)
         return EX_DATAERR
+    except OSError as exc:  # a log, reference or track that cannot be read
+        name = f"{exc.filename}: " if exc.filename else ""
+        print(f"gradientd: error: {name}{describe(exc)}", file=sys.stderr)
+        return EX_NOINPUT
 
     vehicle = result.vehicle
     lines = list(result.lines)
     lines += [f"warning: {w}" for w in result.warnings]
     note = "calibrated with gradientd calibrate: " + ", ".join(result.fitted)
-    note = note if result.fitted else ""
+    note = "\n  # ".join([note, *result.notes]) if result.fitted else ""
     if args.out:
         text = replace_vehicle_section(Path(config_path).read_text(), vehicle, note)
-        if vehicle.driveline is not None and "driveline" in result.fitted:
+        if vehicle.driveline is not None and result.driveline is not None:
             text = replace_subsection(text, "vehicle", driveline_yaml(vehicle.driveline))
         if result.estimator:
             text = set_section_keys(
-                text, "estimator", result.estimator, "set by gradientd calibrate"
-            )
+                text, "estimator", result.estimator, "set by gradientd calibrate",
+                result.estimator_comments,
+            )  # fmt: skip
         for block in result.estimator_blocks:
             text = replace_subsection(text, "estimator", block)
         try:  # what we write must load (paths as in --config)
@@ -217,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
         print("\n".join(lines))
     if not args.out:
         print(vehicle_yaml(vehicle, note), end="")
-        if vehicle.driveline is not None and "driveline" in result.fitted:
+        if vehicle.driveline is not None and result.driveline is not None:
             print(driveline_yaml(vehicle.driveline))
     return 0
 

@@ -1,6 +1,7 @@
 """Tests for the whole calibration (gradientd.calibration.car, `gradientd calibrate`) on
 candump logs of short simulated drives, as a user records them: the written config runs
-the robust method with a fitted driveline as it is, and says what the data missed."""
+the recommended method (fusion with the accelerometer mapped, else robust) with a fitted
+driveline as it is, and says what the data missed."""
 
 from __future__ import annotations
 
@@ -86,10 +87,17 @@ def _mae(config_path: Path, seconds: float = 150.0) -> float:
     return float(np.mean(np.abs(g - np.interp(t, drive.truth.t_s, drive.truth.grade_deg))))
 
 
-def test_the_written_config_runs_robust_with_the_fitted_driveline(calibrated) -> None:
+def test_the_written_config_runs_fusion_with_the_fitted_driveline(calibrated) -> None:
+    # the base config maps the ESC accelerometer: calibrate recommends method fusion, and
+    # says why in the config
     path, report = calibrated
     cfg = load_config(path)
-    assert cfg.estimator.method == "robust" and cfg.estimator.model == "coastdown"
+    assert cfg.estimator.method == "fusion" and cfg.estimator.model == "coastdown"
+    assert "# gradientd calibrate chose fusion: the ESC accelerometer is mapped" in (
+        path.read_text()
+    )
+    assert report["estimator"]["method"] == "fusion"
+    assert cfg.estimator.options.accel_offset_mps2 != 0.0  # its block is written
     assert cfg.estimator.shift_holdoff_s == pytest.approx(0.3)
     dl = cfg.vehicle.driveline
     assert dl is not None and dl.calibrated
@@ -102,6 +110,33 @@ def test_the_written_config_runs_robust_with_the_fitted_driveline(calibrated) ->
     text = path.read_text()
     assert "calibrated with gradientd calibrate: coastdown, braking, eta_exact, driveline" in text
     assert text.count("  driveline:") == 1 and text.count("  method:") == 1
+
+
+def test_without_an_accelerometer_calibrate_recommends_robust(logs, tmp_path) -> None:
+    text = BASE.read_text()
+    block = text[text.index("  longitudinal_accel:") : text.index("  # optional: the GNSS")]
+    assert block.count("\n") == 5
+    base = tmp_path / "no-accel.yaml"
+    base.write_text(text.replace(block, ""))
+    out = tmp_path / "car.yaml"
+    code = _cli(
+        "calibrate", "--config", str(base),
+        "--coastdown", str(logs["coastdown"]), "--level", str(logs["level"]),
+        "--out", str(out),
+    )  # fmt: skip
+    assert code == 0
+    assert load_config(out).estimator.method == "robust"
+    assert "# gradientd calibrate chose robust: no accelerometer mapped" in out.read_text()
+    # asked for another method, it is written, and so is why
+    code = _cli(
+        "calibrate", "--config", str(BASE), "--method", "robust",
+        "--coastdown", str(logs["coastdown"]), "--level", str(logs["level"]),
+        "--out", str(out),
+    )  # fmt: skip
+    assert code == 0
+    assert load_config(out).estimator.method == "robust"
+    assert "chose robust: asked for (--method robust)" in out.read_text()
+    assert "  fusion:" not in out.read_text()
 
 
 def test_the_whole_calibration_beats_the_paper_model_alone(calibrated, logs, tmp_path) -> None:

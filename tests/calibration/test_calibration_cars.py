@@ -73,7 +73,9 @@ def test_calibrate_from_the_cars_logs(car: str, tmp_path: Path) -> None:
     assert code == 0, text
     assert "warning: no braking runs" in text  # none given here
     cfg = load_config(out)
-    assert cfg.estimator.method == "robust"
+    # the data sheet configs map the ESC accelerometer: calibrate recommends fusion
+    # (scripts/sim-calibrate.sh asks for robust, the method configs/sim-*.yaml run)
+    assert cfg.estimator.method == "fusion"
     assert cfg.vehicle.driveline is not None and cfg.vehicle.driveline.calibrated
     assert cfg.vehicle.coastdown_a_n != load_config(sheet).vehicle.coastdown_a_n  # fitted
     assert _cli("check-config", "--config", str(out))[0] == 0
