@@ -3,7 +3,7 @@
 
     .venv/bin/python scripts/compare-methods.py [--run LABEL=METHOD@CONFIG ...]
         [--seed 0 | --seed 0-4] [--car xkr] [--scenarios a_road,heavy_300kg] [--jobs 2]
-        [--against LABEL [--tolerance 0.03]] [--json out.json]
+        [--against LABEL [--tolerance 0.03]] [--pair LABEL=AGAINST ...] [--json out.json]
 
 Prints a markdown table: one row per scenario and method with the columns of issue #3's
 table (MAE, RMSE, max error, std, % of valid estimates within +/-1 and +/-0.5 deg,
@@ -19,7 +19,7 @@ simulator's cars (gradientd.sim.cars). With several seeds (`--seed 0-4`) the tab
 the mean over the seeds. `--against LABEL` adds a table of every other run's MAE minus
 LABEL's, scenario by scenario, and says whether any scenario is worse than LABEL's by
 more than `--tolerance` deg (e.g. the config `gradientd calibrate` wrote against a
-hand-assembled one).
+hand-assembled one); `--pair A=B` the same table for run A against run B alone.
 """
 
 from __future__ import annotations
@@ -290,6 +290,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--tolerance", type=float, default=0.03, help="--against: allowed |MAE difference|"
     )
+    p.add_argument(
+        "--pair",
+        action="append",
+        default=[],
+        metavar="LABEL=AGAINST",
+        help="an --against table of LABEL's MAE minus AGAINST's alone (repeatable), e.g. "
+        "gnss-fusion=ref-fusion",
+    )
     p.add_argument("--scenarios", help="comma-separated names (default: all but calibration)")
     p.add_argument("--jobs", type=int, default=1, help="scenarios simulated in parallel")
     p.add_argument(
@@ -356,6 +364,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.against:
         print()
         print(against_report(results, args.against, args.tolerance))
+    for pair in args.pair:
+        label, _, against = pair.partition("=")
+        print()
+        print(against_report([r for r in results if r["method"] in (label, against)],
+                             against, args.tolerance))  # fmt: skip
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0
