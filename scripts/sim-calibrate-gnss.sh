@@ -4,13 +4,18 @@
 # the evaluation scenarios at seeds none of the suites score (200-203 by default: two
 # hours, 24 drives), simulated without the inclinometer, as candump logs with the car's
 # GNSS on the bus; `gradientd calibrate --gnss` fits the whole model against the GNSS
-# gradient (the truth files are never read). Then every evaluation and robustness
-# scenario (seed 0) runs the configs it wrote against those of the full calibration set
-# (scripts/sim-calibrate.sh, scripts/sim-calibrate-fusion.sh), MAE by MAE:
+# gradient. Then every evaluation and robustness scenario (seed 0) runs the configs it
+# wrote against those of the full calibration set (scripts/sim-calibrate.sh,
+# scripts/sim-calibrate-fusion.sh), MAE by MAE:
 #
 #   gnss-paper  --no-driveline: the paper's method  vs configs/sim-xkr-calibrated.yaml
 #   gnss-fusion the recommended method (fusion)     vs configs/sim-xkr-fusion.yaml
 #   gnss-robust --method robust                     vs configs/sim-xkr.yaml
+#
+# and, to tell the receiver's share of a difference from the drives', the same
+# calibrations with a perfect receiver (perfect-paper, perfect-robust): the simulator's
+# truth files as the --track of each log (true position and altitude at 100 Hz). Nothing
+# else reads the truth.
 #
 #   scripts/sim-calibrate-gnss.sh [WORKDIR]   (default build/sim-calibration-gnss)
 #   SEEDS="200 201" scripts/sim-calibrate-gnss.sh   (fewer drives)
@@ -57,12 +62,27 @@ done
 "$PY" -m gradientd calibrate --config "$BASE" --gnss $LOGS --method robust \
     --out "$DIR/gnss-robust.yaml" > "$DIR/gnss-robust.txt"
 
+# the perfect receiver: each log's truth file as its track (CSV: t_s, latitude_deg,
+# longitude_deg, altitude_m)
+TRACKS=""
+for LOG in $LOGS; do TRACKS="$TRACKS ${LOG%.log}.truth.csv"; done
+# shellcheck disable=SC2086
+"$PY" -m gradientd calibrate --config "$BASE" --gnss $LOGS --track $TRACKS --no-driveline \
+    --out "$DIR/perfect-paper.yaml" > "$DIR/perfect-paper.txt"
+# shellcheck disable=SC2086
+"$PY" -m gradientd calibrate --config "$BASE" --gnss $LOGS --track $TRACKS --method robust \
+    --out "$DIR/perfect-robust.yaml" > "$DIR/perfect-robust.txt"
+
 SCENARIOS=$("$PY" -c "from gradientd.sim.scenarios import SCENARIOS
 print(','.join(n for n, s in SCENARIOS.items() if s.kind in ('evaluation', 'robustness')))")
 "$PY" scripts/compare-methods.py --scenarios "$SCENARIOS" --jobs 2 \
     --run ref-paper=@configs/sim-xkr-calibrated.yaml --run "gnss-paper=@$DIR/gnss-paper.yaml" \
     --run ref-fusion=@configs/sim-xkr-fusion.yaml --run "gnss-fusion=@$DIR/gnss-fusion.yaml" \
     --run ref-robust=@configs/sim-xkr.yaml --run "gnss-robust=@$DIR/gnss-robust.yaml" \
+    --run "perfect-paper=@$DIR/perfect-paper.yaml" \
+    --run "perfect-robust=@$DIR/perfect-robust.yaml" \
     --pair gnss-paper=ref-paper --pair gnss-fusion=ref-fusion --pair gnss-robust=ref-robust \
+    --pair perfect-paper=ref-paper --pair perfect-robust=ref-robust \
+    --pair gnss-paper=perfect-paper --pair gnss-robust=perfect-robust \
     --json "$DIR/compare.json" > "$DIR/compare.md"
 sed -n '/^MAE against/,$p' "$DIR/compare.md"
