@@ -289,10 +289,10 @@ def coverage_warnings(c: Coverage) -> list[str]:
     for g, gaps in c.gear_gaps().items():
         if g in unseen:
             continue
-        parts = " and ".join(f"{a:.0f}-{b:.0f}" for a, b in gaps)
+        parts = " and ".join(f"{a:.1f}-{b:.1f}" for a, b in gaps)
         spd = c.seen[g].speed_mps
         out.append(
-            f"gear {g} driven at {spd[0]:.0f}-{spd[1]:.0f} m/s in the calibration drives, not at "
+            f"gear {g} driven at {spd[0]:.1f}-{spd[1]:.1f} m/s in the calibration drives, not at "
             f"{parts} m/s where it is driven ({SPAN_LOW_RPM:.0f}-{SPAN_HIGH_RPM:.0f} rpm; "
             f"up to {SPAN_TOP_MPS:.0f} m/s in the top gear): its values are extrapolated there"
         )

@@ -66,8 +66,8 @@ def test_a_gear_seen_only_in_part_of_its_speed_range_is_named() -> None:
     assert "gear 5 seen only at 18.0-26.0 m/s" in warnings[0]
     assert "12.0-33.0 m/s in the usage drives" in warnings[0]
     # and, usage drives or not, the part of 5th gear's ordinary span not seen
-    assert warnings[1].startswith("gear 5 driven at 18-26 m/s in the calibration drives, "
-                                  "not at 26-36 m/s")  # fmt: skip
+    assert warnings[1].startswith("gear 5 driven at 18.0-26.0 m/s in the calibration "
+                                  "drives, not at 26.0-36.0 m/s")  # fmt: skip
 
 
 def test_a_torque_range_not_seen_is_named() -> None:
@@ -143,8 +143,8 @@ def test_the_speeds_a_gear_is_driven_at_but_was_not_seen_at() -> None:
     seen = full()
     seen[3] = gear_range(3, (10.0, 15.0))
     (w,) = coverage_warnings(coverage(seen))
-    assert w.startswith("gear 3 driven at 10-15 m/s in the calibration drives, not at "
-                        "15-24 m/s where it is driven")  # fmt: skip
+    assert w.startswith("gear 3 driven at 10.0-15.0 m/s in the calibration drives, not "
+                        "at 15.0-24.4 m/s where it is driven")  # fmt: skip
     c = coverage(seen)
     assert c.gear_gaps() == {3: [(15.0, pytest.approx(24.392, abs=0.01))]}
     assert c.as_dict()["not_spanned"]["gears"] == {"3": [[15.0, c.gear_gaps()[3][0][1]]]}
@@ -154,7 +154,7 @@ def test_speed_bands_the_drives_did_not_span() -> None:
     seen = {g: gear_range(g, (8.0, 20.0)) for g in range(1, 6)}
     w = coverage_warnings(coverage(seen))
     assert w[-1].startswith("speeds not spanned by the calibration drives: 20-35 m/s")
-    assert any(x.startswith("gear 5 driven at 8-20 m/s") for x in w)
+    assert any(x.startswith("gear 5 driven at 8.0-20.0 m/s") for x in w)
     # faster usage drives widen what is asked for
     assert coverage(seen, usage_max_mps=44.0).band_gaps()[-1] == (40.0, 44.0)
 
