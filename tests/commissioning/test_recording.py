@@ -107,9 +107,14 @@ def test_mapped_inputs_are_the_decoders_samples(sonata: tuple[Any, Path]) -> Non
     from gradientd.can.logs import read_frames
 
     by_signal: dict[object, list[float]] = {}
+    t_end = 0.0
     for t, fid, ext, data in read_frames(log):
+        t_end = t
         for s in decoder.decode(fid, data, t, ext):
             by_signal.setdefault(s.signal, []).append(s.value)
+    # the frames still held at the end (a counter's integrity hold): released by time
+    for s in decoder.advance(t_end + 10.0):
+        by_signal.setdefault(s.signal, []).append(s.value)
     for signal, series in inputs.items():
         got = by_signal[signal]
         # the decoder holds back the first frames of a counter sequence (unconfirmed)
