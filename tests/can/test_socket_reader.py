@@ -1,6 +1,6 @@
 """gradientd.can.socket_reader on this host (no AF_CAN): the recvmmsg reader on a real
 AF_UNIX datagram pair carrying struct can_frame / canfd_frame, checked against the
-recvmsg reader; tests/hil/test_socket_reader.py does the same on a kernel vcan."""
+recvmsg reader; tests/hil/test_socket_reader_vcan.py does the same on a kernel vcan."""
 
 from __future__ import annotations
 
