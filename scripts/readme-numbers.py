@@ -4,7 +4,11 @@
 Each such number stands in README.md between markers, `<!--n:KEY-->VALUE<!--/n-->`
 (invisible when rendered). This script measures every KEY and writes the value in:
 
-  unit_tests, hil_tests    pytest --collect-only of tests/ (without tests/hil) and tests/hil
+  unit_tests, hil_tests    pytest --collect-only: every test not marked `hil` (the unit
+                           and integration tests scripts/test.sh runs, `slow` ones
+                           included) and the `hil` ones (tests/hil)
+  fast_tests, slow_tests   of the unit_tests, those plain `pytest` runs (the fast loop:
+                           neither `slow` nor `hil`) and those marked `slow`
   demo_mae_deg, demo_within_1deg_pct, demo_coverage_pct
                            `gradientd demo` as scripts/demo.sh runs it (virtual bus), from
                            its summary line
@@ -53,17 +57,24 @@ def _run(argv: list[str], timeout: float = 600) -> str:
 
 def _collected(*args: str) -> str:
     out = _run([PYTHON, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", *args])
-    m = re.search(r"^(\d+) tests? collected", out, re.M)
+    # "N tests collected", or "N/TOTAL tests collected (K deselected)" with -m
+    m = re.search(r"^(\d+)(?:/\d+)? tests? collected", out, re.M)
     if not m:
         raise SystemExit(f"readme-numbers: no count in pytest's output:\n{out[-500:]}")
     return m.group(1)
 
 
-def measure_tests() -> dict[str, str]:
-    return {
-        "unit_tests": _collected("--ignore=tests/hil", "tests"),
-        "hil_tests": _collected("tests/hil"),
-    }
+# key -> the tests it counts; each -m replaces the default one of pyproject.toml's addopts
+TEST_COUNTS = {
+    "unit_tests": "not hil",
+    "hil_tests": "hil",
+    "fast_tests": "not slow and not hil",
+    "slow_tests": "slow and not hil",
+}
+
+
+def measure_tests(keys: set[str]) -> dict[str, str]:
+    return {k: _collected("-m", m, "tests") for k, m in TEST_COUNTS.items() if k in keys}
 
 
 def measure_demo() -> dict[str, str]:
@@ -91,8 +102,8 @@ def measure_systemd() -> dict[str, str]:
 
 def measure(keys: set[str]) -> dict[str, str]:
     values: dict[str, str] = {}
-    if keys & {"unit_tests", "hil_tests"}:
-        values |= measure_tests()
+    if keys & set(TEST_COUNTS):
+        values |= measure_tests(keys)
     if any(k.startswith("demo_") for k in keys):
         values |= measure_demo()
     if "systemd_exposure" in keys:

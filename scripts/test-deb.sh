@@ -46,12 +46,15 @@ snapshot() {
 }
 before=$(mktemp)
 after=$(mktemp)
+# apt-get waits up to 10 min for another apt or dpkg's lock (unattended-upgrades on a
+# freshly booted box) instead of failing at once, as scripts/install-system-deps.sh does
+LOCK_WAIT=(-o DPkg::Lock::Timeout=600)
 cleanup() {
 	local rc=$?
 	rm -f "$before" "$after"
 	if [ -n "${pid:-}" ] && kill -0 "$pid" 2>/dev/null; then kill -KILL "$pid" || true; fi
 	if dpkg -s gradientd >/dev/null 2>&1; then
-		apt-get purge -y -q gradientd >/dev/null 2>&1 || true
+		apt-get "${LOCK_WAIT[@]}" purge -y -q gradientd >/dev/null 2>&1 || true
 	fi
 	exit $rc
 }
@@ -59,7 +62,7 @@ trap cleanup EXIT
 snapshot >"$before"
 
 step "apt-get install $DEB ..."
-DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "$DEB" >/dev/null \
+DEBIAN_FRONTEND=noninteractive apt-get "${LOCK_WAIT[@]}" install -y -q --no-install-recommends "$DEB" >/dev/null \
 	|| fail "apt-get install"
 
 step "installed gradientd --version"
@@ -113,7 +116,7 @@ systemctl enable gradientd.service >/dev/null 2>&1 || true
 [ -L /etc/systemd/system/multi-user.target.wants/gradientd.service ] || fail "enable made no symlink"
 
 step "apt-get purge gradientd ..."
-DEBIAN_FRONTEND=noninteractive apt-get purge -y -q gradientd >/dev/null || fail "apt-get purge"
+DEBIAN_FRONTEND=noninteractive apt-get "${LOCK_WAIT[@]}" purge -y -q gradientd >/dev/null || fail "apt-get purge"
 snapshot >"$after"
 if ! diff -u "$before" "$after" >/dev/null; then
 	diff -u "$before" "$after" | grep '^[+-]/' >&2 || true

@@ -5,13 +5,16 @@
 # scenario suite, the Debian package (built, installed, run, verified, purged) and the
 # hardware-in-the-loop tests on a real kernel vcan (inside user-mode-linux where this
 # kernel has no CAN). Exits non-zero if anything fails; HIL tests never skip in CI.
-# Each phase says what it does and how long it took; the times are summed up at the end.
+# Every test runs here, the `slow` ones included (plain `pytest` is the fast loop that
+# leaves out `slow` and `hil`: pyproject.toml). Each phase says what it does and how long
+# it took (the times are summed up at the end); a long one says every minute where it is.
 set -euo pipefail
 cd "$(dirname "$(readlink -f "$0")")/.."
 
 TIMES=()
 PHASE=""
 PYTEST_LOG=$(mktemp)
+HEARTBEAT=""
 phase() {
     if [ -n "$PHASE" ]; then TIMES+=("$(printf '%5d s  %s' $((SECONDS - PHASE_START)) "$PHASE")"); fi
     PHASE=$1
@@ -19,8 +22,27 @@ phase() {
     echo
     echo "== $1 ($(date +%H:%M:%S)${2:+; $2})"
 }
+# One line on stderr every 60 s until heartbeat_stop: the phase, how long it has run, and
+# the last line of pytest's output so far (the test running, with -v), so that a long test
+# does not look like a hung run.
+heartbeat_start() {
+    local start
+    start=$(date +%s)
+    (
+        while sleep 60; do
+            last=$(tail -c 2000 "$PYTEST_LOG" 2>/dev/null | tr '\r' '\n' | grep -v '^ *$' | tail -n 1 | cut -c 1-110)
+            echo "   .. $(date +%H:%M:%S): $(($(date +%s) - start)) s into \"$PHASE\"${last:+; last: $last}" >&2
+        done
+    ) &
+    HEARTBEAT=$!
+}
+heartbeat_stop() {
+    if [ -n "$HEARTBEAT" ]; then kill "$HEARTBEAT" 2>/dev/null || true; fi
+    HEARTBEAT=""
+}
 summary() {
     local rc=$?
+    heartbeat_stop
     phase "end"
     echo "== times (total $SECONDS s):"
     printf '%s\n' "${TIMES[@]}"
@@ -56,9 +78,11 @@ phase "ruff"
 phase "mypy (config in pyproject.toml)"
 .venv/bin/mypy
 
-phase "unit and integration tests" "about 3 min; one dot per test"
-.venv/bin/python -m pytest -q -p no:cacheprovider --ignore=tests/hil tests |
-    tee -a "$PYTEST_LOG"
+phase "unit and integration tests, the slow ones included" "3-9 min; one dot per test"
+heartbeat_start
+.venv/bin/python -m pytest -q -p no:cacheprovider -m "not hil" --durations=15 \
+    --ignore=tests/hil tests | tee -a "$PYTEST_LOG"
+heartbeat_stop
 
 phase "Debian package" "build (about 1 min), apt install, run, systemd-analyze verify, purge"
 if [ "$(id -u)" = 0 ]; then
@@ -71,7 +95,9 @@ else
 fi
 
 phase "hardware-in-the-loop tests on vcan" \
-    "about 5 min: boots user-mode-linux where this kernel has no vcan, then one line per test"
+    "10-15 min: boots user-mode-linux where this kernel has no vcan, then one line per test"
+heartbeat_start
 GRADIENTD_REQUIRE_VCAN=1 scripts/vcan-run --timeout 2400 -- \
-    env PYTHONUNBUFFERED=1 .venv/bin/python -m pytest -v -p no:cacheprovider tests/hil |
-    tee -a "$PYTEST_LOG"
+    env PYTHONUNBUFFERED=1 .venv/bin/python -m pytest -v -p no:cacheprovider -m hil \
+    --durations=10 tests/hil | tee -a "$PYTEST_LOG"
+heartbeat_stop

@@ -58,6 +58,7 @@ def test_promtool_accepts_the_rules() -> None:
     assert f"SUCCESS: {len(EXPECTED)} rules found" in proc.stdout
 
 
+@pytest.mark.slow
 def test_promtool_unit_tests_of_the_rules_pass_and_cover_every_alert() -> None:
     doc = yaml.safe_load(TESTS.read_text())
     fired = {

@@ -158,6 +158,7 @@ def test_refused_in_process_fast_and_small(case: str, tmp_path: Path) -> None:
     assert peak < 4 * 2**20  # measured 0-1.7 MiB (tracemalloc peak of the second load)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "case", ["alias bomb", "nested 3,000 deep", "config is a FIFO", "DBC message of 100,000 bytes"]
 )
@@ -186,6 +187,7 @@ def test_every_command_exits_78_with_one_line(command: str, case: str, tmp_path:
     assert wanted in lines[0]
 
 
+@pytest.mark.slow
 def test_an_unknown_interface_on_the_command_line_exits_78() -> None:
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run(
@@ -215,6 +217,7 @@ def test_a_failure_no_check_foresaw_is_still_a_config_error(monkeypatch, tmp_pat
         parse_config(_good(), tmp_path / "car.yaml")
 
 
+@pytest.mark.slow
 def test_the_limits_leave_real_configs_alone() -> None:
     """Every config in the repository loads (the limits are far above real configs)."""
     for path in sorted((REPO / "configs").glob("*.yaml")):

@@ -151,6 +151,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_run_refuses_to_start_with_one_line_and_exit_78(case: str, tmp_path: Path) -> None:
     config, wanted = CASES[case](tmp_path)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import pytest
 from fuzzing import FUZZ
 from hypothesis import given
 from hypothesis import strategies as st
@@ -20,6 +21,8 @@ from hypothesis import strategies as st
 from gradientd.can.codec import FrameDecoder, MessagePacker, OutputEncoder, checksum
 from gradientd.config import load_config
 from gradientd.samples import Estimate, Signal, Status
+
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "jaguar-xkr.yaml"
 _config = load_config(CONFIG)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import pytest
 from fuzzing import FUZZ
 from hypothesis import given
 from hypothesis import strategies as st
@@ -19,6 +20,8 @@ from hypothesis import strategies as st
 from gradientd.can.codec import MAX_UNKNOWN_KEYS, REASONS, FrameDecoder
 from gradientd.config import load_config
 from gradientd.samples import Sample
+
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "jaguar-xkr.yaml"
 _config = load_config(CONFIG)

@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from fuzzing import FUZZ
 from hypothesis import given
 from hypothesis import strategies as st
@@ -147,6 +148,7 @@ def test_fuzz_streaming_never_raises_never_nonfinite(samples, method):
         _finite(est.current(t))
 
 
+@pytest.mark.slow
 @FUZZ
 @given(
     samples=sample_sequences,

@@ -5,8 +5,11 @@ cases per target and prints the counts, the slowest case and the peak RSS growth
 from __future__ import annotations
 
 import fuzz_inputs
+import pytest
 from fuzzing import FUZZ
 from hypothesis import given
+
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
 
 
 @FUZZ

@@ -59,6 +59,7 @@ def _source(root: Path) -> Path:
     return src
 
 
+@pytest.mark.slow
 def test_the_wheel_carries_the_one_copy_of_dbc_and_configs(installed) -> None:
     bindir, work = installed
     out = _run(
@@ -80,6 +81,7 @@ def test_the_wheel_carries_the_one_copy_of_dbc_and_configs(installed) -> None:
     assert version == f"gradientd {gradientd.__version__}"
 
 
+@pytest.mark.slow
 def test_demo_evaluate_and_replay_work_after_a_plain_pip_install(installed) -> None:
     bindir, work = installed
     gd = str(bindir / "gradientd")

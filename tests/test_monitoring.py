@@ -59,6 +59,7 @@ def live_scrape() -> str:
         proc.wait(timeout=10)
 
 
+@pytest.mark.slow
 def test_promtool_check_metrics_is_clean_on_a_live_scrape(live_scrape: str) -> None:
     proc = subprocess.run([_promtool(), "check", "metrics"], input=live_scrape,
                           capture_output=True, text=True, check=False)  # fmt: skip

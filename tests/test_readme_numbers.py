@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "scripts" / "readme-numbers.py"
 
@@ -37,6 +39,7 @@ def test_a_stale_number_is_found() -> None:
     ]
 
 
+@pytest.mark.slow
 def test_the_readme_numbers_match_their_sources() -> None:
     # On an overloaded host the demo (6x real time on threads) degrades for real: its figures
     # are then left out, and the script says so; CI's machine runs this test alone.

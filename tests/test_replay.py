@@ -73,6 +73,7 @@ def held_back(config, samples: list[Sample]) -> list[Sample]:
     return [s for s in out if s.t_s <= end]
 
 
+@pytest.mark.slow
 def test_log_replay_equals_the_estimator_on_the_drives_arrays(drive, drive_log, config) -> None:
     from_log = []
     summary = replay([drive_log], config, on_estimate=lambda e, *_: from_log.append(e))

@@ -60,6 +60,7 @@ def _rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+@pytest.mark.slow
 def test_a_long_line_is_skipped_with_memory_independent_of_its_length(config, tmp_path, drive_log):
     lines = drive_log.read_text().splitlines(keepends=True)
     path = tmp_path / "can_long.log"
@@ -83,6 +84,7 @@ def test_a_long_line_is_skipped_with_memory_independent_of_its_length(config, tm
     assert peak < 8 * 2**20  # measured ~2 MiB: a chunk and a line, not the line
 
 
+@pytest.mark.slow
 def test_a_gzip_of_zeros_is_refused_in_bounded_memory_and_time(config, tmp_path):
     """1 GiB of NULs in a 1 MB .gz (the issue's 18 MB .gz inflates to 18 GB)."""
     path = tmp_path / "zeros.log.gz"

@@ -38,6 +38,7 @@ def _needs_vcan_run() -> None:
         pytest.skip(problem)
 
 
+@pytest.mark.slow
 def test_status_output_cwd_env_and_interfaces(tmp_path: Path) -> None:
     """From another directory, with no stdin: exit status, separate streams, cwd, env, vcan1."""
     env = {**os.environ, "VCANRUN_TEST_VALUE": "a b'c\"d$e"}
@@ -71,6 +72,7 @@ def test_status_output_cwd_env_and_interfaces(tmp_path: Path) -> None:
     print(f"vcan-run round trip {elapsed:.2f} s")
 
 
+@pytest.mark.slow
 def test_sigterm_is_forwarded_to_the_command(tmp_path: Path) -> None:
     """SIGTERM to vcan-run reaches the command inside (linux.uml setsid()s away from it)."""
     proc = subprocess.Popen(
@@ -98,6 +100,7 @@ def test_sigterm_is_forwarded_to_the_command(tmp_path: Path) -> None:
     assert out.split() == ["got-term"]
 
 
+@pytest.mark.slow
 def test_timeout_stops_the_command_and_returns_124(tmp_path: Path) -> None:
     t0 = time.monotonic()
     proc = subprocess.run(

@@ -23,6 +23,8 @@ from gradientd.sim import build_drive
 from gradientd.sim.drive import Drive
 from gradientd.sim.scenarios import SCENARIOS
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 ROOT = Path(__file__).resolve().parents[2]
 # the simulated XKR's datasheet: the Jaguar example with the simulated car's converter
 # chart, as scripts/sim-calibrate.sh builds it (its A, B, C, kb and eta get fitted)

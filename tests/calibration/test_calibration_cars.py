@@ -54,6 +54,7 @@ def test_the_configs_pass_check_config(car: str) -> None:
     assert cfg.estimator.method == "robust" and cfg.vehicle.driveline is not None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("car", list(CARS))
 def test_calibrate_from_the_cars_logs(car: str, tmp_path: Path) -> None:
     sheet = CONFIGS / CARS[car][0]
@@ -81,6 +82,7 @@ def test_calibrate_from_the_cars_logs(car: str, tmp_path: Path) -> None:
     assert _cli("check-config", "--config", str(out))[0] == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("car", list(CARS))
 def test_replay_of_a_drive_of_the_car(car: str, tmp_path: Path) -> None:
     config = CONFIGS / CARS[car][1]

@@ -71,6 +71,7 @@ def physical_strategy(sig):
     return st.floats(min_value=lo, max_value=hi, allow_nan=False)
 
 
+@pytest.mark.slow
 @FAST
 @given(st.data())
 def test_mapped_signals_round_trip_to_resolution(jaguar, data) -> None:
@@ -254,6 +255,7 @@ def test_a_failing_callback_does_not_break_decoding(jaguar) -> None:
     assert decoder.advance(1.0)
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(
     frame_id=st.one_of(st.sampled_from([0xA0, 0xB0, 0xC0, 0xD0, 0xE0]), st.integers(-5, 2**32)),

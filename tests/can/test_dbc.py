@@ -73,6 +73,7 @@ def _cantools_decode(log_text: str) -> str:
     return result.stdout
 
 
+@pytest.mark.slow
 def test_cantools_decode_reads_output_frames(jaguar) -> None:
     can, _ = jaguar
     encoder = OutputEncoder(can.db, can)

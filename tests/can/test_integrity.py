@@ -495,6 +495,7 @@ def test_second_sender_present_from_start_is_never_used(config, follow: bool) ->
     assert "ENGINE_DATA" not in decoder.second_sender
 
 
+@pytest.mark.slow
 @settings(
     max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )

@@ -189,6 +189,7 @@ STRICT_ONLY = {
 }
 
 
+@pytest.mark.slow
 def test_every_opendbc_dbc_loads() -> None:
     from gradientd.can.dbc import read_dbc
     from gradientd.can.dbc_text import opendbc_dir as _opendbc_dir

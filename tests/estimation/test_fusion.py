@@ -66,6 +66,7 @@ def loaded_accel(loaded_drive):
     return accel_samples(loaded_drive, seed=5, offset_mps2=OFFSET, delay_s=DELAY)
 
 
+@pytest.mark.slow
 def test_accelerometer_makes_load_and_resistance_observable(loaded_drive, loaded_accel) -> None:
     """Heavier car and more resistance than configured: the force balance alone reads
     them as gradient (robust: ~0.7 deg); with the accelerometer the gradient is right
@@ -94,6 +95,7 @@ def test_without_accelerometer_it_is_the_robust_method(loaded_drive) -> None:
         assert f.source == FORCE_BALANCE
 
 
+@pytest.mark.slow
 def test_sources_and_fallback_when_the_accelerometer_stops(loaded_drive) -> None:
     """It stops sending at 150 s: within its staleness the estimate says FORCE_BALANCE,
     stays valid where the force balance is (with the mass learned meanwhile)."""
@@ -209,6 +211,7 @@ def _with_accel(samples: list[Sample], draw_values) -> list[Sample]:
     return out
 
 
+@pytest.mark.slow
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(sample_sequences(), st.lists(
     st.floats(-12.0, 12.0) | st.sampled_from([math.nan, math.inf, 0.0, 60.0]),
@@ -264,6 +267,7 @@ def test_make_estimator_by_name() -> None:
     assert isinstance(est.method, FusionMethod)
 
 
+@pytest.mark.slow
 def test_an_accelerometer_frozen_without_a_flag_is_caught(loaded_drive, loaded_accel) -> None:
     """From 120 s it repeats one value (a hung ESC, nothing flagged): within frozen_s it
     is not used and the force balance carries on; without the check the frozen reading
@@ -282,6 +286,7 @@ def test_an_accelerometer_frozen_without_a_flag_is_caught(loaded_drive, loaded_a
     assert np.mean(np.abs(err_off[valid_off])) > 0.5
 
 
+@pytest.mark.slow
 def test_an_accelerometer_off_by_a_lot_without_a_flag_is_caught(loaded_drive, loaded_accel):
     """From 120 s it reads 1 m/s^2 high (a fault the sender does not flag): the two
     gradients disagree by far more than their sigmas, it is set aside."""
@@ -313,6 +318,7 @@ def crests_and_sags(s_m: float) -> float:
     return -4.0 + 8.0 * (u - 340.0) / 60.0
 
 
+@pytest.mark.slow
 def test_trend_takes_the_lag_out_over_crests_and_sags() -> None:
     """Through a vertical curve the lag-matched window reads the gradient of ~0.3 s ago
     (window / 2 + the sensor's delay): ~0.6 deg behind at 2 deg/s. Carried forward along
@@ -337,6 +343,7 @@ def test_trend_takes_the_lag_out_over_crests_and_sags() -> None:
     assert res["trend"][1] < res["off"][1] + 0.02
 
 
+@pytest.mark.slow
 def test_lead_deg_is_what_the_trend_added() -> None:
     """Estimate.lead_deg: grade_deg - lead_deg is exactly the output without the trend's
     lead (the filter never sees its own output), so a map can take the lag-matched
@@ -359,6 +366,7 @@ def test_lead_deg_is_what_the_trend_added() -> None:
     np.testing.assert_allclose(lagged, [e.grade_deg for e in plain], rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_a_model_error_under_a_steady_force_is_not_taken_as_mass() -> None:
     """Throttle steps for 2 min (the mass is learned), then a steady cruise while the torque
     signal reads 8 N*m high (an engine map poor at light load). Under a steady force
@@ -437,6 +445,7 @@ def _mass_var_at(samples: list[Sample], read_s: float, settings) -> float:
     raise AssertionError(f"the drive ends before {read_s} s")
 
 
+@pytest.mark.slow
 def test_a_stop_reopens_the_mass_by_its_length() -> None:
     """People may get in at a stop, but not at every red light: the mass's variance grows
     with the time standing beyond stop_s, to mass_change_std_kg^2 after
@@ -487,6 +496,7 @@ def _stop_and_go_with_accessory(
     return worst, est.method.accessory_power_w
 
 
+@pytest.mark.slow
 def test_an_accessory_the_torque_leaves_out_is_learned_as_power_not_mass() -> None:
     """A 3 kW accessory (an A/C compressor, a heated screen) the torque signal leaves out
     is a force P / v: large at the launches that teach the mass, small at cruise. The

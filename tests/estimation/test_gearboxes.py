@@ -83,6 +83,7 @@ def ramp(t: float) -> float:
     return min(36.0, 6.0 + 0.25 * t) if t < 150 else max(9.0, 36.0 - 0.3 * (t - 150))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shift_s", [0.3, 0.0])
 def test_ten_speed_automatic(shift_s) -> None:
     v = vehicle(TEN)
@@ -97,6 +98,7 @@ def test_ten_speed_automatic(shift_s) -> None:
     check_batch(d.samples, v, SETTINGS, out)
 
 
+@pytest.mark.slow
 def test_gear_change_without_shifting_code_starts_the_holdoff() -> None:
     v = vehicle(TEN)
     d = synth_drive(v, duration_s=200.0, seed=4, v0_mps=6.0, target=ramp,
@@ -114,6 +116,7 @@ def test_gear_change_without_shifting_code_starts_the_holdoff() -> None:
     assert Status.SHIFT_IN_PROGRESS not in {e.status for e in run(d.samples, v, off)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("input_speed", [True, False])
 def test_dct_clutch_slip_gives_clutch_open(input_speed) -> None:
     v = vehicle(SEVEN, "dct")
@@ -150,6 +153,7 @@ def cvt_ratio(speed: float) -> float:
     return float(np.clip(2.4 - 0.07 * speed, 0.45, 2.4))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", ["gear_ratio", "input_speed", "engine_speed"])
 def test_cvt_ratio_from_signal_or_speeds(source) -> None:
     v = vehicle((), "cvt", cvt_ratio_range=(0.4, 2.5))

@@ -316,6 +316,7 @@ def test_property_no_nan_out_never_valid_below_gate_or_shifting(samples) -> None
     _check_stream(samples, SETTINGS)
 
 
+@pytest.mark.slow
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(sample_sequences(), st.sampled_from(["coastdown", "standard"]), st.booleans())
 def test_property_streaming_equals_batch(samples, model, converter) -> None:
@@ -345,6 +346,7 @@ DRIVELINE = DrivelineParams(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(sample_sequences(), st.booleans(), st.booleans())
 def test_property_driveline_streaming_equals_batch(samples, converter, calibrated) -> None:

@@ -44,6 +44,7 @@ def _run(drive_data, fault, checks=None):
     return run_fault("a_road", fault, config, clean=clean, samples=samples, drive=drive)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", sorted(FAULTS))
 def test_no_fault_escapes_the_default_checks(drive_data, fault) -> None:
     r = _run(drive_data, fault)

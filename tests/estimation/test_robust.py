@@ -116,6 +116,7 @@ def test_equals_paper_when_nothing_is_learned() -> None:
     assert all(e.mass_kg == VEHICLE.mass_kg for e in robust)
 
 
+@pytest.mark.slow
 def test_learns_a_heavier_car_and_beats_the_paper(heavy_drive) -> None:
     robust, est = stream(heavy_drive.samples)
     paper, _ = stream(heavy_drive.samples, PAPER)
@@ -216,6 +217,7 @@ def test_stop_reopens_mass_in_the_estimator() -> None:
     assert method.learner.p_m == ROBUST.options.mass_std_kg**2
 
 
+@pytest.mark.slow
 def test_bias_learning_is_off_by_default_and_learns_a_constant_force_when_on() -> None:
     # a constant extra resistance of 150 N the config does not know: raise A in the truth
     stronger = dataclasses.replace(VEHICLE, coastdown_a_n=VEHICLE.coastdown_a_n + 150.0)
@@ -325,6 +327,7 @@ def _after_restart(est: Estimator, samples) -> dict[float, Estimate]:
     return {e.t_s: e for s in samples if s.t_s >= SPLIT_S and (e := est.push(s)) is not None}
 
 
+@pytest.mark.slow
 def test_learned_state_round_trip(loaded_level_drive) -> None:
     """learned() gives mass, its variance and the bias as plain numbers; restored into a
     fresh estimator (its front end starts empty, as after a restart) it goes on as the one

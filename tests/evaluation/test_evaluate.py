@@ -100,6 +100,7 @@ def test_table_json_and_paper_check_report_misses():
     assert '"meets_paper": true' in js and '"meets_paper": false' in js
 
 
+@pytest.mark.slow
 def test_a_short_scenario_end_to_end(tmp_path):
     pytest.importorskip("matplotlib")
     from gradientd.config import load_config

@@ -66,6 +66,7 @@ def fleet(source_logs, tmp_path_factory):
     return root, logs, parts, out, code
 
 
+@pytest.mark.slow
 def test_every_drive_is_written_with_replays_very_estimates(fleet, source_logs, config) -> None:
     root, _logs, _parts, out, code = fleet
     assert code == 0
@@ -116,6 +117,7 @@ def test_fleet_summary_has_a_row_per_drive_with_the_replay_figures(fleet, config
     assert 100.0 < a3["distance_m"] < 600.0  # ~10-20 m/s for 20 s
 
 
+@pytest.mark.slow
 def test_rerun_skips_what_is_done_and_redoes_what_changed(source_logs, tmp_path: Path) -> None:
     logs = copy_logs(source_logs, tmp_path / "in", ["a1", "a2"])
     out = tmp_path / "out"

@@ -163,6 +163,7 @@ def _line_track(name: str, north0_m: float, seed: int, length_m: float = 2000.0)
                                north0_m + rng.normal(0, 1.5, n))  # fmt: skip
 
 
+@pytest.mark.slow
 def test_drives_of_different_roads_are_split_into_roads() -> None:
     opt = mapmatch.MatchSettings()
     a = [_line_track(f"a{i}", 0.0, i) for i in range(3)]

@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from fleetkit import check_fault_run, fault_manifest
 
 from gradientd.commands.cli import main
+
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
 
 
 def test_faults_on_a_dask_local_cluster(source_logs, clean_run, tmp_path: Path, capsys) -> None:

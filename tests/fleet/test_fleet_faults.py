@@ -6,11 +6,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from fleetkit import check_fault_run, fault_manifest
 
 from gradientd.commands.cli import main
 from gradientd.fleet.records import read_record
 from gradientd.fleet.worker import parquet_path, record_path
+
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
 
 
 def test_faults_on_the_local_pool(source_logs, clean_run, tmp_path: Path, capsys) -> None:

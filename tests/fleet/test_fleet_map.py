@@ -37,6 +37,7 @@ def tracks_of(out: Path):
     return tracks, proj
 
 
+@pytest.mark.slow
 def test_batch_carries_the_gnss_position_of_each_estimate(route) -> None:
     _, out = route
     table = pq.read_table(out / "drives" / "hilly_route-run0.parquet")
@@ -48,6 +49,7 @@ def test_batch_carries_the_gnss_position_of_each_estimate(route) -> None:
     assert np.nanmin(age) >= 0.0 and np.nanmedian(age) < 0.11  # a 10 Hz receiver
 
 
+@pytest.mark.slow
 def test_each_estimate_is_placed_on_the_road_within_the_gnss_error(route) -> None:
     """Against the truth: the arc length each estimate is given (lag removed) vs the car's
     true position at that time projected onto the same centre line."""
@@ -111,6 +113,7 @@ def test_sigma_weights_and_equal_weights() -> None:
     assert rm.sigma_deg[0] == pytest.approx(rm.spread_deg[0] / np.sqrt(2))
 
 
+@pytest.mark.slow
 def test_map_command_writes_geojson_parquet_png_and_accuracy(route, tmp_path, capsys) -> None:
     root, out = route
     truth = root / "logs" / "hilly_route-run0.truth.csv"

@@ -19,6 +19,8 @@ from fleetkit import FUSION_CONFIG, gnss_config, route_runs
 from gradientd.commands.cli import main
 from gradientd.fleet import mapmatch, roadmap
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 ROUTE_S = 150.0
 CLEAN = [f"hilly_route3-run{k}" for k in range(4)]
 BIASED = "hilly_route3-run4-accel"

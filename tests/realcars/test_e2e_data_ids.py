@@ -7,11 +7,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from gradientd.can.encode import write_config_log
 from gradientd.config import load_config
 from gradientd.sim import build_drive
 
 from .helpers import CONFIGS, ROOT
+
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
 
 SECRET = [0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88, 0x99, 0xAA, 0xBB, 0xCC, 0xDD,
           0xEE, 0xF0, 0x0F]  # fmt: skip

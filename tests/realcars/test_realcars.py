@@ -98,6 +98,7 @@ def run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
     return Run(car, config, own, drive, real_log, own_log, tmp)
 
 
+@pytest.mark.slow
 def test_strict_replay_as_accurate_as_on_gradientds_dbc(run: Run) -> None:
     own_summary, own_mae, own_n = replay_scored(run.own_log, run.own, run.drive.truth)
     summary, mae, n = replay_scored(run.real_log, run.config, run.drive.truth)
@@ -176,6 +177,7 @@ def _other_scheme(spec: ProtectionSpec, message: Any) -> Protection:
     raise AssertionError(f"no other scheme fits {message.name}")
 
 
+@pytest.mark.slow
 def test_switched_off_integrity_rejects_every_frame(run: Run) -> None:
     """The same frames without the car's scheme: gradientd's own checksum in place of the
     manufacturer's, or (counter-only cars) counters that never count."""

@@ -11,6 +11,7 @@ from gradientd.commands.cli import main
 from gradientd.commands.exits import EX_CONFIG, EX_USAGE
 
 
+@pytest.mark.slow
 def test_simulate_through_a_real_cars_config_replays_strictly(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -285,6 +285,7 @@ def test_send_failures_are_counted_and_bounded(config):
     assert len(daemon._rxq) == 0  # nothing piled up
 
 
+@pytest.mark.slow
 def test_bus_loss_reconnects_and_counts(config):
     opened = []
     refuse_until = [0.0]
@@ -417,6 +418,7 @@ async def _inject_drive(bus, frames):
         await bus.inject(fid, data)
 
 
+@pytest.mark.slow
 def test_raw_socket_path_decodes_with_kernel_timestamps(config):
     async def script(d, buses):
         frames = drive_frames(config, 1.5, 0.0)
@@ -578,6 +580,7 @@ def _collect(sock: socket.socket, seconds: float) -> list[tuple[float, str]]:
     return out
 
 
+@pytest.mark.slow
 def test_watchdog_pings_only_while_the_pipeline_makes_progress(config, tmp_path):
     """READY=1 once the bus is open, with STATUS "waiting for traffic" until the first
     frame is decoded (issue #14: `systemctl start` must not wait for the car); WATCHDOG=1
@@ -761,6 +764,7 @@ def test_runs_without_writable_executable_memory():
             proc.kill()
 
 
+@pytest.mark.slow
 def test_demo_plays_a_drive_through_the_daemon_on_the_virtual_bus():
     proc = _cli("demo", "--bus", "virtual", "--duration-s", "25", "--speed", "10")
     out, err = proc.communicate(timeout=120)

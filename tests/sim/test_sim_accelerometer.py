@@ -75,6 +75,7 @@ def test_vibration_grows_with_speed():
     assert hf[fast].std() > 1.3 * hf[slow].std()
 
 
+@pytest.mark.slow
 def test_dropouts_and_invalid_windows_where_the_scenario_has_them():
     d = build_drive("a_road_dropouts", 0, 300.0)
     esc = d.messages["ESC_DATA"]

@@ -26,6 +26,7 @@ def drive():
     return build_drive("country", 1, 300.0)
 
 
+@pytest.mark.slow
 def test_the_trace_follows_the_driven_distance_and_the_elevation(drive):
     tr = drive.truth
     lat, lon = tr.extra["latitude_deg"], tr.extra["longitude_deg"]
@@ -81,6 +82,7 @@ def test_gnss_frames_have_metre_level_wandering_errors(drive):
     assert np.allclose(np.round(pos.signals["Latitude"] / 1e-7) * 1e-7, pos.signals["Latitude"])
 
 
+@pytest.mark.slow
 def test_loss_of_fix_holds_the_last_position_and_says_so():
     sens = dataclasses.replace(SCENARIOS["a_road"].sensors, gnss_outages_per_h=60.0)
     d = build_drive("a_road", 0, 300.0, sensors=sens)
@@ -96,6 +98,7 @@ def test_loss_of_fix_holds_the_last_position_and_says_so():
     assert np.mean(normal.signals["FixQuality"] == FIX_NONE) < lost.mean()
 
 
+@pytest.mark.slow
 def test_a_route_repeated_keeps_its_road_and_varies_everything_else():
     runs = build_route_runs("hilly_route", 3, [0, 1, 2], duration_s=150.0)
     s = np.linspace(50.0, 1200.0, 200)

@@ -17,6 +17,8 @@ import pytest
 from gradientd.sim import build_drive
 from gradientd.sim.sensors import MESSAGES
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 # what existed before issue #12/#13/#16's simulator work
 OLD_SIGNALS = {
     "ENGINE_DATA": ("EngineTorque", "EngineSpeed", "AccelPedalPosition"),
