@@ -8,7 +8,7 @@ or GRADIENTD_REQUIRE_VCAN=1: CI must never pass by skipping them.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import hilkit
@@ -17,9 +17,12 @@ import pytest
 CHANNEL = "vcan0"
 
 
+def _ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
 def _required() -> bool:
-    ci = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
-    return ci or os.environ.get("GRADIENTD_REQUIRE_VCAN", "") == "1"
+    return _ci() or os.environ.get("GRADIENTD_REQUIRE_VCAN", "") == "1"
 
 
 def require(problem: str | None) -> None:
@@ -31,6 +34,26 @@ def require(problem: str | None) -> None:
     pytest.skip(problem)
 
 
+@pytest.fixture
+def premise() -> Callable[[bool, str], None]:
+    """premise(ok, what): a test's load generator fell short of what the test needs to
+    prove its point (e.g. cangen's flood under host load). Outside CI the test is skipped
+    with `what` and the load average; in CI ($CI set) it fails: a CI run never passes by
+    skipping, and a CI host too loaded to generate the load is a finding."""
+
+    def check(ok: bool, what: str) -> None:
+        if ok:
+            return
+        load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        message = f"premise not met: {what} (host load average {load})"
+        if _ci():
+            pytest.fail(message)
+        pytest.skip(message)
+
+    return check
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     here = Path(__file__).parent
     for item in items:

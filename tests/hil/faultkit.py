@@ -6,11 +6,19 @@ can stop a message, add extra (faulty) frames next to the good ones, or be joine
 spoofing sender. `OutputMonitor` reads gradientd's output frame off the bus with receive
 times, so a test can say *when* the status changed. `cpu_seconds`/`rss_bytes` read /proc.
 Nothing here imports pytest; the soak script uses it too.
+
+The car's thread wakes every 5 ms and keeps its wake times: where it woke late, the
+guest as a whole was held up (a loaded host deschedules the user-mode-linux guest, and
+everything in it stops at once), so `Car.stalled_s` is the yardstick a timing promise
+is measured against in the same run: an output gap or a shutdown is the daemon's own
+delay only beyond what the car's thread lost at the same moments.
 """
 
 from __future__ import annotations
 
+import bisect
 import contextlib
+import itertools
 import math
 import os
 import socket
@@ -20,8 +28,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections import Counter
-from collections.abc import Callable, Iterator
+from collections import Counter, deque
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Self
@@ -39,6 +47,12 @@ CYCLES_S = {
     "BRAKE_DATA": 0.02,
     "INCLINOMETER": 0.01,
 }
+CAR_TICK_S = 0.005  # the car thread's period
+# a wake-up later than this after the one before is a stall of the guest (a healthy
+# guest's sleeps overshoot by 0.1-5 ms)
+STALL_AFTER_S = 0.02
+# wake times kept: 10 minutes of 5 ms ticks (the longest test runs for 3)
+TICKS_KEPT = 120_000
 # SO_PRIORITY of the car's socket: TC_PRIO_INTERACTIVE, band 0 of a prio qdisc, so a test
 # can jam the daemon's band (priority 0) without jamming the car.
 CAR_PRIORITY = 6
@@ -149,6 +163,26 @@ class Car(_SocketThread):
         self._thread: threading.Thread | None = None
         self.t0 = 0.0
         self._reopened = 0.0
+        self.wakes: deque[float] = deque(maxlen=TICKS_KEPT)  # time.monotonic() of each tick
+
+    def stalled_s(self, t0: float, t1: float, longest: bool = False) -> float:
+        """Time within [t0, t1] (time.monotonic()) that the car's thread lost to stalls:
+        the parts of its gaps between wake-ups longer than STALL_AFTER_S that overlap the
+        interval, summed (or only the longest with `longest`). The car keeps waking up
+        every 5 ms while the daemon is stuck on its own, so a daemon's stall is not
+        excused by it; a stalled guest stops both."""
+        wakes = list(self.wakes)
+        i = max(0, bisect.bisect_right(wakes, t0) - 1)
+        j = min(len(wakes), bisect.bisect_left(wakes, t1) + 1)
+        lost = []
+        for a, b in itertools.pairwise(wakes[i:j]):
+            if b - a > STALL_AFTER_S:
+                lost.append(max(0.0, min(b, t1) - max(a, t0)))
+        if wakes and t1 - wakes[-1] > STALL_AFTER_S and self._thread and self._thread.is_alive():
+            lost.append(t1 - max(wakes[-1], t0))  # asleep past its last wake-up until t1 (now)
+        if not lost:
+            return 0.0
+        return max(lost) if longest else sum(lost)
 
     def start(self) -> Car:
         self.sock = raw_socket(self.channel, [], CAR_PRIORITY)  # sends only
@@ -208,10 +242,11 @@ class Car(_SocketThread):
                     self.spoof_counters[name] = self.counters[name]
 
     def _main(self) -> None:
-        tick = 0.005
+        tick = CAR_TICK_S
         k = 0
         m0 = time.monotonic()
         while not self._stop.is_set():
+            self.wakes.append(time.monotonic())
             for name, packer in self.packers.items():
                 every = round(CYCLES_S[name] / tick)
                 if k % every or not self.enabled[name]:
@@ -312,6 +347,22 @@ class OutputMonitor(_SocketThread):
             return None
 
         return hilkit.wait_until(found, timeout_s, 0.02, what=f"output status {status}")
+
+
+def output_gaps(outputs: Iterable[Output], car: Car) -> list[tuple[float, float]]:
+    """(gap, the car's longest stall within it) between consecutive output frames, in
+    seconds: gap minus stall is how long the daemon itself held its output back."""
+    seq = list(outputs)
+    return [
+        (b.mono_s - a.mono_s, car.stalled_s(a.mono_s, b.mono_s, longest=True))
+        for a, b in itertools.pairwise(seq)
+    ]
+
+
+def own_gap(gaps: list[tuple[float, float]]) -> tuple[float, float, float]:
+    """(largest gap beyond its stall, that gap, that stall) of `output_gaps`."""
+    gap, stall = max(gaps, key=lambda g: g[0] - g[1])
+    return gap - stall, gap, stall
 
 
 # ------------------------------------------------------------------ /proc probes

@@ -136,7 +136,9 @@ def test_error_frames_bus_off_and_storm(vcan, daemon_config, start_daemon):
         # no valid frame during the storm once its first bus-off was read (it is held
         # BUS_FAULT for bus_fault_hold_s after each bus-off and restart), every frame counted
         first_fault = next(o.mono_s for o in during if o.status == Status.BUS_FAULT)
-        assert first_fault - t_storm < 0.2
+        # read within 0.2 s of the daemon's own time (a stall of the whole guest, the
+        # car's thread too, does not count against it)
+        assert first_fault - t_storm - car.stalled_s(t_storm, first_fault) < 0.2
         assert Status.VALID not in {o.status for o in during if first_fault <= o.mono_s < t_end}
         assert kernel_drops == 0
         # does not spin: bounded work per error frame, and asleep when there is nothing

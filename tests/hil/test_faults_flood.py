@@ -28,7 +28,7 @@ PERIOD_S = 0.02  # can.output_period_s of the example config
 
 
 def test_speed_id_flood_bounds_the_output_and_sigterm_ends_it_at_once(
-    vcan, daemon_config, start_daemon, can_utils
+    vcan, daemon_config, start_daemon, can_utils, premise
 ):
     with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
@@ -49,6 +49,7 @@ def test_speed_id_flood_bounds_the_output_and_sigterm_ends_it_at_once(
             except subprocess.TimeoutExpired:
                 pytest.fail("still running 5 s after SIGTERM under the flood")
             took = time.monotonic() - t_sig
+            stalled = car.stalled_s(t_sig, t_sig + took)
         after = mon.since(t_sig)
     rate = len(window) / (t1 - t0 - 0.5)
     log = d.log_text()
@@ -59,17 +60,23 @@ def test_speed_id_flood_bounds_the_output_and_sigterm_ends_it_at_once(
     print(
         f"speed-ID flood: {offered:,.0f} frames/s offered (car included); output "
         f"{rate:.1f} frames/s (1/period = {1 / PERIOD_S:.0f}); SIGTERM -> exit {rc} after "
-        f"{took * 1e3:.0f} ms; output frames seen after the signal {len(after)}; frames sent "
-        f"when handled / at exit: {handled and handled.group(1)} / {final and final.group(1)}"
+        f"{took * 1e3:.0f} ms ({stalled * 1e3:.0f} ms of it the guest stalled); output "
+        f"frames seen after the signal {len(after)}; frames sent when handled / at exit: "
+        f"{handled and handled.group(1)} / {final and final.group(1)}"
     )
     # a real flood, not a trickle: 40x the speed message's own 50 frames/s, where every
     # frame answered at once would be 40x the output bound (cangen here offers ~3 k
-    # frames/s in a guest at half speed, 5-10 k at full speed)
-    assert offered > 2_000
+    # frames/s in a guest at half speed, 5-10 k at full speed; 1,976 at host load 6.5).
+    # Short of it the test proves nothing: skipped outside CI, failed in CI.
+    premise(offered > 2_000, f"cangen offered {offered:,.0f} frames/s, 2,000 needed")
     assert rate <= 1.1 / PERIOD_S  # at most one frame per output period (+10 % jitter)
     assert rc == 0
-    assert took < 1.0
+    # within 1 s of the daemon's own time (a stall of the whole guest, the car's thread
+    # too, does not count against it)
+    assert took - stalled < 1.0
     assert handled is not None and final is not None
     assert handled.group(1) == final.group(1)  # not one frame after the handler ran
-    assert len(after) <= 10  # sent between kill(2) and the handler (a callback: <= 0.2 s)
+    # sent between kill(2) and the handler (a callback: <= 0.2 s of the daemon's own time,
+    # at most one frame per period), and whatever the guest's stall held up meanwhile
+    assert len(after) <= 10 + stalled * 1.1 / PERIOD_S
     assert faultkit.daemon_log_problems(log) == []

@@ -61,6 +61,7 @@ def test_link_loss_and_return(how, vcan, daemon_config, start_daemon):
         # Back: reopened within 1 s (first output frame and the reconnect counter).
         first = hilkit.wait_until(lambda: mon.since(t_back), 5.0, 0.01, "output after return")
         reopen_s = first[0].mono_s - t_back
+        stalled = car.stalled_s(t_back, first[0].mono_s)
         after = hilkit.wait_until(
             lambda: (
                 m
@@ -74,11 +75,14 @@ def test_link_loss_and_return(how, vcan, daemon_config, start_daemon):
         )
         valid = mon.wait_status(Status.VALID, t_back, 10.0, stable=5)
         print(
-            f"link {how}: first frame {reopen_s * 1e3:.0f} ms after the link returned, "
-            f"VALID again after {(valid.mono_s - t_back) * 1e3:.0f} ms, "
+            f"link {how}: first frame {reopen_s * 1e3:.0f} ms after the link returned "
+            f"({stalled * 1e3:.0f} ms of it the guest stalled), VALID again after "
+            f"{(valid.mono_s - t_back) * 1e3:.0f} ms, "
             f"gap {t_back - t_cut:.2f} s, car send errors {car.send_errors}"
         )
-        assert reopen_s <= REOPEN_BUDGET_S
+        # reopened within the budget of the daemon's own time: a stall of the whole
+        # guest (the car's thread too: a loaded host) meanwhile does not count
+        assert reopen_s - stalled <= REOPEN_BUDGET_S
         reconnects = hilkit.metric_sum(after, "gradientd_reconnects_total") - hilkit.metric_sum(
             before, "gradientd_reconnects_total"
         )

@@ -39,7 +39,7 @@ class FaultyDaemon(hilkit.Daemon):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_signal_ends_it_within_a_second_under_traffic(sig, vcan, daemon_config, start_daemon):
-    with OutputMonitor(vcan) as mon, Car(vcan):
+    with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
@@ -51,16 +51,22 @@ def test_signal_ends_it_within_a_second_under_traffic(sig, vcan, daemon_config, 
         except subprocess.TimeoutExpired:
             pytest.fail(f"still running 5 s after {sig.name}")
         took = time.monotonic() - t0
-    print(f"{sig.name}: exit {rc} after {took * 1e3:.0f} ms")
+        stalled = car.stalled_s(t0, t0 + took)
+    print(
+        f"{sig.name}: exit {rc} after {took * 1e3:.0f} ms, of which the guest was stalled "
+        f"{stalled * 1e3:.0f} ms (the car's thread)"
+    )
     assert rc == 0
-    assert took < 1.0
+    # within 1 s of the daemon's own time: a loaded host that stalls the whole guest
+    # (the car's thread too) meanwhile does not count against it
+    assert took - stalled < 1.0
     assert "STOPPING=1" in d.notify.poll() or d.notify.values("STOPPING") == ["1"]
     assert faultkit.daemon_log_problems(d.log_text()) == []
 
 
 def test_sighup_with_a_bad_config_keeps_the_old_one(vcan, daemon_config, start_daemon):
     good = daemon_config.read_text()
-    with OutputMonitor(vcan) as mon, Car(vcan):
+    with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
@@ -90,10 +96,11 @@ def test_sighup_with_a_bad_config_keeps_the_old_one(vcan, daemon_config, start_d
             "good config applied",
         )
         d.check_alive()
-    gaps = [b.mono_s - a.mono_s for a, b in itertools.pairwise(window)]
+        own, gap, stall = faultkit.own_gap(faultkit.output_gaps(window, car))
     print(
         f"3 bad reloads refused ({refused:.0f}), then 1 applied ({applied:.0f}); output "
-        f"frames meanwhile {len(window)}, largest gap {max(gaps) * 1e3:.0f} ms"
+        f"frames meanwhile {len(window)}, largest own gap {own * 1e3:.0f} ms (a gap of "
+        f"{gap * 1e3:.0f} ms, the guest stalled {stall * 1e3:.0f} ms of it)"
     )
     assert refused == 3
     statuses = Counter(Status(o.status).name for o in window)
@@ -105,7 +112,9 @@ def test_sighup_with_a_bad_config_keeps_the_old_one(vcan, daemon_config, start_d
     # under a loaded VM may make the estimate go stale or warm up for a moment)
     assert set(statuses) <= {"VALID", "WARMING_UP", "INPUT_STALE"}
     assert statuses["VALID"] > 0
-    assert max(gaps) < 0.5  # 20 ms cycle; a loaded VM stalls for up to ~150 ms
+    # 20 ms cycle: no gap of 0.5 s beyond what the guest as a whole stalled at the time
+    # (a loaded host stalls it for up to ~0.8 s: the car's thread stops too)
+    assert own < 0.5
     log = d.log_text()
     assert log.count("reload refused, keeping the running config") == 3
     assert "no_such_key" in log and "mass_kg" in log
@@ -144,30 +153,37 @@ def test_hung_estimator_stops_the_watchdog_pings(vcan, tmp_path, metrics_port):
         env={faultkit.FAULT_FILE_ENV: str(control)},
     )
     try:
-        with OutputMonitor(vcan) as mon, Car(vcan):
+        with OutputMonitor(vcan) as mon, Car(vcan) as car:
             d.start()
             d.wait_ready()
             mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
             healthy = [t for t in _pings(d, 2.5) if t > time.monotonic() - 2.4]
+            # each interval between pings beyond the guest's longest stall within it
+            steady = [
+                b - a - car.stalled_s(a, b, longest=True) for a, b in itertools.pairwise(healthy)
+            ]
             control.write_text("hang")
             t_hang = time.monotonic()
             pings = _pings(d, 3.0)
             d.check_alive()  # hung, not dead: only the watchdog can tell
             after = [t for t in pings if t > t_hang]
+            late = [t - t_hang - car.stalled_s(t_hang, t) for t in after]
             frames_after = mon.since(t_hang + 0.1)
     finally:
         d.proc.kill() if d.proc is not None else None
         d.stop()
-    steady = [b - a for a, b in itertools.pairwise(healthy)]
     print(
-        f"watchdog pings while healthy every {max(steady) * 1e3:.0f} ms at most; "
-        f"after the hang {len(after)} ping(s) in 3 s; output frames after it {len(frames_after)}"
+        f"watchdog pings while healthy every {max(steady) * 1e3:.0f} ms at most (beyond the "
+        f"guest's stalls); after the hang {len(after)} ping(s) in 3 s; output frames after "
+        f"it {len(frames_after)}"
     )
-    assert len(healthy) >= 4 and max(steady) < 0.75  # every 0.5 s (WatchdogSec/2)
+    # every 0.5 s (WatchdogSec/2), not counting a stall of the whole guest (the car's
+    # thread stopped too: a loaded host), which holds up the test's reading as well
+    assert len(healthy) >= 4 and max(steady) < 0.75
     # at most one ping already on its way when the estimator hung, then silence: systemd
     # with WatchdogSec=1 kills and restarts the service (Restart=on-failure)
     assert len(after) <= 1
-    assert not after or after[-1] - t_hang < 0.2
+    assert not late or late[-1] < 0.2
     assert len(frames_after) == 0  # a hung pipeline sends nothing, never a stale "valid"
 
 
@@ -261,7 +277,7 @@ def test_hostile_configs_by_sighup_are_refused_at_once(vcan, tmp_path, daemon_co
         ),
     }
     took: dict[str, float] = {}
-    with OutputMonitor(vcan) as mon, Car(vcan):
+    with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
@@ -276,6 +292,7 @@ def test_hostile_configs_by_sighup_are_refused_at_once(vcan, tmp_path, daemon_co
             except TimeoutError:
                 pytest.fail(f"{name}: no 'reload refused' within 5 s")
             took[name] = time.monotonic() - t0
+            took[name] -= car.stalled_s(t0, t0 + took[name])  # the daemon's own time
             _link(daemon_config, None, good)  # the good config back for the next case
         window = mon.since(t_first)
         # and the daemon still applies a good reload afterwards
@@ -284,15 +301,17 @@ def test_hostile_configs_by_sighup_are_refused_at_once(vcan, tmp_path, daemon_co
         hilkit.wait_until(lambda: _applied_count(d) > applied0, 5.0, 0.05, "good reload")
         rss = faultkit.rss_bytes(d.proc.pid)
         d.check_alive()
-    gaps = [b.mono_s - a.mono_s for a, b in itertools.pairwise(window)]
+        own, gap, stall = faultkit.own_gap(faultkit.output_gaps(window, car))
     print(
-        "refused in: "
+        "refused in (beyond the guest's stalls): "
         + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in took.items())
-        + f"; output frames meanwhile {len(window)}, largest gap {max(gaps) * 1e3:.0f} ms; "
+        + f"; output frames meanwhile {len(window)}, largest own gap {own * 1e3:.0f} ms "
+        f"(a gap of {gap * 1e3:.0f} ms, the guest stalled {stall * 1e3:.0f} ms of it); "
         f"RSS after {rss / 2**20:.1f} MiB"
     )
     assert all(v < 1.0 for v in took.values()), took
-    assert max(gaps) < 0.5  # the output never stalled (20 ms cycle; a loaded VM: ~150 ms)
+    # the output never stalled (20 ms cycle) beyond what the whole guest stalled
+    assert own < 0.5
     assert rss < 100 * 2**20  # no expansion happened (48-50 MiB normally)
     log = d.log_text()
     assert log.count("reload refused, keeping the running config") == len(cases)
@@ -352,7 +371,7 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
         env={faultkit.FAULT_FILE_ENV: str(control)},
     )
     try:
-        with OutputMonitor(vcan) as mon, Car(vcan):
+        with OutputMonitor(vcan) as mon, Car(vcan) as car:
             d.start()
             d.wait_ready()
             mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
@@ -363,8 +382,10 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
             d.signal(signal.SIGHUP)
             hilkit.wait_until(lambda: _refused_count(d) >= 1, 15.0, 0.1, "stuck reload refused")
             t_refused = time.monotonic() - t0
+            refused_stalled = car.stalled_s(t0, t0 + t_refused)
             time.sleep(max(0.0, t0 + 1.0 - time.monotonic()))  # at least 1 s of output
             window = mon.since(t0)
+            own, gap, stall = faultkit.own_gap(faultkit.output_gaps(window, car))
             # 2. a good reload after it is applied
             unstick()
             d.signal(signal.SIGHUP)
@@ -380,25 +401,29 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
             except subprocess.TimeoutExpired:
                 pytest.fail("still running 5 s after SIGTERM with a reload stuck")
             took = time.monotonic() - t_term
+            stalled = car.stalled_s(t_term, t_term + took)
     finally:
         if d.proc is not None and d.proc.poll() is None:
             d.proc.kill()
         d.stop()
-    gaps = [b.mono_s - a.mono_s for a, b in itertools.pairwise(window)]
     print(
-        f"{how}: stuck reload refused after {t_refused:.2f} s, output meanwhile {len(window)} "
-        f"frames (largest gap {max(gaps) * 1e3:.0f} ms), a later reload applied; SIGTERM "
-        f"during a stuck reload: exit {rc} after {took * 1e3:.0f} ms"
+        f"{how}: stuck reload refused after {t_refused:.2f} s ({refused_stalled:.2f} s of it "
+        f"the guest stalled), output meanwhile {len(window)} frames (largest own gap "
+        f"{own * 1e3:.0f} ms: a gap of {gap * 1e3:.0f} ms, the guest stalled "
+        f"{stall * 1e3:.0f} ms of it), a later reload applied; SIGTERM during a stuck "
+        f"reload: exit {rc} after {took * 1e3:.0f} ms ({stalled * 1e3:.0f} ms stalled)"
     )
     assert rc == 0
-    assert took < 1.0
-    assert max(gaps) < 0.5
+    # the daemon's own times, beyond what the whole guest (the car's thread too) stalled
+    # meanwhile: a 0.78 s output gap under host load once failed a plain 0.5 s bound
+    assert took - stalled < 1.0
+    assert own < 0.5
     log = d.log_text()
     assert "reload refused" in log
     if how == "hanging-estimator":
         assert "abandoned" in log  # timed out (daemon.reload_timeout_s, 10 s by default)
     else:
-        assert t_refused < 1.0 and "is a FIFO (named pipe)" in log
+        assert t_refused - refused_stalled < 1.0 and "is a FIFO (named pipe)" in log
     assert faultkit.daemon_log_problems(log) == []
 
 

@@ -65,6 +65,9 @@ def test_each_input_stops_goes_stale_and_recovers(vcan, daemon_config, start_dae
             stale = mon.wait_status(Status.INPUT_STALE, t_stop, 3.0, stable=3)
             ages = _ages(d.metrics())
             t_resume = time.monotonic()
+            # what the whole guest (the car's thread too) lost to stalls: not the daemon's
+            stalled = car.stalled_s(t_stop, stale.mono_s)
+            stalled_before_ages = car.stalled_s(t_resume - 1.0, t_resume, longest=True)
             car.enabled[name] = True
             valid = mon.wait_status(Status.VALID, t_resume, 5.0, stable=5)
             between = mon.since(stale.mono_s)
@@ -75,13 +78,13 @@ def test_each_input_stops_goes_stale_and_recovers(vcan, daemon_config, start_dae
                 f"(timeout {timeout * 1e3:.0f} ms), VALID {(valid.mono_s - t_resume) * 1e3:.0f} "
                 f"ms after it resumed"
             )
-            assert delay <= timeout + SLACK_S
+            assert delay - stalled <= timeout + SLACK_S
             # nothing valid while it was away, and the stale input is the one named by age
             assert {o.status for o in between} == {Status.INPUT_STALE}
             for s in MESSAGE_SIGNALS[name]:
                 assert ages[s] > staleness[Signal(s)]
             others = [s for n in REQUIRED if n != name for s in MESSAGE_SIGNALS[n]]
-            assert all(ages[s] < 0.5 for s in others)
+            assert all(ages[s] < 0.5 + stalled_before_ages for s in others)
     print("; ".join(results))
     assert faultkit.daemon_log_problems(d.log_text()) == []
 

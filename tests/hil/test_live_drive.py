@@ -327,7 +327,7 @@ def test_drive_on_vcan_matches_truth_replay_and_metrics(
 
 
 def test_no_mapped_frame_lost_under_4000_fps_unrelated_traffic(
-    tmp_path: Path, short_drive: tuple[Path, Path], daemon_config: Path, start_daemon
+    tmp_path: Path, short_drive: tuple[Path, Path], daemon_config: Path, start_daemon, premise
 ) -> None:
     """cangen fills the bus (>= 4,000 frames/s on 0x555 and 0x7A5); kernel filters keep it
     out of the daemon's socket, and not one frame of the mapped messages is lost."""
@@ -357,7 +357,9 @@ def test_no_mapped_frame_lost_under_4000_fps_unrelated_traffic(
         f"kernel drops on the daemon's socket 0, on candump's {run.capture_dropped}; "
         f"live vs replay: {stats}"
     )
-    assert bg_fps >= 4000, f"background traffic only {bg_fps:.0f} frames/s"
+    # the test's premise, not the daemon's promise: without the traffic it proves nothing
+    # (skipped outside CI, failed in CI)
+    premise(bg_fps >= 4000, f"background traffic only {bg_fps:.0f} frames/s, 4,000 needed")
     assert run.capture_dropped == 0
 
 
