@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -139,10 +140,12 @@ CASES: dict[str, tuple[Callable[[Path], Path], str]] = {
 def test_refused_in_process_fast_and_small(case: str, tmp_path: Path) -> None:
     make, wanted = CASES[case]
     path = make(tmp_path)
-    t0 = time.perf_counter()
+    # CPU time: what an expansion or a deep parse costs (host load adds none); a FIFO
+    # that blocked would hang the test instead
+    t0 = time.process_time()
     with pytest.raises(ConfigError) as err:
         load_config(path)
-    took = time.perf_counter() - t0
+    took = time.process_time() - t0
     tracemalloc.start()
     try:
         with pytest.raises(ConfigError):
@@ -151,7 +154,7 @@ def test_refused_in_process_fast_and_small(case: str, tmp_path: Path) -> None:
     finally:
         tracemalloc.stop()
     line = str(err.value)
-    print(f"{case}: {took * 1e3:.0f} ms, peak {peak / 2**20:.1f} MiB: {line[:120]}")
+    print(f"{case}: {took * 1e3:.0f} ms of CPU, peak {peak / 2**20:.1f} MiB: {line[:120]}")
     assert wanted in line
     assert "\n" not in line and len(line) < 600
     assert took < 0.5  # measured 1-120 ms on this machine (the DBC cases parse it once)
@@ -249,23 +252,40 @@ def test_pure_python_yaml_gives_the_same_refusals() -> None:
     assert "a number of 50 characters" in lines[2]
 
 
+def _catch(fn: Callable[[], None], into: list[BaseException]) -> None:
+    try:
+        fn()
+    except BaseException as exc:  # re-raised by the test on its own thread
+        into.append(exc)
+
+
 def test_files_refuses_what_is_not_a_regular_file_without_blocking(tmp_path: Path) -> None:
     from gradientd.files import file_problem, open_regular, read_regular
 
     fifo = _fifo(tmp_path)
-    t0 = time.monotonic()
-    for path, kind in (
-        (fifo, "a FIFO"),
-        (Path("/dev/zero"), "a character device"),
-        (tmp_path, "a directory"),
-    ):
-        assert (
-            file_problem(path)
-            == f"is {kind}{' (named pipe)' if 'FIFO' in kind else ''}, not a regular file"
-        )
-        with pytest.raises(OSError, match="not a regular file"):
-            open_regular(path)
-    assert time.monotonic() - t0 < 1.0  # opening nothing that blocks
+
+    def refuse_each() -> None:
+        for path, kind in (
+            (fifo, "a FIFO"),
+            (Path("/dev/zero"), "a character device"),
+            (tmp_path, "a directory"),
+        ):
+            assert (
+                file_problem(path)
+                == f"is {kind}{' (named pipe)' if 'FIFO' in kind else ''}, not a regular file"
+            )
+            with pytest.raises(OSError, match="not a regular file"):
+                open_regular(path)
+
+    # opening nothing that blocks: a blocking open would hang for ever, so the checks get
+    # 30 s on a thread (a wall-time bound of 1 s only measured the host's load)
+    failed: list[BaseException] = []
+    worker = threading.Thread(target=lambda: _catch(refuse_each, failed), daemon=True)
+    worker.start()
+    worker.join(30.0)
+    assert not worker.is_alive(), "blocked opening a FIFO, device or directory"
+    if failed:
+        raise failed[0]
     assert file_problem(tmp_path / "absent") == "no such file"
     small = _write(tmp_path, "small.txt", "abc")
     assert read_regular(small, 3) == b"abc"

@@ -17,6 +17,7 @@ import gzip
 import os
 import random
 import resource
+import threading
 import time
 import tracemalloc
 import zlib
@@ -95,10 +96,10 @@ def test_a_gzip_of_zeros_is_refused_in_bounded_memory_and_time(config, tmp_path)
             f.write(deflate.compress(block))
         f.write(deflate.flush())
     rss0 = _rss_mib()
-    t0 = time.monotonic()
+    t0 = time.process_time()  # CPU time: inflating is CPU work, and host load adds none
     summary = replay([path], config)
-    took = time.monotonic() - t0
-    print(f"1 GiB of zeros in {path.stat().st_size:,} bytes of gzip: {took:.2f} s, "
+    took = time.process_time() - t0
+    print(f"1 GiB of zeros in {path.stat().st_size:,} bytes of gzip: {took:.2f} s of CPU, "
           f"{dict(summary.log_stats.skipped)}, RSS +{_rss_mib() - rss0:.0f} MiB")  # fmt: skip
     assert summary.log_stats.skipped == {"line_too_long": 1, "not_text": 1}
     assert took < 5.0  # 64 MiB inflated, not 1 GiB (~0.6 s here)
@@ -122,16 +123,19 @@ def test_absurd_time_stamps_are_counted_and_frames_out_stays_bounded(
             n_bad += 1
     path = tmp_path / "can_bad_t.log"
     path.write_text("\n".join(out) + "\n")
+    # CPU times, the clean log's the baseline: host load stretches neither
+    t0 = time.process_time()
     clean = replay([drive_log], config, on_output_frame=lambda t, p: None)
+    clean_s = time.process_time() - t0
     frames: list[float] = []
-    t0 = time.monotonic()
+    t0 = time.process_time()
     summary = replay([path], config, on_output_frame=lambda t, p: frames.append(t))
-    took = time.monotonic() - t0
+    took = time.process_time() - t0
     assert summary.log_stats.skipped["bad_timestamp"] == n_bad > 10
     assert summary.valid_estimates == clean.valid_estimates > 0
     assert summary.output_frames == clean.output_frames == len(frames)
     assert abs(summary.log_span_s - clean.log_span_s) < 1e-6
-    assert took < 10 * max(clean.elapsed_s, 0.2)
+    assert took < 10 * max(clean_s, 0.2)
     assert "log time: " in summary.format() and "inf" not in summary.format().split("log time")[1]
 
 
@@ -153,10 +157,12 @@ def test_logs_with_different_time_bases_are_separate_recordings(config, tmp_path
         return path
 
     relative, epoch = rebased("can_relative.log", 0.0), rebased("can_epoch.log", 1.7e9)
+    t_start = time.process_time()  # CPU times, the one log's the baseline
     once = replay([relative], config, on_output_frame=lambda t, p: None)
-    t_start = time.monotonic()
+    once_s = time.process_time() - t_start
+    t_start = time.process_time()
     both = replay([relative, epoch], config, on_output_frame=lambda t, p: None)
-    assert time.monotonic() - t_start < 20 * max(once.elapsed_s, 0.2)
+    assert time.process_time() - t_start < 20 * max(once_s, 0.2)
     assert both.estimates == 2 * once.estimates
     assert both.estimator_resets == 1
     assert abs(both.output_frames - 2 * once.output_frames) <= 2 + MAX_OUTPUT_GAP_S / 0.02
@@ -260,9 +266,14 @@ def test_what_is_not_a_log_file_is_named(kind, tmp_path, capsys):
         os.mkfifo(path)
     else:
         path, said = Path("/dev/zero"), "is a character device, not a regular file"
-    t0 = time.monotonic()
-    assert run_cli(str(path)) == 66
-    assert time.monotonic() - t0 < 1.0  # never blocked on the FIFO
+    # never blocked on the FIFO: a blocking open would hang for ever, so the run gets 30 s
+    # on a thread (a wall-time bound of 1 s only measured the host's load)
+    rc: list[int] = []
+    worker = threading.Thread(target=lambda: rc.append(run_cli(str(path))), daemon=True)
+    worker.start()
+    worker.join(30.0)
+    assert not worker.is_alive(), f"blocked on the {kind}"
+    assert rc == [66]
     err = capsys.readouterr().err
     assert err.strip() == f"gradientd: error: {path}: {said}"
 

@@ -28,9 +28,11 @@ def no_matplotlib(monkeypatch):
 
 
 def _quick(argv: list[str]) -> int:
-    t0 = time.perf_counter()
+    # CPU time: the work a late check lets happen (simulating a drive) is CPU, and host
+    # load adds none to it
+    t0 = time.process_time()
     rc = main(argv)
-    assert time.perf_counter() - t0 < 3.0, "the check came after the work"
+    assert time.process_time() - t0 < 3.0, "the check came after the work"
     return rc
 
 

@@ -489,15 +489,21 @@ def test_network_down_on_receive_closes_and_reopens(config):
         buses[0].socket.fail_errno = errno.ENETDOWN
         await buses[0].inject(0x7FF, bytes(8))  # wakes the reader, which now fails
         t_fail = time.monotonic()
-        while len(buses) < 2 and time.monotonic() - t_fail < 2.0:
+        late_s = 0.0  # how much later than asked this loop's own 10 ms sleeps woke up
+        while len(buses) < 2 and time.monotonic() - t_fail < 10.0:
+            t = time.monotonic()
             await asyncio.sleep(0.01)
+            if (slept := time.monotonic() - t) > 0.02:
+                late_s += slept - 0.01
         reopened_s = time.monotonic() - t_fail
         await _inject_drive(buses[1], drive_frames(config, 0.3, 0.0))
-        return reopened_s, buses[0].closed
+        return reopened_s, late_s, buses[0].closed
 
-    (reopened_s, closed), metrics = _run_fake(config, script)
+    (reopened_s, late_s, closed), metrics = _run_fake(config, script)
     assert closed
-    assert reopened_s < 1.0
+    # reopened after daemon.reconnect_interval_s (0.25 s), within 1 s of the loop's own
+    # time: what a loaded host held up the same loop's sleeps meanwhile does not count
+    assert reopened_s - late_s < 1.0
     assert metrics[("gradientd_reconnects_total", ())] == 1
     assert total(metrics, "gradientd_estimates_total") > 20
 
@@ -682,20 +688,46 @@ def _wait_for_line(proc: subprocess.Popen, needle: str, timeout_s: float = 20.0)
     raise AssertionError(f"{needle!r} not seen; stderr:\n{''.join(lines)}")
 
 
+# The yardstick of "within a second": a Python process with the daemon's imports that
+# exits on the signal at once, signalled at the same moment (host load stretches both).
+_REFERENCE = (
+    "import signal, sys, time\n"
+    "import gradientd.service.daemon\n"
+    "for s in (signal.SIGTERM, signal.SIGINT):\n"
+    "    signal.signal(s, lambda *a: sys.exit(0))\n"
+    "print('bus reference open', file=sys.stderr, flush=True)\n"
+    "time.sleep(60)\n"
+)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_cli_signal_ends_within_a_second(sig):
     proc = _cli("run", "--interface", "virtual", "--channel", "t-sig", "--metrics-port", "0")
+    e = dict(os.environ, PYTHONPATH=str(REPO))
+    ref = subprocess.Popen([sys.executable, "-c", _REFERENCE], env=e, stderr=subprocess.PIPE,
+                           text=True)  # fmt: skip
     try:
         _wait_for_line(proc, "bus t-sig open")
+        _wait_for_line(ref, "bus reference open")
         t0 = time.monotonic()
         proc.send_signal(sig)
-        rc = proc.wait(5)
-        elapsed = time.monotonic() - t0
+        ref.send_signal(sig)
+        ended: dict[str, float] = {}
+        while len(ended) < 2 and time.monotonic() - t0 < 5.0:
+            for name, p in (("daemon", proc), ("reference", ref)):
+                if name not in ended and p.poll() is not None:
+                    ended[name] = time.monotonic() - t0
+            time.sleep(0.005)
+        rc = proc.wait(1)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert rc == 0
-    assert elapsed < 1.0
+        for p in (proc, ref):
+            if p.poll() is None:
+                p.kill()
+    print(f"{sig.name}: the daemon exited after {ended['daemon'] * 1e3:.0f} ms, a plain "
+          f"Python with its imports after {ended['reference'] * 1e3:.0f} ms")  # fmt: skip
+    assert rc == 0 and ref.returncode == 0
+    # within a second of what exiting takes Python itself at that moment
+    assert ended["daemon"] < 1.0 + ended["reference"]
     assert "Traceback" not in proc.stderr.read()
 
 

@@ -124,12 +124,28 @@ def test_a_failing_callback_does_not_break_the_scrape(served):
     assert ("gradientd_frames_sent_total", ()) in scrape(server.url)
 
 
-def test_stop_is_quick_and_frees_the_port(served):
-    _metrics, server = served
-    url = server.url
+def test_stop_is_quick_and_frees_the_port(monkeypatch):
+    """stop() wakes the serving thread through its pipe instead of waiting for the select
+    timeout: with a select that never times out on its own, the thread has still ended
+    when stop() returns (stop joins it for at most 1 s). A wall-time bound (< 0.5 s) broke
+    under host load, and passed about half the time without the wake-up too."""
+    import selectors
+
+    from gradientd.service import metrics_http
+
+    class NoTimeout(selectors.DefaultSelector):  # type: ignore[misc,valid-type]
+        def select(self, timeout=None):
+            return super().select(None)
+
+    monkeypatch.setattr(metrics_http.selectors, "DefaultSelector", NoTimeout)
+    server = MetricsServer(DaemonMetrics().registry, "127.0.0.1", 0)
+    server.start()
+    url, thread = server.url, server._thread
+    assert ("gradientd_frames_sent_total", ()) in scrape(url)
     t0 = time.monotonic()
     server.stop()
-    assert time.monotonic() - t0 < 0.5
+    print(f"stop() took {(time.monotonic() - t0) * 1e3:.1f} ms")
+    assert thread is not None and not thread.is_alive()
     with pytest.raises(urllib.error.URLError):
         urllib.request.urlopen(url, timeout=1)
 
