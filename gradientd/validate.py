@@ -61,6 +61,11 @@ class ConfigError(ValueError):
         return f"{where}{key}{self.message}"
 
 
+class MissingPackage(ConfigError):
+    """A config that needs an optional package which is not installed (e.g. opendbc for a
+    real car's DBC): the message names the pip extra; the commands exit 69, not 78."""
+
+
 def _one_line(text: str, limit: int = MAX_MESSAGE_CHARS) -> str:
     """Whitespace (newlines included) collapsed, and at most `limit` characters."""
     text = " ".join(str(text).split())

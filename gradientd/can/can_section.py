@@ -14,7 +14,7 @@ import logging
 from pathlib import Path
 
 from gradientd.can.dbc import DbcFile
-from gradientd.can.dbc_sources import DbcSource, SourceError, load, resolve
+from gradientd.can.dbc_sources import DbcSource, OpendbcMissing, SourceError, load, resolve
 from gradientd.can.forms import SIGNAL_ALIASES, SignalSource
 from gradientd.can.integrity import ProtectionSpec
 from gradientd.can.integrity_section import parse_integrity, protection
@@ -30,7 +30,7 @@ from gradientd.can.signals_section import (
     used_at,
 )
 from gradientd.samples import Signal
-from gradientd.validate import ConfigError, Section
+from gradientd.validate import ConfigError, MissingPackage, Section
 from gradientd.validate import close_hint as _close
 
 log = logging.getLogger("gradientd")
@@ -45,6 +45,10 @@ def _sources(sec: Section, config_dir: Path, key: str) -> tuple[DbcSource, ...]:
     for value in sec.strings(key):
         try:
             out.append(resolve(value, config_dir))
+        except OpendbcMissing as exc:
+            raise MissingPackage(
+                str(exc), file=sec.file, line=sec.line_of(key), key=sec.key_path(key)
+            ) from None
         except SourceError as exc:
             raise sec.error(key, str(exc)) from None
     return tuple(out)

@@ -34,6 +34,11 @@ class SourceError(ValueError):
     """A name that names no DBC (the text of the config key's error)."""
 
 
+class OpendbcMissing(SourceError):
+    """An `opendbc:` name where the opendbc package is not installed (a missing extra,
+    gradientd[cars]: the commands exit 69, not 78)."""
+
+
 @dataclass(frozen=True)
 class DbcSource:
     """One DBC a config names: the file, or the text opendbc's generator script makes."""
@@ -71,7 +76,10 @@ def generated_names(root: Path | None = None) -> list[str]:
 def _opendbc(value: str, name: str) -> DbcSource:
     root = opendbc_dir()
     if root is None:
-        raise SourceError("the opendbc package is not installed (pip install opendbc)")
+        raise OpendbcMissing(
+            "needs the opendbc package, which is not installed: "
+            "pip install 'gradientd[cars]' (or pip install opendbc)"
+        )
     path = root / name
     if path.is_file():
         return DbcSource(value, path)

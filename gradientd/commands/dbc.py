@@ -77,13 +77,15 @@ def signal_line(s: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.can.dbc_sources import SourceError, load, resolve
-    from gradientd.commands.exits import UsageError
+    from gradientd.can.dbc_sources import OpendbcMissing, SourceError, load, resolve
+    from gradientd.commands.exits import Unavailable, UsageError
     from gradientd.validate import close_hint
 
     logging.getLogger("gradientd").setLevel(logging.ERROR)  # the listing says what is skipped
     try:
         sources = [resolve(name, Path.cwd()) for name in args.dbc]
+    except OpendbcMissing as exc:  # a missing extra: 69
+        raise Unavailable(str(exc)) from None
     except SourceError as exc:
         raise UsageError(str(exc)) from None
     dbc = load(sources)  # ConfigError: one line, exit 78
