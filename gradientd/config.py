@@ -86,10 +86,12 @@ def daemon_config_path(explicit: str | Path | None = None) -> Path:
         return bundled.resolve(env)
     path = SYSTEM_CONFIG_PATH
     if not path.exists():
+        # names only what every install has: the bundled examples, by gradientd:NAME
         raise ConfigError(
-            f"no config: {path} does not exist: write your car's config there (start "
-            f"from configs/jaguar-xkr.yaml and check it with `gradientd check-config`), "
-            f"or give --config FILE (or set {CONFIG_ENV})"
+            f"no config: {path} does not exist: write your car's config there (start from "
+            f"a bundled example, `gradientd check-config gradientd:jaguar-xkr.yaml` shows "
+            f"one and where it is; check yours with `gradientd check-config {path}`), or "
+            f"give --config FILE (or set {CONFIG_ENV})"
         )
     return path
 

@@ -168,7 +168,10 @@ def run(args: argparse.Namespace) -> int:
     if args.interface is not None:
         check_interface_option(args.interface)  # an unknown type: exit 78, never a retry loop
 
-    path = daemon_config_path(args.config)  # never a bundled example by default
+    from gradientd.commands._checks import config_path
+
+    # never a bundled example by default
+    path = daemon_config_path(config_path(args.config) if args.config else None)
     config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.commands.cli)
     setup_logging(args.log_level or config.daemon.log_level)
     overrides = Overrides(
