@@ -1,6 +1,6 @@
-"""Check a config, its DBC and signal map, and print what the daemon will read and send.
+"""Check configs, their DBC and signal map, and print what the daemon will read and send.
 
-Loads FILE exactly as `gradientd run` would (the same bounded loaders and the same
+Loads each FILE exactly as `gradientd run` would (the same bounded loaders and the same
 validation, so a config this accepts is one the daemon starts with) and prints, without
 opening any bus:
 
@@ -20,16 +20,20 @@ with those fixes (comments and order kept; what changed listed at its top).
 
 FILE defaults to what `gradientd run` uses: $GRADIENTD_CONFIG, else
 /etc/gradientd/gradientd.yaml. `gradientd:NAME.yaml` names a config bundled with gradientd.
-Exit status: 0 the config is valid (and, with --log, nothing found), 65 --log found
-something, 66 a log cannot be read, 78 the config is not valid (one line naming the file,
+With several files each gets its verdict line only: `FILE: OK` on stdout, or the error on
+stderr (--log checks one config: with several it is a usage error, exit 64).
+Exit status: 0 every config is valid (and, with --log, nothing found), 65 --log found
+something, 66 a log cannot be read, 69 a config needs an optional package that is not
+installed (the line names its extra), 78 a config is not valid (one line naming the file,
 line and key). A config whose `vehicle:` section is not complete yet (a first mapping of a
 car) has its CAN side checked and printed all the same, with the vehicle keys still
 missing (exit 78).
 
-Example:
+Examples:
   gradientd check-config /etc/gradientd/gradientd.yaml
   gradientd check-config gradientd:jaguar-xkr.yaml
   gradientd check-config my-car.yaml --log track.log --write-config my-car.fixed.yaml
+  gradientd check-config configs/*.yaml
 """
 
 from __future__ import annotations
@@ -41,10 +45,10 @@ from typing import Any
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "file",
-        nargs="?",
+        "files",
+        nargs="*",
         metavar="FILE",
-        help="config to check (default: $GRADIENTD_CONFIG, else /etc/gradientd/gradientd.yaml)",
+        help="configs to check (default: $GRADIENTD_CONFIG, else /etc/gradientd/gradientd.yaml)",
     )
     parser.add_argument(
         "--config", metavar="FILE", dest="config_opt", help="the same as FILE (as for run)"
@@ -227,30 +231,51 @@ def _all_inputs() -> set[Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.commands.exits import UsageError
+    import sys
+
+    from gradientd.commands._checks import config_path
+    from gradientd.commands.exits import UsageError, error_line
     from gradientd.config import daemon_config_path, load_config
     from gradientd.validate import ConfigError
 
-    if args.file and args.config_opt and args.file != args.config_opt:
-        raise UsageError("give the config once: FILE or --config FILE")
+    if args.files and args.config_opt:
+        raise UsageError("give the configs as FILE ... or one --config FILE, not both")
+    given = args.files or ([args.config_opt] if args.config_opt else [])
     if args.write_config and not args.logs:
         raise UsageError("--write-config needs --log RECORDING (the drive it corrects from)")
-    path = daemon_config_path(args.file or args.config_opt)
-    try:
-        config = load_config(path)  # ConfigError -> one line, exit 78 (gradientd.commands.cli)
-    except ConfigError as exc:
-        if not (exc.key or "").startswith("vehicle"):
-            raise
-        return _mapping_only(path, exc, args.quiet)
-    print(f"{path}: OK")
-    if not args.quiet:
-        for line in describe(config):
-            print(line)
-    if args.logs:
-        from gradientd.commands._commission import check_log
+    if args.logs and len(given) > 1:
+        raise UsageError(
+            f"--log checks one config against its car's recording; {len(given)} configs given"
+        )
+    if len(given) <= 1:  # one config: the verdict and what it reads and sends
+        path = daemon_config_path(config_path(given[0]) if given else None)
+        try:
+            config = load_config(path)  # ConfigError -> one line, exit 78 (commands.cli)
+        except ConfigError as exc:
+            if not (exc.key or "").startswith("vehicle"):
+                raise
+            return _mapping_only(path, exc, args.quiet)
+        print(f"{path}: OK")
+        if not args.quiet:
+            for line in describe(config):
+                print(line)
+        if args.logs:
+            from gradientd.commands._commission import check_log
 
-        return check_log(path, config, args.logs, args.write_config, args.quiet)
-    return 0
+            return check_log(path, config, args.logs, args.write_config, args.quiet)
+        return 0
+    worst = 0
+    for value in given:  # several: one verdict line each, the worst exit status
+        try:
+            path = config_path(value)
+            load_config(path)
+        except ConfigError as exc:
+            code, line = error_line("check-config", exc)
+            print(line, file=sys.stderr, flush=True)
+            worst = max(worst, code)
+            continue
+        print(f"{path}: OK", flush=True)
+    return worst
 
 
 def _mapping_only(path: Any, vehicle_error: Any, quiet: bool) -> int:
