@@ -32,8 +32,7 @@ from typing import Any
 import can
 import numpy as np
 
-from gradientd import bundled
-from gradientd.commands.exits import EX_DATAERR, Unavailable, UsageError
+from gradientd.commands.exits import EX_DATAERR, NoInput, Unavailable, UsageError
 from gradientd.config import Config, demo_config_path, load_config
 
 VIRTUAL_SPEED = 6.0  # default playback speed on the virtual bus
@@ -86,10 +85,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--config",
-        type=bundled.resolve,
         metavar="FILE",
         help="gradientd config (default: the bundled config calibrated on the simulated XKR, "
-        "configs/sim-xkr-calibrated.yaml)",
+        "gradientd:sim-xkr-calibrated.yaml; gradientd:NAME.yaml names a bundled config)",
     )
     parser.add_argument(
         "--metrics-port",
@@ -156,7 +154,7 @@ def _frames(config: Config, drive: Any, log: Path | None) -> list[tuple[float, i
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.commands._checks import require_matplotlib, scenario_names
+    from gradientd.commands._checks import config_path, require_matplotlib, scenario_names
 
     # Every argument is checked before the drive is simulated (which takes seconds).
     if args.scenario is not None:
@@ -168,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration_s is not None and not 1.0 <= args.duration_s <= 3600.0:
         raise UsageError(f"--duration-s must be 1-3600 s, got {args.duration_s:g}")
     if args.log is not None and not args.log.is_file():
-        raise UsageError(f"{args.log}: no such log file")
+        raise NoInput(f"{args.log}: no such log file")
     if args.plot is not None:
         require_matplotlib()
     problem = vcan_problem(args.channel) if args.bus != "virtual" else "not asked for"
@@ -183,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     speed = 1.0 if use_vcan else float(args.speed or VIRTUAL_SPEED)
     if not 0.1 <= speed <= 50.0:
         raise UsageError(f"--speed must be between 0.1 and 50, got {speed:g}")
-    config = load_config(args.config or demo_config_path())
+    config = load_config(config_path(args.config, demo_config_path()))
     if args.bus == "auto" and not use_vcan:
         print(f"({args.channel} not available: {problem}; using python-can's virtual bus)")
     duration = args.duration_s or (45.0 if use_vcan else 120.0)
