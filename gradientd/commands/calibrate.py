@@ -74,9 +74,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config",
         metavar="FILE",
-        type=Path,
         help="gradientd config to start from (its vehicle: values are the starting point "
-        "and its DBC/signal map decode the logs); default: the bundled Jaguar XKR example",
+        "and its DBC/signal map decode the logs); default: the bundled Jaguar XKR example; "
+        "gradientd:NAME.yaml names a bundled config",
     )
     for flag, what in (
         ("--coastdown", "coastdown runs in neutral on a level road (fits A, B, C)"),
@@ -186,10 +186,11 @@ def run(args: argparse.Namespace) -> int:
     )
     from gradientd.calibration.driveline import driveline_yaml
     from gradientd.calibration.drives import drive_gnss, load_drive, read_reference
+    from gradientd.commands import _checks
     from gradientd.config import ConfigError, default_config_path, load_config, parse_config
     from gradientd.files import describe
 
-    config_path = args.config or default_config_path()
+    config_path = _checks.config_path(args.config, default_config_path())
     config = load_config(config_path)
     if args.reference and len(args.reference) != len(args.drive):
         print("gradientd: error: give one --reference per --drive", file=sys.stderr)

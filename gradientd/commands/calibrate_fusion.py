@@ -17,6 +17,7 @@ from typing import Any
 
 from gradientd.calibration.drives import load_drive
 from gradientd.calibration.fusion import calibrate_accelerometer
+from gradientd.commands._checks import config_path
 from gradientd.commands.exits import EX_CONFIG, EX_NOINPUT
 from gradientd.config import ConfigError, load_config
 from gradientd.samples import Signal
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     try:
-        config = load_config(args.config)
+        config = load_config(config_path(args.config))
     except ConfigError as exc:
         print(f"gradientd: {exc}", file=sys.stderr)
         return EX_CONFIG

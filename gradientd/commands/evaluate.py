@@ -42,7 +42,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config",
         metavar="FILE",
-        type=bundled.resolve,
         help=f"gradientd config to evaluate (default: the bundled configs/{CALIBRATED.name}, "
         "made by scripts/sim-calibrate.sh; gradientd:NAME.yaml names a bundled config)",
     )
@@ -83,7 +82,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.commands._checks import format_scenarios, require_matplotlib, scenario_names
+    from gradientd.commands._checks import (
+        config_path,
+        format_scenarios,
+        require_matplotlib,
+        scenario_names,
+    )
     from gradientd.commands.exits import UsageError
 
     if args.list:
@@ -108,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     names = scenario_names(args.scenario) if args.scenario else default_scenarios()
     if args.plot:
         require_matplotlib()
-    path = args.config or CALIBRATED
+    path = config_path(args.config, CALIBRATED)
     config = load_config(path)  # a missing or bad file: one line, exit 78
     if args.plot:
         args.plot.mkdir(parents=True, exist_ok=True)

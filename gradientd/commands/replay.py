@@ -49,9 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config",
         metavar="FILE",
-        type=Path,
         help="gradientd config (vehicle, estimator, can, signals); default: the bundled "
-        "Jaguar XKR example on the bundled dbc/gradientd.dbc",
+        "Jaguar XKR example on the bundled dbc/gradientd.dbc; gradientd:NAME.yaml names a "
+        "bundled config",
     )
     parser.add_argument(
         "--out",
@@ -200,9 +200,9 @@ def run(args: argparse.Namespace) -> int:
             what = "no such log file" if problem == "no such file" else problem
             print(f"gradientd: error: {log}: {what}", file=sys.stderr)
             return EX_NOINPUT
-    from gradientd import bundled
+    from gradientd.commands._checks import config_path
 
-    config = load_config(bundled.resolve(args.config) if args.config else default_config_path())
+    config = load_config(config_path(args.config, default_config_path()))
 
     sinks: list[Any] = []
     opened: list[IO[str]] = []
