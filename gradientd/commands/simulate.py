@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from gradientd.commands.exits import EX_USAGE
+from gradientd.commands.exits import EX_USAGE, UsageError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -124,7 +124,7 @@ def _names(requested: list[str]) -> list[str]:
 
             close = difflib.get_close_matches(name, list(SCENARIOS), n=3)
             hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise SystemExit(f"gradientd: error: unknown scenario {name!r}{hint}; see --list")
+            raise UsageError(f"unknown scenario {name!r}{hint}; see --list")
     return out
 
 
@@ -184,10 +184,11 @@ def run(args: argparse.Namespace) -> int:
         if args.dbc is not None:
             print("gradientd: error: give --dbc or --config, not both", file=sys.stderr)
             return EX_USAGE
-        from gradientd import bundled
+        from gradientd.commands._checks import config_path
         from gradientd.config import load_config
 
-        config = load_config(bundled.resolve(args.config))  # ConfigError: exit 78 (cli)
+        config = load_config(config_path(args.config))  # ConfigError: exit 78 (cli)
+    names = _names(args.scenario)  # an unknown one: exit 64 before anything is written
     db = config.can.db if config is not None else load_dbc(args.dbc or bundled_dbc_path())
     args.out.mkdir(parents=True, exist_ok=True)
     off = {
@@ -195,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
         "accelerometer": not args.no_accelerometer,
         "gnss": not args.no_gnss,
     }
-    for name in _names(args.scenario):
+    for name in names:
         sensors = None
         if not all(off.values()):
             keep: dict[str, Any] = {k: v for k, v in off.items() if not v}

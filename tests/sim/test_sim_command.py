@@ -5,8 +5,10 @@ from pathlib import Path
 
 import cantools
 import numpy as np
+import pytest
 
 from gradientd.commands import simulate
+from gradientd.commands.exits import UsageError
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "gradientd.dbc"
 
@@ -51,12 +53,8 @@ def test_list_and_errors(capsys):
     out = capsys.readouterr().out
     assert "a_road" in out and "cal_coastdown" in out
     assert _run("--scenario", "a_road") == 64  # no --out
-    try:
+    with pytest.raises(UsageError, match="did you mean a_road"):  # exit 64 (commands.cli)
         _run("--scenario", "a_raod", "--out", "/tmp/x")
-    except SystemExit as exc:
-        assert "a_road" in str(exc)
-    else:
-        raise AssertionError("unknown scenario accepted")
 
 
 def test_any_car_through_the_dbc_and_the_cars_listed(tmp_path, capsys):
