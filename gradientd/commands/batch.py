@@ -87,7 +87,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--config",
         metavar="FILE",
         help="config for drives whose manifest entry names none (default: the bundled "
-        "Jaguar XKR example on the bundled dbc/gradientd.dbc)",
+        "Jaguar XKR example on the bundled dbc/gradientd.dbc; gradientd:NAME.yaml names a "
+        "bundled config)",
     )
     parser.add_argument(
         "--group",
@@ -164,7 +165,8 @@ def _error(message: object) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.config import default_config_path
+    from gradientd.commands._checks import config_path, require
+    from gradientd.config import default_config_path, load_config
     from gradientd.files import describe
     from gradientd.fleet.batch import OutInUse, OutUnusable, locked
     from gradientd.fleet.drives import DriveSpecError, discover
@@ -173,12 +175,17 @@ def run(args: argparse.Namespace) -> int:
     jobs = args.jobs or len(os.sched_getaffinity(0))
     if jobs < 1 or args.max_attempts < 1 or not args.connect_timeout > 0:
         raise UsageError("--jobs and --max-attempts must be >= 1, --connect-timeout > 0")
+    require("pyarrow", "batch")  # before any work: one line, exit 69
+    if args.scheduler is not None:
+        require("distributed", "--scheduler")
+    default_config = str(config_path(args.config, default_config_path()))
+    if args.config is not None:
+        load_config(default_config)  # a bad --config: one line, exit 78, not one per drive
     try:
         drives = discover(args.inputs, args.group)
     except DriveSpecError as exc:
         print(f"gradientd: error: {exc}", file=sys.stderr)
         return EX_NOINPUT if exc.missing else EX_DATAERR
-    default_config = args.config or str(default_config_path())
     done: list[Any] = []
     total = [0]
     try:

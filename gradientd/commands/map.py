@@ -128,6 +128,11 @@ def _read_table(path: Path):
 def run(args: argparse.Namespace) -> int:
     if not args.segment_m > 0 or not args.lag_s >= 0:
         raise UsageError("--segment-m must be > 0 and --lag-s >= 0")
+    from gradientd.commands._checks import require, require_matplotlib
+
+    require("pyarrow", "map")  # before any work: one line, exit 69
+    if args.plot:
+        require_matplotlib()
     try:
         files = _parquet_files(args.inputs)
     except FileNotFoundError as exc:
