@@ -101,11 +101,11 @@ fi
 
 # 2. The venv at its final path inside the package root, then made to believe it lives
 #    in /opt/gradientd (shebangs, pyvenv.cfg): venvs are not relocatable otherwise.
-step "creating the venv on python$PYVER, installing gradientd $VERSION and its dependencies (about a minute) ..."
+step "creating the venv on python$PYVER, installing gradientd[cars] $VERSION and its dependencies (about a minute) ..."
 "$PYX" -m venv "$ROOT$VENV"
 # (this machine's pip config may warn about index folders it cannot see: not ours)
 "$ROOT$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-compile \
-	--no-warn-script-location "$WORK/src" 2> >(grep -v "^WARNING: Location" >&2)
+	--no-warn-script-location "$WORK/src[cars]" 2> >(grep -v "^WARNING: Location" >&2)
 "$ROOT$VENV/bin/python" -m pip uninstall --quiet --yes pip setuptools >/dev/null 2>&1 || true
 rm -f "$ROOT$VENV"/bin/pip* "$ROOT$VENV"/bin/Activate.ps1 "$ROOT$VENV"/bin/activate*
 grep -rlI --null "$ROOT$VENV" "$ROOT$VENV/bin" "$ROOT$VENV/pyvenv.cfg" |

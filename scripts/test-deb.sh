@@ -79,6 +79,12 @@ step "gradientd check-config (the installed /etc/gradientd/gradientd.yaml)"
 (cd / && env -u GRADIENTD_CONFIG /usr/bin/gradientd check-config) | sed 's/^/  /' \
 	|| fail "check-config of the installed config"
 grep -q "AS INSTALLED THIS IS AN EXAMPLE" /etc/gradientd/gradientd.yaml || fail "config header"
+# every bundled config, the real cars' on opendbc's DBC files included (the package pulls
+# gradientd[cars]): one verdict line each
+step "gradientd check-config of every bundled config"
+(cd / && /usr/bin/gradientd check-config \
+	$(/opt/gradientd/bin/python -B -c 'from gradientd import bundled; print(" ".join("gradientd:" + n for n in bundled.bundled_configs()))')) \
+	| sed 's/^/  /' || fail "check-config of the bundled configs"
 dpkg-query -W -f='${Conffiles}\n' gradientd | grep -q /etc/gradientd/gradientd.yaml \
 	|| fail "/etc/gradientd/gradientd.yaml is not a conffile"
 
