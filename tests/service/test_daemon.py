@@ -172,9 +172,33 @@ class Harness:
         self.consumer.shutdown()
 
 
+class _Recording:
+    """The configured estimator, each estimate it makes kept by its sample's time: what the
+    daemon computed, also for speed frames whose answer the output's token bucket held."""
+
+    def __init__(self, vehicle, settings) -> None:
+        self.inner = make_estimator(vehicle, settings)
+        self.made: dict[float, object] = {}
+
+    def push(self, sample):
+        est = self.inner.push(sample)
+        if est is not None:
+            self.made[sample.t_s] = est
+        return est
+
+    def __getattr__(self, name: str):
+        return getattr(self.inner, name)
+
+
 def test_daemon_estimates_equal_the_offline_pipeline(config):
+    made: list[_Recording] = []
+
+    def recording(vehicle, settings) -> _Recording:
+        made.append(_Recording(vehicle, settings))
+        return made[-1]
+
     async def scenario():
-        async with Harness(config, "t-equal") as h:
+        async with Harness(config, "t-equal", estimator_factory=recording) as h:
             frames = drive_frames(config, 6.0, h.t0)
             await h.play(frames)
             await asyncio.sleep(0.1)
@@ -185,14 +209,23 @@ def test_daemon_estimates_equal_the_offline_pipeline(config):
     consumed, metrics = h.final, h.final_metrics
     expected = offline(config, frames)
     answered = [(est, rx_t) for est, rx_t, _ in h.outputs if rx_t is not None]
-    # speed frames get their own output frame at once (a few share one when the virtual
-    # bus's reader thread hands over several at a time)
-    assert len(answered) > 100
+    # the daemon estimated every speed frame exactly as the offline pipeline did
+    (estimator,) = made
+    assert estimator.made.keys() == expected.keys()
+    for t, ref in expected.items():
+        est = estimator.made[t]
+        assert (est.grade_deg, est.status, est.valid) == (ref.grade_deg, ref.status, ref.valid)
+    valid = [est for est in expected.values() if est.valid]
+    assert len(valid) > 100 and any(abs(e.grade_deg) > 0.05 for e in valid)
+    # and sent those answers: speed frames get their own output frame at once (a few share
+    # one when the virtual bus's reader thread hands over several at a time). How many of
+    # them depends on the host's load (a player held up sends the rest in a burst, and the
+    # token bucket withholds answers that come faster than the output period: > 100 of 300
+    # on an idle host, 7-44 beside four CPU hogs), so it is not counted; each one is checked
+    assert answered
     for est, rx_t in answered:
         ref = expected[rx_t]
         assert (est.grade_deg, est.status, est.valid) == (ref.grade_deg, ref.status, ref.valid)
-    valid = [est for est, _ in answered if est.valid]
-    assert len(valid) > 100 and any(abs(e.grade_deg) > 0.05 for e in valid)
     # What a consumer decodes from the bus is what the daemon sent, in order.
     out = config.can.db.get_message_by_name("GRADIENTD_OUTPUT")
     assert len(consumed) == len(h.outputs)
