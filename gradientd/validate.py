@@ -22,6 +22,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+import yaml.composer
+import yaml.parser
+import yaml.scanner
 
 from gradientd.files import describe, read_regular
 
@@ -89,7 +92,7 @@ _NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
 
 
 try:  # libyaml's scanner and parser (C), where PyYAML was built with it: 50-100x faster
-    from yaml._yaml import CParser as _EventSource
+    from yaml._yaml import CParser as _EventSource  # pyright: ignore[reportAssignmentType]
 except ImportError:  # pragma: no cover - a pure-Python PyYAML
 
     class _EventSource(yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser):  # type: ignore[no-redef]

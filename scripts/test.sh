@@ -78,6 +78,9 @@ phase "ruff"
 phase "mypy (config in pyproject.toml)"
 .venv/bin/mypy
 
+phase "pyright (config in pyproject.toml)"
+.venv/bin/pyright
+
 phase "unit and integration tests, the slow ones included" "3-9 min; one dot per test"
 heartbeat_start
 .venv/bin/python -m pytest -q -p no:cacheprovider -m "not hil" --durations=15 \

@@ -305,6 +305,7 @@ def fit_driveline(
     r = DrivelineRows(*(getattr(rows, f.name)[sel] for f in dataclasses.fields(DrivelineRows)))
     eff = np.full(n_gears, PRIOR_EFF[0])
     coef = np.zeros(2 * len(gears) + 3)
+    cov = np.zeros((coef.size, coef.size))  # (set by the first fit below)
     eff_std: dict[int, float] = {}
     if len(r):
         for _ in range(3):

@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -220,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
         keep = _Keep() if args.plot else None
         if keep is not None:
             sinks.append(keep)
-        on_frame = None
+        on_frame: Callable[[float, bytes], None] | None = None
         if args.frames_out:
             frames = open(args.frames_out, "w", encoding="ascii", newline="\n")  # noqa: SIM115
             opened.append(frames)
@@ -228,8 +229,10 @@ def run(args: argparse.Namespace) -> int:
             frame_id, ext = encoder_id.frame_id, bool(encoder_id.is_extended_frame)
             channel = config.can.channel
 
-            def on_frame(t_s: float, payload: bytes) -> None:
+            def write_frame(t_s: float, payload: bytes) -> None:
                 frames.write(candump_line(t_s, channel, frame_id, payload, ext))
+
+            on_frame = write_frame
 
         def on_estimate(est: Estimate, incl: float, gear: float, ref: float) -> None:
             for sink in sinks:

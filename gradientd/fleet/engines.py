@@ -226,7 +226,7 @@ class DaskEngine:
         return f"dask distributed at {where}, {n} worker(s)"
 
     def __enter__(self) -> DaskEngine:
-        import dask
+        import dask.config
         from distributed import Client, LocalCluster
 
         _quiet_tracker()
@@ -247,7 +247,8 @@ class DaskEngine:
                     n_workers=self.jobs,
                     threads_per_worker=1,  # the pipeline is pure Python: one drive per process
                     processes=True,
-                    dashboard_address=":0" if self.dashboard else None,
+                    # None: no dashboard (distributed's documented value; its hint says str)
+                    dashboard_address=":0" if self.dashboard else None,  # pyright: ignore[reportArgumentType]
                     silence_logs=logging.ERROR,
                 )
             self.client = Client(self.cluster)

@@ -187,10 +187,11 @@ class DaemonBase:
         return list(decoder_rejects(self.pipe.decoder))
 
     def _ignored(self) -> dict[str, int]:
-        counts = getattr(self.pipe.estimator, "counts", None)
+        counts: Callable[[], dict[str, int]] | None = getattr(self.pipe.estimator, "counts", None)
         return dict(counts()) if callable(counts) else {}
 
     def _implausible(self) -> dict[str, int]:
+        counts: Callable[[], dict[str, int]] | None
         counts = getattr(self.pipe.estimator, "plausibility_counts", None)
         return dict(counts()) if callable(counts) else {}
 

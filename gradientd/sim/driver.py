@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -28,7 +29,7 @@ class Obs:
 
 
 # a command: ("a", a_des, selector) or ("raw", pedal, brake_bar, selector)
-Cmd = tuple
+Cmd = tuple[Any, ...]
 LegGen = Generator[Cmd, Obs, None]
 
 
@@ -153,9 +154,9 @@ class Driver:
         self._noise = 0.0
         self._a_f = 0.0
         self._int = 0.0
-        self._pedal = 0.0
-        self._brake = 20.0
-        self._sel = "D"
+        self._pedal: float = 0.0
+        self._brake: float = 20.0
+        self._sel: str = "D"
         self._started = False
 
     # -- interface used by car.simulate
@@ -170,6 +171,7 @@ class Driver:
     def step(self, t, s, v, a, theta, g_now, we) -> tuple[float, float, str]:
         o = self._obs
         o.t, o.s, o.v, o.a, o.theta = t, s, v, a, theta
+        cmd: Cmd
         try:
             cmd = next(self._gen) if not self._started else self._gen.send(o)
             self._started = True

@@ -31,7 +31,7 @@ class Road:
     def length_m(self) -> float:
         return (self.grade_rad.size - 1) * self.step_m
 
-    def grade_at(self, s_m: np.ndarray | float) -> np.ndarray:
+    def grade_at(self, s_m: np.ndarray | float) -> np.ndarray | float:
         """Gradient in rad at arc length s (held constant beyond the ends)."""
         x = np.arange(self.grade_rad.size) * self.step_m
         return np.interp(s_m, x, self.grade_rad)
