@@ -44,8 +44,9 @@ def premise() -> Callable[[bool, str], None]:
     def check(ok: bool, what: str) -> None:
         if ok:
             return
+        # (inside user-mode-linux this is the guest's own load, not the host's)
         load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-        message = f"premise not met: {what} (host load average {load})"
+        message = f"premise not met: {what} (load average here {load})"
         if _ci():
             pytest.fail(message)
         pytest.skip(message)

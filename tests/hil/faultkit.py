@@ -7,11 +7,17 @@ spoofing sender. `OutputMonitor` reads gradientd's output frame off the bus with
 times, so a test can say *when* the status changed. `cpu_seconds`/`rss_bytes` read /proc.
 Nothing here imports pytest; the soak script uses it too.
 
-The car's thread wakes every 5 ms and keeps its wake times: where it woke late, the
-guest as a whole was held up (a loaded host deschedules the user-mode-linux guest, and
-everything in it stops at once), so `Car.stalled_s` is the yardstick a timing promise
-is measured against in the same run: an output gap or a shutdown is the daemon's own
-delay only beyond what the car's thread lost at the same moments.
+Timing promises are measured against what host load took from the daemon in the same
+run, so that a loaded host cannot fail them and a daemon stuck on its own still does:
+- the car's thread wakes every 5 ms and keeps its wake times: where it woke late, the
+  guest as a whole was held up (a loaded host deschedules the user-mode-linux guest, and
+  everything in it stops at once): `Car.stalled_s`;
+- the monitor reads, with each output frame, how long the daemon's loop (its main
+  thread) has waited runnable for the guest's one CPU (/proc/PID/schedstat): a guest too
+  slow for its load (the car and the daemon sharing a CPU a loaded host gives little of)
+  makes the loop wait there, a loop blocked on its own (a lock, a file, a sleep) does not.
+An output gap is the daemon's own (`output_gaps`, `own_gap`) beyond the larger of the two
+at the time; `wait_exit` does the same for a shutdown.
 """
 
 from __future__ import annotations
@@ -295,6 +301,7 @@ class Output:
     grade_deg: float
     status: int
     counter: int
+    loop_waited_s: float | None = None  # the watched daemon's run-queue wait so far
 
 
 class OutputMonitor(_SocketThread):
@@ -303,6 +310,7 @@ class OutputMonitor(_SocketThread):
     def __init__(self, channel: str = "vcan0") -> None:
         self.channel = channel
         self.outputs: list[Output] = []
+        self.pid: int | None = None  # the daemon whose loop's run-queue wait is read
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -330,7 +338,9 @@ class OutputMonitor(_SocketThread):
                 continue
             _cid, _n, data = _FRAME.unpack(raw)
             grade = int.from_bytes(data[0:2], "little", signed=True) * 0.01
-            self.outputs.append(Output(time.monotonic(), grade, data[2] & 0x0F, data[6] >> 4))
+            t = time.monotonic()
+            waited = runqueue_wait_s(self.pid) if self.pid is not None else None
+            self.outputs.append(Output(t, grade, data[2] & 0x0F, data[6] >> 4, waited))
 
     def since(self, mono_s: float) -> list[Output]:
         return [o for o in list(self.outputs) if o.mono_s >= mono_s]
@@ -350,19 +360,68 @@ class OutputMonitor(_SocketThread):
 
 
 def output_gaps(outputs: Iterable[Output], car: Car) -> list[tuple[float, float]]:
-    """(gap, the car's longest stall within it) between consecutive output frames, in
-    seconds: gap minus stall is how long the daemon itself held its output back."""
-    seq = list(outputs)
-    return [
-        (b.mono_s - a.mono_s, car.stalled_s(a.mono_s, b.mono_s, longest=True))
-        for a, b in itertools.pairwise(seq)
-    ]
+    """(gap, what load took of it) between consecutive output frames, in seconds: the
+    larger of the car's longest stall within it and the time the daemon's loop waited
+    runnable for the CPU meanwhile (when the monitor watches its pid). Gap minus that is
+    how long the daemon itself held its output back."""
+    out = []
+    for a, b in itertools.pairwise(list(outputs)):
+        taken = car.stalled_s(a.mono_s, b.mono_s, longest=True)
+        if a.loop_waited_s is not None and b.loop_waited_s is not None:
+            taken = max(taken, b.loop_waited_s - a.loop_waited_s)
+        out.append((b.mono_s - a.mono_s, taken))
+    return out
 
 
 def own_gap(gaps: list[tuple[float, float]]) -> tuple[float, float, float]:
-    """(largest gap beyond its stall, that gap, that stall) of `output_gaps`."""
-    gap, stall = max(gaps, key=lambda g: g[0] - g[1])
-    return gap - stall, gap, stall
+    """(largest gap beyond what load took of it, that gap, what load took) of
+    `output_gaps`."""
+    gap, taken = max(gaps, key=lambda g: g[0] - g[1])
+    return gap - taken, gap, taken
+
+
+def load_taken_s(
+    car: Car, t0: float, t1: float, waited0: float | None, waited1: float | None
+) -> float:
+    """What load took of [t0, t1]: the larger of the car's stalls within it and the
+    daemon loop's run-queue wait between two readings (runqueue_wait_s) at t0 and t1."""
+    waited = waited1 - waited0 if waited0 is not None and waited1 is not None else 0.0
+    return max(car.stalled_s(t0, t1), waited)
+
+
+def loop_waited_s(outputs: list[Output], t0: float, t1: float) -> float | None:
+    """The daemon loop's run-queue wait over [t0, t1] by the monitor's readings: from the
+    last output frame at or before t0 to the first at or after t1 (None without both)."""
+    before = [o.loop_waited_s for o in outputs if o.mono_s <= t0 and o.loop_waited_s is not None]
+    after = [o.loop_waited_s for o in outputs if o.mono_s >= t1 and o.loop_waited_s is not None]
+    return after[0] - before[-1] if before and after else None
+
+
+def runqueue_wait_s(pid: int) -> float | None:
+    """How long the main thread of `pid` has waited runnable for a CPU, seconds
+    (/proc/PID/schedstat, field 2: in user-mode-linux the guest's own run queue, counted
+    in 10 ms ticks); None once the process is gone."""
+    try:
+        return int(Path(f"/proc/{pid}/schedstat").read_text().split()[1]) / 1e9
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def wait_exit(proc: subprocess.Popen[Any], car: Car, timeout_s: float) -> tuple[int, float, float]:
+    """(exit status, seconds from now until it exited, what load took of them: the larger
+    of the car's stalls and the daemon loop's run-queue wait, read every 10 ms until it
+    was gone). subprocess.TimeoutExpired after timeout_s."""
+    t0 = time.monotonic()
+    first = last = runqueue_wait_s(proc.pid)
+    while (rc := proc.poll()) is None:
+        if time.monotonic() - t0 > timeout_s:
+            raise subprocess.TimeoutExpired(proc.args, timeout_s)
+        now = runqueue_wait_s(proc.pid)
+        last = now if now is not None else last
+        time.sleep(0.01)
+    took = time.monotonic() - t0
+    waited = (last - first) if first is not None and last is not None else 0.0
+    return rc, took, max(car.stalled_s(t0, t0 + took), waited)
 
 
 # ------------------------------------------------------------------ /proc probes

@@ -58,6 +58,7 @@ def test_error_frames_bus_off_and_storm(vcan, daemon_config, start_daemon):
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=10)
         assert d.proc is not None
         pid = d.proc.pid
+        mon.pid = pid
         with cpu_share(pid) as base:
             time.sleep(2.0)
 
@@ -76,13 +77,15 @@ def test_error_frames_bus_off_and_storm(vcan, daemon_config, start_daemon):
         assert {o.status for o in mon.since(fault.mono_s)} == {Status.BUS_FAULT}
         t_restart = time.monotonic()
         inject("restarted", 0x100)
-        back = mon.wait_status(Status.VALID, t_restart, 5.0, stable=5)
+        # (deadlines, not promises: 20 s as for the first VALID; a loaded host took > 5 s)
+        back = mon.wait_status(Status.VALID, t_restart, 20.0, stable=5)
         assert _state(d.metrics(), "error_active") == 1
 
         # 3. a storm: bus-off / restart cycles and protocol errors at STORM_RATE_HZ
         burst = 20
         n_bursts = int(STORM_RATE_HZ * STORM_S / burst)
         t_storm = time.monotonic()
+        waited_storm = faultkit.runqueue_wait_s(pid)
         with cpu_share(pid) as storm:
             m0 = time.monotonic()
             for k in range(n_bursts):
@@ -100,7 +103,7 @@ def test_error_frames_bus_off_and_storm(vcan, daemon_config, start_daemon):
         during = mon.since(t_storm)
         inject("restarted", 0x100)  # the controller is back
         t_end = time.monotonic()
-        final = mon.wait_status(Status.VALID, t_end, 5.0, stable=5)
+        final = mon.wait_status(Status.VALID, t_end, 20.0, stable=5)
 
         # 4. bus-off and a silent bus (the car's frames stop too): nothing to do, so the
         # daemon must sleep between its output cycles, not spin on the socket
@@ -136,9 +139,11 @@ def test_error_frames_bus_off_and_storm(vcan, daemon_config, start_daemon):
         # no valid frame during the storm once its first bus-off was read (it is held
         # BUS_FAULT for bus_fault_hold_s after each bus-off and restart), every frame counted
         first_fault = next(o.mono_s for o in during if o.status == Status.BUS_FAULT)
-        # read within 0.2 s of the daemon's own time (a stall of the whole guest, the
-        # car's thread too, does not count against it)
-        assert first_fault - t_storm - car.stalled_s(t_storm, first_fault) < 0.2
+        # read within 0.2 s of the daemon's own time (what load took meanwhile, the guest
+        # stalled or the daemon waiting for its CPU, does not count against it)
+        first = next(o for o in during if o.status == Status.BUS_FAULT)
+        taken = faultkit.load_taken_s(car, t_storm, first_fault, waited_storm, first.loop_waited_s)
+        assert first_fault - t_storm - taken < 0.2
         assert Status.VALID not in {o.status for o in during if first_fault <= o.mono_s < t_end}
         assert kernel_drops == 0
         # does not spin: bounded work per error frame, and asleep when there is nothing

@@ -33,6 +33,7 @@ def test_speed_id_flood_bounds_the_output_and_sigterm_ends_it_at_once(
     with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
+        mon.pid = d.proc.pid
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
         payload = car.pack("WHEEL_SPEEDS", 0.0, 0).hex().upper()  # a plausible 72 km/h
         tx0, t0 = hilkit.tx_packets(vcan), time.monotonic()
@@ -45,11 +46,9 @@ def test_speed_id_flood_bounds_the_output_and_sigterm_ends_it_at_once(
             t_sig = time.monotonic()
             d.signal(signal.SIGTERM)
             try:
-                rc = d.proc.wait(5.0)
+                rc, took, stalled = faultkit.wait_exit(d.proc, car, 5.0)
             except subprocess.TimeoutExpired:
                 pytest.fail("still running 5 s after SIGTERM under the flood")
-            took = time.monotonic() - t_sig
-            stalled = car.stalled_s(t_sig, t_sig + took)
         after = mon.since(t_sig)
     rate = len(window) / (t1 - t0 - 0.5)
     log = d.log_text()
@@ -60,7 +59,7 @@ def test_speed_id_flood_bounds_the_output_and_sigterm_ends_it_at_once(
     print(
         f"speed-ID flood: {offered:,.0f} frames/s offered (car included); output "
         f"{rate:.1f} frames/s (1/period = {1 / PERIOD_S:.0f}); SIGTERM -> exit {rc} after "
-        f"{took * 1e3:.0f} ms ({stalled * 1e3:.0f} ms of it the guest stalled); output "
+        f"{took * 1e3:.0f} ms ({stalled * 1e3:.0f} ms of it taken by load); output "
         f"frames seen after the signal {len(after)}; frames sent when handled / at exit: "
         f"{handled and handled.group(1)} / {final and final.group(1)}"
     )
@@ -71,12 +70,12 @@ def test_speed_id_flood_bounds_the_output_and_sigterm_ends_it_at_once(
     premise(offered > 2_000, f"cangen offered {offered:,.0f} frames/s, 2,000 needed")
     assert rate <= 1.1 / PERIOD_S  # at most one frame per output period (+10 % jitter)
     assert rc == 0
-    # within 1 s of the daemon's own time (a stall of the whole guest, the car's thread
-    # too, does not count against it)
+    # within 1 s of the daemon's own time (what load took meanwhile, the whole guest
+    # stalled or the daemon waiting for its CPU, does not count against it)
     assert took - stalled < 1.0
     assert handled is not None and final is not None
     assert handled.group(1) == final.group(1)  # not one frame after the handler ran
     # sent between kill(2) and the handler (a callback: <= 0.2 s of the daemon's own time,
-    # at most one frame per period), and whatever the guest's stall held up meanwhile
+    # at most one frame per period), and whatever load held up meanwhile
     assert len(after) <= 10 + stalled * 1.1 / PERIOD_S
     assert faultkit.daemon_log_problems(log) == []

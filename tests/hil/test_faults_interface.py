@@ -37,6 +37,7 @@ def test_link_loss_and_return(how, vcan, daemon_config, start_daemon):
     with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
+        mon.pid = d.proc.pid
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=10)
         before = d.metrics()
         assert hilkit.metric_sum(before, "gradientd_bus_up") == 1
@@ -53,6 +54,7 @@ def test_link_loss_and_return(how, vcan, daemon_config, start_daemon):
         finally:
             _restore(vcan, how)
         t_back = time.monotonic()
+        waited_back = faultkit.runqueue_wait_s(d.proc.pid)
 
         # While the link is gone the bus is closed and nothing goes out.
         assert hilkit.metric_sum(gone, "gradientd_bus_up") == 0
@@ -61,7 +63,9 @@ def test_link_loss_and_return(how, vcan, daemon_config, start_daemon):
         # Back: reopened within 1 s (first output frame and the reconnect counter).
         first = hilkit.wait_until(lambda: mon.since(t_back), 5.0, 0.01, "output after return")
         reopen_s = first[0].mono_s - t_back
-        stalled = car.stalled_s(t_back, first[0].mono_s)
+        stalled = faultkit.load_taken_s(
+            car, t_back, first[0].mono_s, waited_back, first[0].loop_waited_s
+        )
         after = hilkit.wait_until(
             lambda: (
                 m
@@ -76,12 +80,12 @@ def test_link_loss_and_return(how, vcan, daemon_config, start_daemon):
         valid = mon.wait_status(Status.VALID, t_back, 10.0, stable=5)
         print(
             f"link {how}: first frame {reopen_s * 1e3:.0f} ms after the link returned "
-            f"({stalled * 1e3:.0f} ms of it the guest stalled), VALID again after "
+            f"({stalled * 1e3:.0f} ms of it taken by load), VALID again after "
             f"{(valid.mono_s - t_back) * 1e3:.0f} ms, "
             f"gap {t_back - t_cut:.2f} s, car send errors {car.send_errors}"
         )
-        # reopened within the budget of the daemon's own time: a stall of the whole
-        # guest (the car's thread too: a loaded host) meanwhile does not count
+        # reopened within the budget of the daemon's own time: what load took meanwhile
+        # (the whole guest stalled, or the daemon waiting for its CPU) does not count
         assert reopen_s - stalled <= REOPEN_BUDGET_S
         reconnects = hilkit.metric_sum(after, "gradientd_reconnects_total") - hilkit.metric_sum(
             before, "gradientd_reconnects_total"

@@ -44,21 +44,18 @@ def test_signal_ends_it_within_a_second_under_traffic(sig, vcan, daemon_config, 
         d.wait_ready()
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
         assert d.proc is not None
-        t0 = time.monotonic()
         d.signal(sig)
         try:
-            rc = d.proc.wait(5.0)
+            rc, took, stalled = faultkit.wait_exit(d.proc, car, 5.0)
         except subprocess.TimeoutExpired:
             pytest.fail(f"still running 5 s after {sig.name}")
-        took = time.monotonic() - t0
-        stalled = car.stalled_s(t0, t0 + took)
     print(
-        f"{sig.name}: exit {rc} after {took * 1e3:.0f} ms, of which the guest was stalled "
-        f"{stalled * 1e3:.0f} ms (the car's thread)"
+        f"{sig.name}: exit {rc} after {took * 1e3:.0f} ms, of which load took "
+        f"{stalled * 1e3:.0f} ms (the guest stalled, or the daemon waited for its CPU)"
     )
     assert rc == 0
-    # within 1 s of the daemon's own time: a loaded host that stalls the whole guest
-    # (the car's thread too) meanwhile does not count against it
+    # within 1 s of the daemon's own time: what a loaded host took from it meanwhile (the
+    # whole guest stalled, or its one CPU shared out too thin) does not count against it
     assert took - stalled < 1.0
     assert "STOPPING=1" in d.notify.poll() or d.notify.values("STOPPING") == ["1"]
     assert faultkit.daemon_log_problems(d.log_text()) == []
@@ -69,6 +66,7 @@ def test_sighup_with_a_bad_config_keeps_the_old_one(vcan, daemon_config, start_d
     with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
+        mon.pid = d.proc.pid
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
         t0 = time.monotonic()
         for bad in (
@@ -100,7 +98,7 @@ def test_sighup_with_a_bad_config_keeps_the_old_one(vcan, daemon_config, start_d
     print(
         f"3 bad reloads refused ({refused:.0f}), then 1 applied ({applied:.0f}); output "
         f"frames meanwhile {len(window)}, largest own gap {own * 1e3:.0f} ms (a gap of "
-        f"{gap * 1e3:.0f} ms, the guest stalled {stall * 1e3:.0f} ms of it)"
+        f"{gap * 1e3:.0f} ms, load took {stall * 1e3:.0f} ms of it)"
     )
     assert refused == 3
     statuses = Counter(Status(o.status).name for o in window)
@@ -112,8 +110,8 @@ def test_sighup_with_a_bad_config_keeps_the_old_one(vcan, daemon_config, start_d
     # under a loaded VM may make the estimate go stale or warm up for a moment)
     assert set(statuses) <= {"VALID", "WARMING_UP", "INPUT_STALE"}
     assert statuses["VALID"] > 0
-    # 20 ms cycle: no gap of 0.5 s beyond what the guest as a whole stalled at the time
-    # (a loaded host stalls it for up to ~0.8 s: the car's thread stops too)
+    # 20 ms cycle: no gap of 0.5 s beyond what load took at the time (a loaded host
+    # stalls the guest for up to ~0.8 s, or shares its CPU out too thin for the daemon)
     assert own < 0.5
     log = d.log_text()
     assert log.count("reload refused, keeping the running config") == 3
@@ -156,12 +154,19 @@ def test_hung_estimator_stops_the_watchdog_pings(vcan, tmp_path, metrics_port):
         with OutputMonitor(vcan) as mon, Car(vcan) as car:
             d.start()
             d.wait_ready()
+            assert d.proc is not None
+            mon.pid = d.proc.pid
             mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
             healthy = [t for t in _pings(d, 2.5) if t > time.monotonic() - 2.4]
-            # each interval between pings beyond the guest's longest stall within it
+            time.sleep(0.1)  # an output frame after the last ping (its run-queue reading)
+            # each interval between pings beyond what load took of it (the guest's longest
+            # stall within it, or the daemon loop's wait for the CPU)
+            outputs = list(mon.outputs)
             steady = [
-                b - a - car.stalled_s(a, b, longest=True) for a, b in itertools.pairwise(healthy)
-            ]
+                b - a - max(car.stalled_s(a, b, longest=True),
+                            faultkit.loop_waited_s(outputs, a, b) or 0.0)
+                for a, b in itertools.pairwise(healthy)
+            ]  # fmt: skip
             control.write_text("hang")
             t_hang = time.monotonic()
             pings = _pings(d, 3.0)
@@ -173,12 +178,12 @@ def test_hung_estimator_stops_the_watchdog_pings(vcan, tmp_path, metrics_port):
         d.proc.kill() if d.proc is not None else None
         d.stop()
     print(
-        f"watchdog pings while healthy every {max(steady) * 1e3:.0f} ms at most (beyond the "
-        f"guest's stalls); after the hang {len(after)} ping(s) in 3 s; output frames after "
+        f"watchdog pings while healthy every {max(steady) * 1e3:.0f} ms at most (beyond what "
+        f"load took); after the hang {len(after)} ping(s) in 3 s; output frames after "
         f"it {len(frames_after)}"
     )
-    # every 0.5 s (WatchdogSec/2), not counting a stall of the whole guest (the car's
-    # thread stopped too: a loaded host), which holds up the test's reading as well
+    # every 0.5 s (WatchdogSec/2), not counting what load took (a stall of the whole
+    # guest, the car's thread stopped too, or the loop waiting for the guest's CPU)
     assert len(healthy) >= 4 and max(steady) < 0.75
     # at most one ping already on its way when the estimator hung, then silence: systemd
     # with WatchdogSec=1 kills and restarts the service (Restart=on-failure)
@@ -237,6 +242,14 @@ def _applied_count(d: hilkit.Daemon) -> float:
     return hilkit.metric_sum(d.metrics(), "gradientd_config_reloads_total", result="applied")
 
 
+def _refused(d: hilkit.Daemon) -> int:
+    return d.log_text().count("reload refused, keeping the running config")
+
+
+def _reloaded(d: hilkit.Daemon) -> int:
+    return d.log_text().count("config reloaded from")
+
+
 def _bomb(good: str) -> str:
     """A "billion laughs" document: 9 aliases of 9 aliases, 9**9 values once expanded."""
     lines = ["laugh0: &l0 [x, x, x, x, x, x, x, x, x]"]
@@ -280,19 +293,23 @@ def test_hostile_configs_by_sighup_are_refused_at_once(vcan, tmp_path, daemon_co
     with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
+        mon.pid = d.proc.pid
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
         t_first = time.monotonic()
         for name, inject in cases.items():
             before = _refused_count(d)
             inject()
             t0 = time.monotonic()
+            waited0 = faultkit.runqueue_wait_s(d.proc.pid)
             d.signal(signal.SIGHUP)
             try:
                 hilkit.wait_until(lambda b=before: _refused_count(d) > b, 5.0, 0.02, name)
             except TimeoutError:
                 pytest.fail(f"{name}: no 'reload refused' within 5 s")
             took[name] = time.monotonic() - t0
-            took[name] -= car.stalled_s(t0, t0 + took[name])  # the daemon's own time
+            took[name] -= faultkit.load_taken_s(  # the daemon's own time
+                car, t0, t0 + took[name], waited0, faultkit.runqueue_wait_s(d.proc.pid)
+            )
             _link(daemon_config, None, good)  # the good config back for the next case
         window = mon.since(t_first)
         # and the daemon still applies a good reload afterwards
@@ -303,14 +320,14 @@ def test_hostile_configs_by_sighup_are_refused_at_once(vcan, tmp_path, daemon_co
         d.check_alive()
         own, gap, stall = faultkit.own_gap(faultkit.output_gaps(window, car))
     print(
-        "refused in (beyond the guest's stalls): "
+        "refused in (beyond what load took): "
         + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in took.items())
         + f"; output frames meanwhile {len(window)}, largest own gap {own * 1e3:.0f} ms "
-        f"(a gap of {gap * 1e3:.0f} ms, the guest stalled {stall * 1e3:.0f} ms of it); "
+        f"(a gap of {gap * 1e3:.0f} ms, load took {stall * 1e3:.0f} ms of it); "
         f"RSS after {rss / 2**20:.1f} MiB"
     )
     assert all(v < 1.0 for v in took.values()), took
-    # the output never stalled (20 ms cycle) beyond what the whole guest stalled
+    # the output never stalled (20 ms cycle) beyond what load took
     assert own < 0.5
     assert rss < 100 * 2**20  # no expansion happened (48-50 MiB normally)
     log = d.log_text()
@@ -374,50 +391,67 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
         with OutputMonitor(vcan) as mon, Car(vcan) as car:
             d.start()
             d.wait_ready()
+            assert d.proc is not None
+            mon.pid = d.proc.pid
             mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
+            # 0. the yardstick: a good reload of the same config, its output meanwhile (a
+            #    reload's work shares the daemon's CPU and GIL with the output: gaps of up
+            #    to 89 ms at rest, 430 ms at host load 10 with the car's thread on time)
+            # (waits read the daemon's log: scraping /metrics every 0.1 s costs the daemon
+            # CPU and GIL time, which under host load held its output up by 0.5 s)
+            t_base = time.monotonic()
+            d.signal(signal.SIGHUP)
+            hilkit.wait_until(lambda: _reloaded(d) >= 1, 15.0, 0.05, "good reload applied")
+            time.sleep(max(0.0, t_base + 1.0 - time.monotonic()))
+            base_own, _, _ = faultkit.own_gap(faultkit.output_gaps(mon.since(t_base), car))
             # 1. a stuck reload: refused (at once for the FIFO, after the timeout for the
             #    hang), the output meanwhile unchanged
             stick()
             t0 = time.monotonic()
+            waited0 = faultkit.runqueue_wait_s(d.proc.pid)
             d.signal(signal.SIGHUP)
-            hilkit.wait_until(lambda: _refused_count(d) >= 1, 15.0, 0.1, "stuck reload refused")
+            hilkit.wait_until(lambda: _refused(d) >= 1, 15.0, 0.05, "stuck reload refused")
             t_refused = time.monotonic() - t0
-            refused_stalled = car.stalled_s(t0, t0 + t_refused)
+            refused_stalled = faultkit.load_taken_s(
+                car, t0, t0 + t_refused, waited0, faultkit.runqueue_wait_s(d.proc.pid)
+            )
             time.sleep(max(0.0, t0 + 1.0 - time.monotonic()))  # at least 1 s of output
             window = mon.since(t0)
             own, gap, stall = faultkit.own_gap(faultkit.output_gaps(window, car))
             # 2. a good reload after it is applied
             unstick()
             d.signal(signal.SIGHUP)
-            hilkit.wait_until(lambda: _applied_count(d) >= 1, 5.0, 0.05, "later reload applied")
+            hilkit.wait_until(lambda: _reloaded(d) >= 2, 5.0, 0.05, "later reload applied")
             # 3. SIGTERM while a reload is stuck ends the process within a second
             stick()
             d.signal(signal.SIGHUP)
             time.sleep(0.5)
-            t_term = time.monotonic()
             d.signal(signal.SIGTERM)
             try:
-                rc = d.proc.wait(5.0)
+                rc, took, stalled = faultkit.wait_exit(d.proc, car, 5.0)
             except subprocess.TimeoutExpired:
                 pytest.fail("still running 5 s after SIGTERM with a reload stuck")
-            took = time.monotonic() - t_term
-            stalled = car.stalled_s(t_term, t_term + took)
     finally:
         if d.proc is not None and d.proc.poll() is None:
             d.proc.kill()
         d.stop()
     print(
         f"{how}: stuck reload refused after {t_refused:.2f} s ({refused_stalled:.2f} s of it "
-        f"the guest stalled), output meanwhile {len(window)} frames (largest own gap "
-        f"{own * 1e3:.0f} ms: a gap of {gap * 1e3:.0f} ms, the guest stalled "
-        f"{stall * 1e3:.0f} ms of it), a later reload applied; SIGTERM during a stuck "
-        f"reload: exit {rc} after {took * 1e3:.0f} ms ({stalled * 1e3:.0f} ms stalled)"
+        f"taken by load), output meanwhile {len(window)} frames (largest own gap "
+        f"{own * 1e3:.0f} ms: a gap of {gap * 1e3:.0f} ms, load took "
+        f"{stall * 1e3:.0f} ms of it; during a good reload {base_own * 1e3:.0f} ms), a "
+        f"later reload applied; SIGTERM during a stuck reload: exit {rc} after "
+        f"{took * 1e3:.0f} ms ({stalled * 1e3:.0f} ms taken by load)"
     )
     assert rc == 0
-    # the daemon's own times, beyond what the whole guest (the car's thread too) stalled
-    # meanwhile: a 0.78 s output gap under host load once failed a plain 0.5 s bound
+    # the daemon's own times, beyond what load took meanwhile (the whole guest stalled,
+    # or its CPU shared out too thin): a 0.78 s output gap under host load once failed a
+    # plain 0.5 s bound, gaps of 1.1 s came with the car on time and the daemon's loop
+    # waiting for the CPU.
+    # The output: no gap of 0.5 s more than a good reload's in the same run (a reload
+    # that blocked the loop would stop it for the whole second, or for ever)
     assert took - stalled < 1.0
-    assert own < 0.5
+    assert own < 0.5 + base_own
     log = d.log_text()
     assert "reload refused" in log
     if how == "hanging-estimator":

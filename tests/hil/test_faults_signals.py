@@ -49,11 +49,13 @@ def test_each_input_stops_goes_stale_and_recovers(vcan, daemon_config, start_dae
     with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
+        mon.pid = d.proc.pid
         mon.wait_status(Status.VALID, 0.0, 20.0, stable=10)
         for name in (*REQUIRED, "INCLINOMETER"):
             timeout = max(staleness[Signal(s)] for s in MESSAGE_SIGNALS[name])
             car.enabled[name] = False
             t_stop = time.monotonic()
+            waited_stop = faultkit.runqueue_wait_s(d.proc.pid)
             if name == "INCLINOMETER":  # the benchmark reference only: the estimate goes on
                 time.sleep(1.0)
                 assert {o.status for o in mon.since(t_stop)} == {Status.VALID}
@@ -65,8 +67,10 @@ def test_each_input_stops_goes_stale_and_recovers(vcan, daemon_config, start_dae
             stale = mon.wait_status(Status.INPUT_STALE, t_stop, 3.0, stable=3)
             ages = _ages(d.metrics())
             t_resume = time.monotonic()
-            # what the whole guest (the car's thread too) lost to stalls: not the daemon's
-            stalled = car.stalled_s(t_stop, stale.mono_s)
+            # what load took meanwhile (the guest stalled, the daemon waited for its CPU)
+            stalled = faultkit.load_taken_s(
+                car, t_stop, stale.mono_s, waited_stop, stale.loop_waited_s
+            )
             stalled_before_ages = car.stalled_s(t_resume - 1.0, t_resume, longest=True)
             car.enabled[name] = True
             valid = mon.wait_status(Status.VALID, t_resume, 5.0, stable=5)
