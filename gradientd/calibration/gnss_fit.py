@@ -239,8 +239,8 @@ def fit_paper_gnss(
     w = np.sqrt(tw) / (BIN_NOISE_MPS2 * math.sqrt(BINS_PER_INDEPENDENT))
     coef, cov, r = _huber_lstsq(x, bins.lhs, w, prior_mean, prior_std)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    delta = dict.fromkeys(FORCES, 0.0)
-    delta_sd = dict.fromkeys(FORCES, 0.0)
+    delta: dict[str, float] = dict.fromkeys(FORCES, 0.0)
+    delta_sd: dict[str, float] = dict.fromkeys(FORCES, 0.0)
     for i, n in enumerate(fit):
         delta[n], delta_sd[n] = float(coef[i]), float(se[i])
     eta = dict(previous_eta)

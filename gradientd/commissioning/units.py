@@ -336,7 +336,7 @@ def check_rotation(ctx: Context) -> None:
     for signal in (Signal.ENGINE_SPEED, Signal.TURBINE_SPEED):
         src = ctx.source(signal)
         rm = ratio_match(ctx, m, signal) if src is not None else None
-        if rm is None:
+        if src is None or rm is None:
             continue
         hit = snap(rm.factor, ROTATION_CANDIDATES, 0.03)
         if hit is None:

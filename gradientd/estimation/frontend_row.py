@@ -164,7 +164,7 @@ class FlatRoadPrediction:
         prediction: no gear, an implausible input (reason), an open clutch, or only a
         pressed brake switch (pressed)."""
         a: float | None = None
-        ratio_gear = -1
+        ratio_gear = eta_gear = -1  # (eta_gear is set wherever ratio_gear >= 0)
         ratio = 0.0
         mu = 1.0
         slip = 0.0

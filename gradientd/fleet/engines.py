@@ -139,6 +139,7 @@ class LocalPool:
                         )
                     executor = self._executor(self.jobs)
                 source = suspects if suspects else pending
+                job = None  # the one being submitted when no worker could be started
                 try:
                     # suspects alone, so that a worker's death is this drive's
                     while source and len(inflight) < (1 if source is suspects else self.jobs):
@@ -147,7 +148,8 @@ class LocalPool:
                 except (OSError, EOFError, cf.process.BrokenProcessPool):
                     # no worker could be started (the forkserver was killed): the job was
                     # never run; those in flight go as after a broken pool
-                    source.appendleft(job)
+                    if job is not None:
+                        source.appendleft(job)
                     suspects.extend(inflight.values())
                     inflight.clear()
                     self.kill(executor)

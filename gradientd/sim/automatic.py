@@ -233,6 +233,7 @@ class SteppedAutomatic:
             t_c = 0.0
             gk_c = 0.0
             eta_c = 1.0
+            gk_to = w_to = u = 0.0  # (set below for a shift or an engagement: mode != NEUTRAL)
             if mode != NEUTRAL:
                 gk_to = ratios[g_to] * fd / r
                 w_to = gk_to * v
