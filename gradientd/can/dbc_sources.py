@@ -34,6 +34,10 @@ class SourceError(ValueError):
     """A name that names no DBC (the text of the config key's error)."""
 
 
+class DbcNotFound(SourceError):
+    """A DBC path that names no file (a config's error, 78; `gradientd dbc`'s input, 66)."""
+
+
 class OpendbcMissing(SourceError):
     """An `opendbc:` name where the opendbc package is not installed (a missing extra,
     gradientd[cars]: the commands exit 69, not 78)."""
@@ -111,7 +115,7 @@ def resolve(value: str, config_dir: str | Path) -> DbcSource:
     if not path.is_absolute():
         path = (Path(config_dir) / path).resolve()
     if not path.exists():
-        raise SourceError(f"DBC file not found: {value} (looked for {path})")
+        raise DbcNotFound(f"DBC file not found: {value} (looked for {path})")
     return DbcSource(value, path)
 
 

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT, EX_OK, UsageError
+from gradientd.commands.exits import EX_DATAERR, EX_OK, NoInput, UsageError
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -51,14 +51,12 @@ def check_log(
         problem = file_problem(log)
         if problem is not None:
             what = "no such log file" if problem == "no such file" else problem
-            print(f"gradientd: error: {log}: {what}", file=sys.stderr)
-            return EX_NOINPUT
+            raise NoInput(f"{log}: {what}")
     text = path.read_text(encoding="utf-8")
     try:
         recording = read_recording(logs, config.can.db)
     except OSError as exc:
-        print(f"gradientd: error: cannot read log: {exc}", file=sys.stderr)
-        return EX_NOINPUT
+        raise NoInput(f"cannot read log: {exc}") from None
     names = ", ".join(Path(p).name for p in logs)
     if not recording.messages:
         print(f"gradientd: error: {names}: no frame of any message of the DBC "

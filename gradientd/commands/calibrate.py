@@ -65,7 +65,7 @@ from typing import Any
 
 import numpy as np
 
-from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
+from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT, UsageError
 
 METHOD_CHOICES = ("auto", "mangan2007", "robust", "fusion")  # calibration.car.METHODS
 
@@ -190,19 +190,16 @@ def run(args: argparse.Namespace) -> int:
     from gradientd.config import ConfigError, default_config_path, load_config, parse_config
     from gradientd.files import describe
 
+    # the arguments first (64), then the config (78), then the logs (66)
+    if args.reference and len(args.reference) != len(args.drive):
+        raise UsageError("give one --reference per --drive")
+    if args.track and len(args.track) != len(args.gnss):
+        raise UsageError("give one --track per --gnss (or none: the bus's GNSS, or a track "
+                         "beside each log)")  # fmt: skip
+    if not (args.coastdown or args.braking or args.level or args.drive or args.gnss):
+        raise UsageError("nothing to fit: give --coastdown, --braking, --level, --drive or --gnss")
     config_path = _checks.config_path(args.config, default_config_path())
     config = load_config(config_path)
-    if args.reference and len(args.reference) != len(args.drive):
-        print("gradientd: error: give one --reference per --drive", file=sys.stderr)
-        return 64
-    if args.track and len(args.track) != len(args.gnss):
-        print("gradientd: error: give one --track per --gnss (or none: the bus's GNSS, "
-              "or a track beside each log)", file=sys.stderr)  # fmt: skip
-        return 64
-    if not (args.coastdown or args.braking or args.level or args.drive or args.gnss):
-        print("gradientd: error: nothing to fit: give --coastdown, --braking, --level, "
-              "--drive or --gnss", file=sys.stderr)  # fmt: skip
-        return 64
     options = CalibrationOptions(
         eta_method=args.eta_method,
         ga_seed=args.ga_seed,

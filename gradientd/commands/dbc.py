@@ -12,7 +12,9 @@ Examples:
   gradientd dbc opendbc:toyota_nodsu_pt_generated.dbc
   gradientd dbc opendbc:vw_mqb.dbc -m ESP_21 -m ESP_05
   gradientd dbc powertrain.dbc chassis.dbc --skipped
-Exit status: 0; 78 a DBC that cannot be loaded; 64 a message the DBC does not have.
+Exit status: 0; 78 a DBC that cannot be loaded; 64 a message the DBC does not have (or an
+unknown bundled or opendbc name); 66 a DBC file that does not exist; 69 an `opendbc:` name
+without the opendbc package (pip install 'gradientd[cars]').
 """
 
 from __future__ import annotations
@@ -77,8 +79,8 @@ def signal_line(s: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gradientd.can.dbc_sources import OpendbcMissing, SourceError, load, resolve
-    from gradientd.commands.exits import Unavailable, UsageError
+    from gradientd.can.dbc_sources import DbcNotFound, OpendbcMissing, SourceError, load, resolve
+    from gradientd.commands.exits import NoInput, Unavailable, UsageError
     from gradientd.validate import close_hint
 
     logging.getLogger("gradientd").setLevel(logging.ERROR)  # the listing says what is skipped
@@ -86,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
         sources = [resolve(name, Path.cwd()) for name in args.dbc]
     except OpendbcMissing as exc:  # a missing extra: 69
         raise Unavailable(str(exc)) from None
+    except DbcNotFound as exc:  # a missing file: 66
+        raise NoInput(str(exc)) from None
     except SourceError as exc:
         raise UsageError(str(exc)) from None
     dbc = load(sources)  # ConfigError: one line, exit 78

@@ -38,7 +38,7 @@ def _err_line(capsys: Any) -> str:
 def test_a_missing_log_exits_66_with_one_line(tmp_path: Path, capsys: Any) -> None:
     missing = tmp_path / "nope.log"
     assert main(["check-config", str(SONATA), "--log", str(missing)]) == 66
-    assert _err_line(capsys) == f"gradientd: error: {missing}: no such log file"
+    assert _err_line(capsys) == f"gradientd check-config: error: {missing}: no such log file"
 
 
 def test_a_directory_as_log_exits_66(tmp_path: Path, capsys: Any) -> None:
@@ -49,6 +49,20 @@ def test_a_directory_as_log_exits_66(tmp_path: Path, capsys: Any) -> None:
 def test_write_config_needs_a_log(tmp_path: Path, capsys: Any) -> None:
     assert main(["check-config", str(SONATA), "--write-config", str(tmp_path / "x")]) == 64
     assert "--write-config needs --log" in _err_line(capsys)
+
+
+def test_log_with_several_configs_is_a_usage_error(tmp_path: Path, capsys: Any) -> None:
+    """--log checks one config against its car's recording; several configs are checked
+    without one (one verdict line each), never a log against each."""
+    jaguar = REPO / "configs" / "jaguar-xkr.yaml"
+    log = tmp_path / "drive.log"
+    log.write_text("(1.000000) can0 0B0#0000000000000000\n")
+    assert main(["check-config", str(SONATA), str(jaguar), "--log", str(log)]) == 64
+    out, err = capsys.readouterr()
+    assert out == ""  # refused before any config is read
+    (line,) = err.strip().splitlines()
+    assert line.startswith("gradientd check-config: error: --log checks one config")
+    assert "2 configs given" in line
 
 
 def test_write_config_never_overwrites_the_config(tmp_path: Path, log: Path,

@@ -114,6 +114,7 @@ def _cases(tmp_path: Path) -> dict[str, dict[str, tuple[list[str], int, str]]]:
         "bad argument": {
             "run": (["run", "--metrics-port", "x"], 64, "--metrics-port"),
             "check-config": (["check-config", "--nosuch"], 64, "--nosuch"),
+            "dbc": (["dbc"], 64, "DBC"),
             "demo": (["demo", "--speed", "fast"], 64, "--speed"),
             "replay": (["replay"], 64, "LOG"),
             "simulate": (["simulate", "--seed", "x"], 64, "--seed"),
@@ -125,6 +126,7 @@ def _cases(tmp_path: Path) -> dict[str, dict[str, tuple[list[str], int, str]]]:
         "missing file": {
             "run": (["run", "--config", f"{nope}.yaml"], 78, f"{nope}.yaml"),
             "check-config": (["check-config", f"{nope}.yaml"], 78, f"{nope}.yaml"),
+            "dbc": (["dbc", f"{nope}.dbc"], 66, f"{nope}.dbc"),
             "demo": (["demo", "--log", f"{nope}.log"], 66, f"{nope}.log"),
             "replay": (["replay", f"{nope}.log"], 66, f"{nope}.log"),
             "simulate": ([*sim, f"{nope}.yaml"], 78, f"{nope}.yaml"),
@@ -136,6 +138,7 @@ def _cases(tmp_path: Path) -> dict[str, dict[str, tuple[list[str], int, str]]]:
         "missing extra": {
             "run": (["run", "--config", opel], 69, "gradientd[cars]"),
             "check-config": (["check-config", opel], 69, "gradientd[cars]"),
+            "dbc": (["dbc", "opendbc:vw_mqb.dbc"], 69, "gradientd[cars]"),
             "demo": (["demo", "--plot", f"{out}.png"], 69, "gradientd[plot]"),
             "replay": (["replay", str(log), "--plot", f"{out}.png"], 69, "gradientd[plot]"),
             "simulate": ([*sim, opel], 69, "gradientd[cars]"),
@@ -145,6 +148,46 @@ def _cases(tmp_path: Path) -> dict[str, dict[str, tuple[list[str], int, str]]]:
             "map": (["map", str(log), "--out", out], 69, "gradientd[fleet]"),
         },
     }
+
+
+def _flag_cases(tmp_path: Path) -> dict[str, tuple[list[str], int, str]]:
+    """The flags that came with commissioning (check-config --log/--write-config) and GNSS
+    calibration (calibrate --gnss/--track/--method): the same convention."""
+    log = tmp_path / "drive.log"
+    log.write_text("(1.000000) can0 0B0#0000000000000000\n")
+    nope = tmp_path / "nope"
+    jaguar = str(REPO / "configs" / "jaguar-xkr.yaml")
+    calibrate = ["calibrate", "--config", jaguar]
+    return {
+        "--log x2 cfg": (["check-config", jaguar, jaguar, "--log", str(log)], 64, "--log"),
+        "--write-config": (
+            ["check-config", jaguar, "--write-config", f"{nope}.yaml"],
+            64,
+            "--write-config needs --log",
+        ),
+        "--log missing": (["check-config", jaguar, "--log", f"{nope}.log"], 66, f"{nope}.log"),
+        "--log empty": (["check-config", jaguar, "--log", str(tmp_path)], 66, str(tmp_path)),
+        "--method": ([*calibrate, "--gnss", str(log), "--method", "x"], 64, "--method"),
+        "--track count": (
+            [*calibrate, "--gnss", str(log), "--track", "a.gpx", "b.gpx"],
+            64,
+            "--track",
+        ),
+        "--gnss missing": ([*calibrate, "--gnss", f"{nope}.log"], 66, f"{nope}.log"),
+        "--track missing": (
+            [*calibrate, "--gnss", str(log), "--track", f"{nope}.gpx"],
+            66,
+            f"{nope}.gpx",
+        ),
+        "dbc -m": (["dbc", "gradientd:gradientd.dbc", "-m", "NOSUCH"], 64, "NOSUCH"),
+        "dbc name": (["dbc", "gradientd:nosuch.dbc"], 64, "nosuch.dbc"),
+    }
+
+
+def test_the_new_flags_fail_with_one_line_and_their_code(tmp_path: Path) -> None:
+    expected = _flag_cases(tmp_path)
+    results = _run_cases(tmp_path, [argv for argv, _, _ in expected.values()], [])
+    _check(results, expected)
 
 
 @pytest.mark.parametrize("kind", ["bad argument", "missing file", "missing extra"])
