@@ -93,8 +93,10 @@ def drive_frames(config, duration_s: float, t0: float, stop_engine_at: float | N
     return out
 
 
-def offline(config, frames):
-    """What `gradientd replay` computes: the same decoder and estimator, no bus."""
+def offline(config, frames, by_sample: bool = False):
+    """What `gradientd replay` computes: the same decoder and estimator, no bus. Each
+    estimate by the time of the frame whose decoding released it (what an output frame
+    answers), or with `by_sample` by its speed sample's own time."""
     decoder = FrameDecoder(config.can.db, config.signals, can_settings=config.can)
     est = make_estimator(config.vehicle, config.estimator)
     by_t = {}
@@ -102,7 +104,7 @@ def offline(config, frames):
         for sample in decoder.decode(fid, data, t):
             e = est.push(sample)
             if e is not None:
-                by_t[t] = e
+                by_t[sample.t_s if by_sample else t] = e
     return by_t
 
 
@@ -209,10 +211,18 @@ def test_daemon_estimates_equal_the_offline_pipeline(config):
     consumed, metrics = h.final, h.final_metrics
     expected = offline(config, frames)
     answered = [(est, rx_t) for est, rx_t, _ in h.outputs if rx_t is not None]
-    # the daemon estimated every speed frame exactly as the offline pipeline did
     (estimator,) = made
-    assert estimator.made.keys() == expected.keys()
-    for t, ref in expected.items():
+    # the daemon estimated every speed frame exactly as the offline pipeline did (by the
+    # speed sample's own time: the decoder holds frames, gradientd.can.codec, so a sample
+    # is used when a later frame, or on a quiet bus the wall clock, releases it; the
+    # offline pipeline leaves the drive's last ones held, the daemon releases them once
+    # the bus has been quiet for a whole hold)
+    by_sample = offline(config, frames, by_sample=True)
+    assert by_sample.keys() <= estimator.made.keys()
+    t_last = max(f[0] for f in frames)
+    released = sorted(set(estimator.made) - set(by_sample))
+    assert all(t_last - t < 0.1 for t in released), [t - t_last for t in released]
+    for t, ref in by_sample.items():
         est = estimator.made[t]
         assert (est.grade_deg, est.status, est.valid) == (ref.grade_deg, ref.status, ref.valid)
     valid = [est for est in expected.values() if est.valid]
