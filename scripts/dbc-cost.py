@@ -67,7 +67,7 @@ CHILD = r"""
 import json, sys, time
 sys.path.insert(0, sys.argv[1])
 path, how = sys.argv[2], sys.argv[3]
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 error = None
 try:
     if how == "cantools":
@@ -80,10 +80,10 @@ try:
         dbc.read_dbc(path)
 except Exception as exc:
     error = str(exc).splitlines()[0][:400]
-elapsed = time.perf_counter() - t0
+elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
 # VmHWM: this process image's peak (getrusage's ru_maxrss keeps the forking parent's)
 hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]
-print(json.dumps({"s": elapsed, "rss_mib": int(hwm) / 1024, "error": error}))
+print(json.dumps({"s": elapsed, "cpu_s": cpu, "rss_mib": int(hwm) / 1024, "error": error}))
 """
 
 
@@ -91,7 +91,8 @@ def measure(path: Path, how: str) -> dict:
     out = subprocess.run([sys.executable, "-c", CHILD, str(REPO), str(path), how],
                          capture_output=True, text=True, timeout=900, check=False)  # fmt: skip
     lines = out.stdout.strip().splitlines()
-    return json.loads(lines[-1]) if lines else {"s": 0, "rss_mib": 0, "error": out.stderr[-200:]}
+    failed = {"s": 0, "cpu_s": 0, "rss_mib": 0, "error": out.stderr[-200:]}
+    return json.loads(lines[-1]) if lines else failed
 
 
 def main() -> int:

@@ -1,5 +1,7 @@
 """A DBC's parse is bounded by its cost, not only by its size (issue #28), measured in a
-fresh process each (getrusage's peak RSS, wall time):
+fresh process each (peak RSS; time as the process's CPU time, which host load does not
+stretch: the parse and the refusal are CPU work, and a loaded host made wall-time bounds
+measure the load):
 
 - a DBC just under MAX_DBC_TOKENS loads, within the parse budget (~62 MiB over the
   interpreter's own ~31 MiB) and in seconds;
@@ -62,10 +64,11 @@ def test_a_dbc_just_under_the_bound_loads_within_the_budget(tmp_path) -> None:
     grew = r["rss_mib"] - BASE_RSS_MIB
     estimate = parse_cost(path.read_bytes()) / 2**20
     print(f"{tokens:,} tokens, {path.stat().st_size / 2**20:.2f} MiB: peak RSS "
-          f"{r['rss_mib']:.0f} MiB, {r['s']:.2f} s; estimate {estimate:.0f} MiB")  # fmt: skip
+          f"{r['rss_mib']:.0f} MiB, {r['s']:.2f} s ({r['cpu_s']:.2f} s of CPU); estimate "
+          f"{estimate:.0f} MiB")  # fmt: skip
     assert r["error"] is None
     assert grew < BUDGET_MIB * 1.1
-    assert r["s"] < 5.0  # within the reload's 10 s (daemon.reload_timeout_s), with margin
+    assert r["cpu_s"] < 5.0  # within the reload's 10 s (daemon.reload_timeout_s), with margin
     assert abs(estimate - grew) < 0.25 * grew
 
 
@@ -75,10 +78,11 @@ def test_a_dbc_over_the_bound_is_refused_fast_with_one_line(tmp_path, size_mib) 
     _script().write_dbc(path, size_mib << 20, "signals")
     r = _script().measure(path, "bounded")
     print(
-        f"{size_mib} MiB: refused in {r['s']:.2f} s, peak RSS {r['rss_mib']:.0f} MiB: {r['error']}"
+        f"{size_mib} MiB: refused in {r['s']:.2f} s ({r['cpu_s']:.2f} s of CPU), peak RSS "
+        f"{r['rss_mib']:.0f} MiB: {r['error']}"
     )
     assert r["error"] is not None and "too large to parse within the memory budget" in r["error"]
-    assert r["s"] < 1.5  # 0.27-0.30 s unloaded
+    assert r["cpu_s"] < 1.5  # 0.27-0.30 s unloaded
     assert r["rss_mib"] < BASE_RSS_MIB + 2.2 * size_mib + 20  # the file read (twice at most)
     with pytest.raises(ConfigError) as info:
         read_dbc(path)
@@ -94,9 +98,10 @@ def test_one_long_comment_is_refused_fast_with_its_line(tmp_path) -> None:
     text = (REPO / "dbc" / "gradientd.dbc").read_text()
     path.write_text(text + '\nCM_ BO_ 160 "' + "x" * (2 << 20) + '";\n')
     r = _script().measure(path, "bounded")
-    print(f"2 MiB comment: refused in {r['s']:.2f} s, peak RSS {r['rss_mib']:.0f} MiB")
+    print(f"2 MiB comment: refused in {r['s']:.2f} s ({r['cpu_s']:.2f} s of CPU), peak RSS "
+          f"{r['rss_mib']:.0f} MiB")  # fmt: skip
     assert r["error"] is not None and "a quoted string of more than 16,384 bytes" in r["error"]
-    assert r["s"] < 1.5 and r["rss_mib"] < BASE_RSS_MIB + 2.2 * 2 + 20
+    assert r["cpu_s"] < 1.5 and r["rss_mib"] < BASE_RSS_MIB + 2.2 * 2 + 20
     with pytest.raises(ConfigError) as info:
         read_dbc(path)
     assert info.value.line == text.count("\n") + 2

@@ -172,17 +172,28 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+# The yardstick of "within the timeout": a Python process that imports what the batch
+# imports to get as far as connecting (gradientd's command and distributed) and exits,
+# started at the same moment (host load stretches both alike).
+_REFERENCE = "import gradientd.commands.batch, gradientd.fleet.engines, distributed, dask.config\n"
+
+
 def test_an_unreachable_dask_scheduler_is_one_line_within_the_timeout(many, tmp_path) -> None:
     address = f"tcp://127.0.0.1:{_free_port()}"
     t0 = time.monotonic()
     proc = start(many, tmp_path / "out", "--scheduler", address, "--connect-timeout", "2")
+    ref = subprocess.Popen([sys.executable, "-c", _REFERENCE], start_new_session=True)
+    ref.wait(timeout=120)
+    ref_s = time.monotonic() - t0
     err = proc.communicate(timeout=60)[1]
     elapsed = time.monotonic() - t0
     lines = err.strip().splitlines()
-    print(f"{elapsed:.2f} s: {err!r}")
-    assert proc.returncode == 69
+    print(f"{elapsed:.2f} s (importing the same took {ref_s:.2f} s at the same moment): {err!r}")
+    assert proc.returncode == 69 and ref.returncode == 0
     assert len(lines) == 1 and f"cannot reach a Dask scheduler at {address} within 2 s" in err
-    assert elapsed < 2.0 + 6.0  # the timeout, and importing dask and gradientd
+    # the timeout, beyond what the imports took at that moment (and 3 s to spare: reading
+    # the drives and planning, the two imports sharing two cores)
+    assert elapsed < ref_s + 2.0 + 3.0
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])

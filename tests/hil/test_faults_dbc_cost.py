@@ -9,6 +9,9 @@ during that reload took 8.8 s).
   UML guest has 256 MiB in all) and one with a 2 MiB comment: "reload refused" in under a
   second each, one line naming the bound, no RSS growth beyond reading the file.
 - SIGTERM a moment into the reload of the large DBC: the process ends within a second.
+
+Every time bound is the daemon's own time: beyond what load took of it in the same run
+(the car thread's stalls, the daemon loop's run-queue wait: tests/hil/faultkit.py).
 """
 
 from __future__ import annotations
@@ -87,11 +90,12 @@ def test_a_big_dbc_by_sighup_is_bounded_and_refused_fast_past_the_bound(
     _generator().write_dbc(huge, 8 << 20, "signals")
     comment = tmp_path / "comment.dbc"
     comment.write_text(hilkit.DBC.read_text() + '\nCM_ BO_ 160 "' + "x" * (2 << 20) + '";\n')
-    with OutputMonitor(vcan) as mon, Car(vcan):
+    with OutputMonitor(vcan) as mon, Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
-        mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
         assert d.proc is not None
+        mon.pid = d.proc.pid
+        mon.wait_status(Status.VALID, 0.0, 20.0, stable=5)
         rss0 = _vm_hwm_mib(d.proc.pid)
         # the large DBC: applied, within the budget, the output going on
         daemon_config.write_text(good.replace(dbc_line, f"  dbc: {large}"))
@@ -108,19 +112,30 @@ def test_a_big_dbc_by_sighup_is_bounded_and_refused_fast_past_the_bound(
             daemon_config.write_text(good.replace(dbc_line, f"  dbc: {path}"))
             refused = _counts(d)[1]
             t1 = time.monotonic()
+            waited0 = faultkit.runqueue_wait_s(d.proc.pid)
             d.signal(signal.SIGHUP)
             hilkit.wait_until(lambda r=refused: _counts(d)[1] > r, 10.0, 0.02, f"{path} refused")
-            took_refused.append(time.monotonic() - t1)
+            took = time.monotonic() - t1
+            took -= faultkit.load_taken_s(  # the daemon's own time
+                car, t1, t1 + took, waited0, faultkit.runqueue_wait_s(d.proc.pid)
+            )
+            took_refused.append(took)
         hwm_huge = _vm_hwm_mib(d.proc.pid)
         d.check_alive()
-    gaps = [b.mono_s - a.mono_s for a, b in itertools.pairwise(window)] or [took_large]
+        # the output's largest gap while the large DBC loaded, beyond what load took of it
+        own, gap, stall = (
+            faultkit.own_gap(faultkit.output_gaps(window, car))
+            if len(window) >= 2
+            else (took_large, took_large, 0.0)
+        )
     print(
         f"large DBC ({count_tokens(large.read_bytes()):,} tokens, "
         f"{large.stat().st_size / 2**20:.1f} MiB): applied in {took_large:.2f} s, peak RSS "
         f"{rss0:.0f} -> {hwm_large:.0f} MiB, {len(window)} output frames meanwhile, largest "
-        f"gap {max(gaps) * 1e3:.0f} ms; the 8 MiB DBC and the 2 MiB comment refused in "
-        f"{took_refused[0] * 1e3:.0f} and {took_refused[1] * 1e3:.0f} ms, peak RSS then "
-        f"{hwm_huge:.0f} MiB"
+        f"own gap {own * 1e3:.0f} ms (a gap of {gap * 1e3:.0f} ms, load took "
+        f"{stall * 1e3:.0f} ms of it); the 8 MiB DBC and the 2 MiB comment refused in "
+        f"{took_refused[0] * 1e3:.0f} and {took_refused[1] * 1e3:.0f} ms beyond what load "
+        f"took, peak RSS then {hwm_huge:.0f} MiB"
     )
     log = d.log_text()
     assert "DBC too large to parse within the memory budget" in log
@@ -129,7 +144,7 @@ def test_a_big_dbc_by_sighup_is_bounded_and_refused_fast_past_the_bound(
     assert hwm_large < MEMORY_MAX_MIB * 0.75  # the unit's MemoryMax, with a margin
     assert hwm_huge - hwm_large < 2 * 8 + 8  # the file read, nothing parsed
     assert max(took_refused) < 1.0
-    assert max(gaps) < 1.0  # the output never stalled for long
+    assert own < 1.0  # the output never stalled for long (beyond what load took)
     assert faultkit.daemon_log_problems(log) == []
 
 
@@ -139,21 +154,22 @@ def test_sigterm_mid_reload_of_a_big_dbc_ends_it_within_a_second(
     good = daemon_config.read_text()
     dbc_line = next(line for line in good.splitlines() if line.strip().startswith("dbc:"))
     large = big_dbc(tmp_path / "large.dbc", int(0.6 * MAX_DBC_TOKENS))
-    with OutputMonitor(vcan), Car(vcan):
+    with OutputMonitor(vcan), Car(vcan) as car:
         d = start_daemon(daemon_config)
         d.wait_ready()
         assert d.proc is not None
         daemon_config.write_text(good.replace(dbc_line, f"  dbc: {large}"))
         d.signal(signal.SIGHUP)
         time.sleep(0.3)  # into the parse (seconds long)
-        t0 = time.monotonic()
         d.signal(signal.SIGTERM)
         try:
-            rc = d.proc.wait(10.0)
+            rc, took, stalled = faultkit.wait_exit(d.proc, car, 10.0)
         except subprocess.TimeoutExpired:
-            rc = None
-        took = time.monotonic() - t0
+            rc, took, stalled = None, 10.0, 0.0
     log = d.log_text()
-    print(f"SIGTERM 0.3 s into the reload: exit {rc} after {took * 1e3:.0f} ms")
-    assert rc == 0 and took < 1.0, log[-2000:]
+    print(
+        f"SIGTERM 0.3 s into the reload: exit {rc} after {took * 1e3:.0f} ms (load took "
+        f"{stalled * 1e3:.0f} ms of it)"
+    )
+    assert rc == 0 and took - stalled < 1.0, log[-2000:]
     assert "exiting while a reload was still loading" in log

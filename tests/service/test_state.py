@@ -11,6 +11,7 @@ import math
 import os
 import stat
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -184,10 +185,16 @@ def test_a_state_file_that_is_no_regular_file_never_blocks_and_is_set_aside(
         path.mkdir()
     s = store(tmp_path, config)
     fresh = make_estimator(config.vehicle, fusion_settings)
-    t0 = time.monotonic()
+    # never opened: an open of a FIFO with no writer blocks for ever, so the restore gets
+    # 30 s on a thread (a 1 s wall-time bound would only measure the host's load)
+    restored: list[bool] = []
     with caplog.at_level(logging.INFO, logger="gradientd.service.state"):
-        assert not s.restore(fresh, NOW)
-    assert time.monotonic() - t0 < 1.0
+        worker = threading.Thread(target=lambda: restored.append(s.restore(fresh, NOW)),
+                                  daemon=True)  # fmt: skip
+        worker.start()
+        worker.join(30.0)
+    assert not worker.is_alive(), f"restore blocked on the {kind}"
+    assert restored == [False]
     warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "set aside as" in warnings[0], warnings
     assert "not a regular file" in warnings[0]
