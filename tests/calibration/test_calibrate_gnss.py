@@ -20,6 +20,8 @@ from gradientd.samples import Signal
 from gradientd.sim import build_drive
 from gradientd.sim.sensors import SensorSpec
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "configs" / "sim-xkr-calibrated.yaml"  # A, B, C, kb, eta get fitted again
 REFERENCE = ROOT / "configs" / "sim-xkr-fusion.yaml"  # the full calibration set's

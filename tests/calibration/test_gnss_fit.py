@@ -21,6 +21,8 @@ from gradientd.model.params import parse_estimator, parse_vehicle
 from gradientd.samples import Gear, Signal
 from gradientd.validate import parse_yaml
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "jaguar-xkr.yaml"
 _root = parse_yaml(CONFIG.read_text(), CONFIG)
 VEHICLE = parse_vehicle(_root.section("vehicle"))

@@ -32,6 +32,8 @@ from gradientd.can.dbc_bounds import (
 )
 from gradientd.validate import ConfigError
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 REPO = Path(__file__).resolve().parents[2]
 BASE_RSS_MIB = 31.0  # python + cantools imported, before any DBC (scripts/dbc-cost.py)
 BUDGET_MIB = 65.0  # the parse's share of the unit's 256 MiB (gradientd.can.dbc_bounds)

@@ -22,6 +22,7 @@ import math
 import random
 from pathlib import Path
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -192,6 +193,7 @@ def test_a_forged_interleaved_sequence_is_found_and_never_used(
     assert any(s.t_s > end and s.signal is Signal.ENGINE_TORQUE for s in used)
 
 
+@pytest.mark.slow
 def test_no_forged_value_is_used_when_no_real_frame_is_lost() -> None:
     """The property above with no loss, every mode and rate at ten phases: not one."""
     can, smap = jaguar_can()

@@ -12,6 +12,8 @@ import pytest
 
 from gradientd.commands.cli import main
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 REPO = Path(__file__).resolve().parents[2]
 SONATA = REPO / "configs" / "hyundai-sonata-lf-6at.yaml"
 

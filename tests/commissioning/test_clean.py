@@ -16,6 +16,8 @@ from gradientd.sim import build_drive
 from tests.realcars.helpers import CONFIGS
 from tests.realcars.test_realcars import CARS
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 DRIVES = (("country", 2, 90.0), ("motorway", 3, 60.0))
 CUTS_S = (10.0, 30.0, None)
 

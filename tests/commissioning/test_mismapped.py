@@ -16,6 +16,8 @@ from gradientd.config import load_config, parse_config
 
 from .mismaps import MAE_LIMIT_DEG, MISMAPS, Case, Mismap, compare, estimates, write_case
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 _right: dict[Path, Any] = {}
 
 

@@ -22,6 +22,8 @@ from gradientd.config import load_config
 from gradientd.sim import build_drive
 from tests.realcars import cars
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 REPO = Path(__file__).resolve().parents[2]
 
 

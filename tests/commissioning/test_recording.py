@@ -17,6 +17,8 @@ from gradientd.commissioning.inputs import mapped_inputs
 from gradientd.commissioning.recording import from_frames, read_recording
 from gradientd.config import load_config
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 REPO = Path(__file__).resolve().parents[2]
 
 

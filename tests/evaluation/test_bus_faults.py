@@ -24,6 +24,8 @@ from gradientd.replay import load_samples, replay
 from gradientd.sim import build_drive
 from tests.realcars.test_realcars import CARS
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 REPO = Path(__file__).resolve().parents[2]
 DRIVE_S = 45.0  # two spoofer episodes (10 s and 25 s in) and their windows
 

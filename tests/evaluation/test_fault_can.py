@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from gradientd.can.codec import FrameDecoder
 from gradientd.can.encode import logical_series
@@ -15,6 +16,8 @@ from gradientd.config import load_config
 from gradientd.evaluation.fault_can import _faulted_series, read_replay_csv, write_faulted_log
 from gradientd.evaluation.fault_matrix import DriveSpec
 from gradientd.samples import Signal
+
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
 
 ROOT = Path(__file__).resolve().parents[2]
 DRIVE = DriveSpec("a_road", duration_s=40.0)

@@ -37,6 +37,8 @@ from gradientd.evaluation.fault_types import (
 )
 from gradientd.samples import Signal, Status
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs" / "sim-xkr-fusion.yaml"
 DRIVE = DriveSpec("a_road", duration_s=40.0)

@@ -30,6 +30,8 @@ from fleetkit import CONFIG
 from gradientd.fleet.records import read_record
 from gradientd.fleet.worker import record_path
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 COPIES = 14  # drives of the 90 s log: a run of several seconds on two workers
 GONE_S = 2.0  # nothing of the batch may be alive this long after it ended
 

@@ -13,6 +13,8 @@ import pytest
 from gradientd.commands.cli import main
 from gradientd.commands.map import MAP_COLUMNS
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 
 def drive_table(rows: int = 2000) -> pa.Table:
     """A drive table of the batch's columns (the map's inputs), on a straight road."""

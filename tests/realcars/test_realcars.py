@@ -147,6 +147,7 @@ def _corrupt(run: Run, index: int) -> tuple[Path, float]:
     return out, fast_mps
 
 
+@pytest.mark.slow
 def test_corrupted_frame_is_rejected_counted_and_not_used(run: Run) -> None:
     log, fast_mps = _corrupt(run, 2000)
     speeds: list[float] = []

@@ -24,6 +24,8 @@ from gradientd.service.pipeline import Overrides
 from gradientd.sim import build_drive
 from tests.realcars import cars
 
+pytestmark = pytest.mark.slow  # the fast loop (plain `pytest`) skips these
+
 REPO = Path(__file__).resolve().parents[2]
 SONATA = REPO / "configs" / "hyundai-sonata-lf-6at.yaml"
 SPEED = 10.0  # playback, x real time
