@@ -81,8 +81,15 @@ def _counts(d: hilkit.Daemon) -> tuple[float, float]:
 
 
 def test_a_big_dbc_by_sighup_is_bounded_and_refused_fast_past_the_bound(
-    vcan, tmp_path, daemon_config, start_daemon
+    vcan, tmp_path, metrics_port, start_daemon
 ):
+    # the large DBC's parse takes seconds of CPU, which a loaded host stretched past the
+    # reload's 10 s (daemon.reload_timeout_s: abandoned, a test of its own in
+    # test_faults_lifecycle); its memory and the output meanwhile are the point here
+    daemon_config = hilkit.write_config(
+        tmp_path / "gradientd.yaml", channel=vcan, metrics_port=metrics_port,
+        overrides={"daemon": {"reload_timeout_s": 120.0}},
+    )  # fmt: skip
     good = daemon_config.read_text()
     dbc_line = next(line for line in good.splitlines() if line.strip().startswith("dbc:"))
     large = big_dbc(tmp_path / "large.dbc", int(0.75 * MAX_DBC_TOKENS))
@@ -102,7 +109,7 @@ def test_a_big_dbc_by_sighup_is_bounded_and_refused_fast_past_the_bound(
         applied0, _ = _counts(d)
         t0 = time.monotonic()
         d.signal(signal.SIGHUP)
-        hilkit.wait_until(lambda: _counts(d)[0] > applied0, 30.0, 0.05, "large DBC applied")
+        hilkit.wait_until(lambda: _counts(d)[0] > applied0, 120.0, 0.05, "large DBC applied")
         took_large = time.monotonic() - t0
         window = [o for o in mon.since(t0) if o.mono_s <= t0 + took_large]
         hwm_large = _vm_hwm_mib(d.proc.pid)

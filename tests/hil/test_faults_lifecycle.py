@@ -401,7 +401,9 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
             # CPU and GIL time, which under host load held its output up by 0.5 s)
             t_base = time.monotonic()
             d.signal(signal.SIGHUP)
-            hilkit.wait_until(lambda: _reloaded(d) >= 1, 15.0, 0.05, "good reload applied")
+            # (the waits are hang guards: the bounds are asserted below, beyond what load
+            # took; at host load 16 a good reload took more than 15 s of the guest's time)
+            hilkit.wait_until(lambda: _reloaded(d) >= 1, 60.0, 0.05, "good reload applied")
             time.sleep(max(0.0, t_base + 1.0 - time.monotonic()))
             base_own, _, _ = faultkit.own_gap(faultkit.output_gaps(mon.since(t_base), car))
             # 1. a stuck reload: refused (at once for the FIFO, after the timeout for the
@@ -410,7 +412,7 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
             t0 = time.monotonic()
             waited0 = faultkit.runqueue_wait_s(d.proc.pid)
             d.signal(signal.SIGHUP)
-            hilkit.wait_until(lambda: _refused(d) >= 1, 15.0, 0.05, "stuck reload refused")
+            hilkit.wait_until(lambda: _refused(d) >= 1, 60.0, 0.05, "stuck reload refused")
             t_refused = time.monotonic() - t0
             refused_stalled = faultkit.load_taken_s(
                 car, t0, t0 + t_refused, waited0, faultkit.runqueue_wait_s(d.proc.pid)
@@ -421,7 +423,7 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
             # 2. a good reload after it is applied
             unstick()
             d.signal(signal.SIGHUP)
-            hilkit.wait_until(lambda: _reloaded(d) >= 2, 5.0, 0.05, "later reload applied")
+            hilkit.wait_until(lambda: _reloaded(d) >= 2, 60.0, 0.05, "later reload applied")
             # 3. SIGTERM while a reload is stuck ends the process within a second
             stick()
             d.signal(signal.SIGHUP)
@@ -456,6 +458,7 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
     assert "reload refused" in log
     if how == "hanging-estimator":
         assert "abandoned" in log  # timed out (daemon.reload_timeout_s, 10 s by default)
+        assert t_refused - refused_stalled < 10.0 + 1.0
     else:
         assert t_refused - refused_stalled < 1.0 and "is a FIFO (named pipe)" in log
     assert faultkit.daemon_log_problems(log) == []

@@ -192,7 +192,7 @@ def test_malformed_frames_counted_by_reason_never_used(vcan, daemon_config, star
 
 @pytest.mark.parametrize("follow", [False, True], ids=["own_counter", "follows_real_counter"])
 def test_spoofing_sender_at_twice_the_rate_is_never_used(
-    vcan, daemon_config, start_daemon, follow: bool
+    vcan, daemon_config, start_daemon, premise, follow: bool
 ):
     """A second node sends ENGINE_DATA at twice its rate with its own valid counter and
     checksum sequence (MessagePacker fills both) and a forged torque. Interleaved with the
@@ -232,8 +232,10 @@ def test_spoofing_sender_at_twice_the_rate_is_never_used(
         f"{withdrawn:.0f} withdrawn; output statuses while spoofed {dict(statuses)}; VALID "
         f"again {(back.mono_s - t_end) * 1e3:.0f} ms after it stopped"
     )
+    # the spoofer's rate is the test's premise (600 frames nominal; 247 at host load 16):
+    # outside CI a shortfall skips with the load, in CI it fails (conftest.premise)
+    premise(spoofed > 300, f"the spoofer sent {spoofed} ENGINE_DATA frames in 3 s, not > 300")
     assert withdrawn >= 1
-    assert spoofed > 300
     refused = got[("ENGINE_DATA", "bad_counter")] + got[("ENGINE_DATA", "second_sender")]
     assert refused > spoofed // 2 and got[("ENGINE_DATA", "second_sender")] > 0
     assert envelope == 0, "a spoofed torque reached the estimator"
