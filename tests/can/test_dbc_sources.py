@@ -35,6 +35,7 @@ def _layout(db) -> dict:
     }  # fmt: skip
 
 
+@pytest.mark.slow
 @needs_opendbc
 def test_every_generated_dbc_loads_by_name_as_opendbcs_generator_makes_it() -> None:
     from opendbc import get_generated_dbcs

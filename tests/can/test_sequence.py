@@ -87,6 +87,7 @@ faults = st.lists(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(faults=faults, jitter_ms=st.floats(0.0, 3.0), seed=st.integers(0, 2**16))
 def test_random_loss_and_bit_errors_are_never_a_second_sender(faults, jitter_ms, seed):
@@ -144,6 +145,7 @@ def test_random_loss_and_bit_errors_are_never_a_second_sender(faults, jitter_ms,
     losses=st.lists(st.integers(0, 399), max_size=12),
     seed=st.integers(0, 2**16),
 )
+@pytest.mark.slow
 def test_a_forged_interleaved_sequence_is_found_and_never_used(
     mode, rate, phase, spoof0, start, length, jitter_ms, losses, seed
 ):

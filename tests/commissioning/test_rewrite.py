@@ -61,6 +61,7 @@ values = st.one_of(
 @settings(max_examples=80, deadline=None)
 @given(config=st.sampled_from(SHIPPED), pick=st.integers(0, 10_000), new=st.booleans(),
        value=values, delete=st.booleans())  # fmt: skip
+@pytest.mark.slow
 def test_an_edit_changes_the_data_as_it_says_and_nothing_else(
     config: Path, pick: int, new: bool, value: Any, delete: bool
 ) -> None:
