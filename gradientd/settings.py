@@ -155,6 +155,10 @@ class StateSettings:
     save_interval_s: float = 60.0
     resume_within_s: float = 30.0  # a longer gap re-opens the load and the bias
     max_age_s: float = 30 * 86400.0  # older than this: ignored
+    # a restored state is checked against a fresh start for this long of driving (0: not
+    # checked) and dropped where they differ by more than check_sigmas (issue #25 item 2)
+    check_s: float = 300.0
+    check_sigmas: float = 3.0
 
     def path(self, environ: Mapping[str, str] | None = None) -> Path | None:
         """Where the state lives, or None (not kept)."""
@@ -184,6 +188,8 @@ def parse_state(section: Section, config_dir: Path) -> StateSettings:
         save_interval_s=section.number("save_interval_s", d.save_interval_s, ge=1.0, le=86400.0),
         resume_within_s=section.number("resume_within_s", d.resume_within_s, ge=0.0, le=86400.0),
         max_age_s=section.number("max_age_s", d.max_age_s, gt=0.0, le=10 * 365 * 86400.0),
+        check_s=section.number("check_s", d.check_s, ge=0.0, le=86400.0),
+        check_sigmas=section.number("check_sigmas", d.check_sigmas, ge=2.0, le=100.0),
     )
     section.finish()
     return out

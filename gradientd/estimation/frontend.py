@@ -202,6 +202,13 @@ class Estimator:
         self.reset()
         self.implausible_counts = {}
 
+    def set_method(self, method: Method) -> None:
+        """Carry on with another method from the next row (gradientd.estimation.prior_check:
+        the one that won the check of a restored state); nothing else is reset."""
+        self.method = method
+        self._step = method.step
+        method.bind(self)
+
     def reset(self) -> None:
         """Forget all held inputs, filter and method state (the ignored counts are kept)."""
         self._val = [0.0] * len(HELD_SIGNALS)

@@ -102,6 +102,18 @@ class LearnedState:
         out["standing_s"] = self._stops.standing_s()
         return out
 
+    def learned_covariance(self, keys: tuple[str, ...]) -> list[list[float]] | None:
+        """The filter's joint covariance of kept values by name (as `learned` scales them),
+        or None if one is not a kept value: what the data ties together (the offset and
+        the bias are seen mostly as their difference)."""
+        kept = {name: (i, scale) for name, _, i, scale in self._KEPT}
+        if any(k not in kept for k in keys):
+            return None
+        p = self._kf.p
+        return [
+            [p[kept[a][0]][kept[b][0]] * kept[a][1] * kept[b][1] for b in keys] for a in keys
+        ]
+
     def restore(self, values: Mapping[str, float], *, reset_load: bool = False) -> None:
         """Start from saved values (gradientd.service.state checked them). reset_load: the car may
         have been loaded or moved elsewhere meanwhile: mass and bias from their priors."""

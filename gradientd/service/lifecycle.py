@@ -241,6 +241,7 @@ class Lifecycle(DaemonBase):
             if store.learns(self.pipe.estimator):
                 log.info("learned state not kept: no state.file and no $STATE_DIRECTORY")
             return None
+        store.on_dropped = self.metrics.state_rejected.labels("dropped").inc
         store.restore(self.pipe.estimator, time.time())
         if store.set_aside:
             self.metrics.state_rejected.labels("set_aside").inc(store.set_aside)

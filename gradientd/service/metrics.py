@@ -89,7 +89,8 @@ class DaemonMetrics:
         self.state_rejected = Counter(
             "gradientd_learned_state_rejected_total",
             "Learned-state files not restored at start: set_aside (a bad file, renamed "
-            "STATE.bad-<time>) or ignored (another car's or method's, too old)",
+            "STATE.bad-<time>), ignored (another car's or method's, too old) or dropped "
+            "(restored, then contradicted by the first minutes of driving)",
             ["action"],
             registry=r,
         )
@@ -121,7 +122,7 @@ class DaemonMetrics:
             self.pipeline_errors.labels(stage)
         for result in ("applied", "refused"):
             self.reloads.labels(result)
-        for action in ("set_aside", "ignored"):
+        for action in ("set_aside", "ignored", "dropped"):
             self.state_rejected.labels(action)
         self.protection = Gauge(
             "gradientd_message_protection",

@@ -37,6 +37,15 @@ a trailer) go back to their priors, and the car's own constants (offset, pitch, 
 slip) are kept (the robust method learns only mass and bias: it starts from its priors);
 a short restart (a crash, an upgrade) resumes everything.
 
+A restored state is a prior, not a truth (gradientd.estimation.prior_check): its variances
+are floored, and for the first ``state.check_s`` of driving it runs beside a fresh start
+from the config's priors; where what the drive teaches contradicts it (more than
+``state.check_sigmas``), it is dropped, with one warning and
+``gradientd_learned_state_rejected_total{action="dropped"}``. The state's owner is the
+config's vehicle section and method (`car_fingerprint`): the bus's own identity (a VIN
+or an ECU serial) is not read, so a state carried to another car with the same config is
+caught only by that check.
+
 The estimator stays pure: the daemon reads the wall clock and the file; the methods
 only give (`learned()`) and take (`restore()`) plain numbers.
 """
@@ -51,11 +60,12 @@ import logging
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 from typing import Any
 
+from gradientd.estimation.prior_check import PriorCheckSettings, restore_checked
 from gradientd.files import describe, read_regular
 from gradientd.settings import StateSettings
 
@@ -273,6 +283,8 @@ class StateStore:
         self.save_errors = 0
         self.set_aside = 0  # bad files renamed aside
         self.ignored = 0  # sound files not for now (another car's, too old)
+        self.dropped = 0  # restored, then contradicted by the drive (estimation.prior_check)
+        self.on_dropped: Callable[[], None] | None = None  # e.g. a metric's inc
         self._warned_save = False
 
     @staticmethod
@@ -372,8 +384,20 @@ class StateStore:
         if got is None:
             return False
         values, reset = got
-        estimator.method.restore(values, reset_load=reset)
+        check = PriorCheckSettings(self.settings.check_s, self.settings.check_sigmas)
+        restore_checked(estimator, values, reset_load=reset, settings=check,
+                        on_drop=self._dropped)  # fmt: skip
         return True
+
+    def _dropped(self, reason: str) -> None:
+        """The drive contradicted the restored state: one warning, counted."""
+        self.dropped += 1
+        log.warning(
+            "learned state from %s dropped: %s; carrying on from the config's priors and "
+            "this drive", self.path, reason,
+        )  # fmt: skip
+        if self.on_dropped is not None:
+            self.on_dropped()
 
     def save(self, estimator: Any, now_unix_s: float) -> bool:
         """Write the estimator's learned values; a failure is logged (once) and counted."""

@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from gradientd.config import load_config
 from gradientd.estimation import make_estimator
 from gradientd.estimation.fusion import FusionOptions
+from gradientd.estimation.prior_check import FLOOR
 from gradientd.estimation.robust import RobustOptions
 from gradientd.service.state import LearnedState, StateStore, car_fingerprint
 from gradientd.settings import STATE_FILE_NAME, StateSettings, parse_state
@@ -288,7 +289,9 @@ def test_robust_save_then_restore_resumes_mass_and_bias(tmp_path, config, robust
     fresh = make_estimator(config.vehicle, robust_settings)
     assert s.restore(fresh, NOW + 5.0)
     assert fresh.method.mass_kg == pytest.approx(1.1 * config.vehicle.mass_kg)
-    assert fresh.method.learner.p_m == pytest.approx(900.0)
+    # its variance floored (issue #25 item 2: a learned mass is never surer than 2 %)
+    floor_kg = FLOOR["mass_ratio"][1] * config.vehicle.mass_kg
+    assert fresh.method.learner.p_m == pytest.approx(max(900.0, floor_kg**2))
     assert fresh.method.bias_n == pytest.approx(0.05 * config.vehicle.mass_kg)
 
 
@@ -455,3 +458,49 @@ def test_the_daemon_starts_from_the_config_beside_a_bad_state_file(tmp_path, bad
     assert m.mass_kg == pytest.approx(cfg.vehicle.mass_kg, rel=0.05)  # the config's prior
     saved = json.loads(state_file.read_text())  # saved at stop: a good file again
     assert saved["format"] == "gradientd learned state"
+
+
+def test_a_restored_state_the_drive_contradicts_is_dropped_logged_and_counted(
+    tmp_path, caplog
+) -> None:
+    """Issue #25 item 2: an accelerometer offset 0.5 m/s^2 from the config's prior (5 of its
+    sigmas) is a prior the first row already contradicts: one warning naming the value, the
+    counter scraped from the daemon's registry, and the estimator carries on from the
+    config's priors."""
+    from test_daemon import Harness, drive_frames
+
+    state_file = tmp_path / "state" / STATE_FILE_NAME
+    cfg = load_config(_daemon_config(tmp_path, state_file, "fusion"))
+    values = make_estimator(cfg.vehicle, cfg.estimator).method.learned()
+    prior = values["accel_offset_mps2"]
+    values.update(accel_offset_mps2=prior + 0.5, accel_offset_var=1e-6)
+    StateStore(cfg.state, cfg.vehicle, "fusion").save(
+        saved_estimator(cfg, cfg.estimator, values), time.time() - 10.0
+    )
+
+    async def run():
+        async with Harness(cfg, "t-state-dropped") as h:
+            await h.play(drive_frames(cfg, 2.0, h.t0))
+            await asyncio.sleep(0.1)
+        return h
+
+    with caplog.at_level(logging.WARNING, logger="gradientd.service.state"):
+        h = asyncio.run(run())
+    dropped = [r.getMessage() for r in caplog.records if "dropped" in r.getMessage()]
+    assert len(dropped) == 1 and "accel_offset_mps2 restored" in dropped[0]
+    key = ("gradientd_learned_state_rejected_total", (("action", "dropped"),))
+    assert h.final_metrics[key] == 1.0
+    assert h.daemon.pipe.estimator.method.learned()["accel_offset_mps2"] == pytest.approx(
+        prior, abs=0.05
+    )
+
+
+def test_the_check_of_a_restored_state_is_configurable() -> None:
+    def parse(text: str) -> StateSettings:
+        return parse_state(parse_yaml(f"state:\n{text}", "x.yaml").section("state"), Path("."))
+
+    assert parse("  check_s: 0\n").check_s == 0.0
+    assert parse("  check_sigmas: 6\n").check_sigmas == 6.0
+    for bad in ("  check_s: -1\n", "  check_sigmas: 1\n"):
+        with pytest.raises(ConfigError, match="check_"):
+            parse(bad)
