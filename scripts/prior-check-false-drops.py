@@ -8,7 +8,7 @@ start of every other clean drive of the same car (another scenario and seed), an
 check (gradientd.estimation.prior_check) runs its course. Prints one line per config and
 method (restores, dropped, and the reasons) and a total; exit status 1 if any was dropped.
 
-    .venv/bin/python scripts/prior-check-false-drops.py [--jobs 2] [--check-sigmas 4]
+    .venv/bin/python scripts/prior-check-false-drops.py [--jobs 2] [--check-sigmas 3]
 """
 
 from __future__ import annotations
@@ -92,8 +92,8 @@ def _job(job: tuple) -> list[tuple[str, str, str, str]]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    ap.add_argument("--check-sigmas", type=float, default=4.0,
-                    help="state.check_sigmas to measure (default 4, the default)")  # fmt: skip
+    ap.add_argument("--check-sigmas", type=float, default=3.0,
+                    help="state.check_sigmas to measure (default 3)")  # fmt: skip
     args = ap.parse_args()
     jobs = [
         (car, drives, label, path, accel, args.check_sigmas)

@@ -62,6 +62,7 @@ def wrong_valid_rows(out, truth, after_s=-np.inf):
     return int(np.sum(valid & (err > 1.0) & (t > after_s)))
 
 
+@pytest.mark.slow
 def test_the_state_the_car_learned_is_confirmed_and_kept(drives, learned) -> None:
     drive, samples = drives[1]
     est, out, check, drops = run(samples, learned)
@@ -75,6 +76,7 @@ def test_the_state_the_car_learned_is_confirmed_and_kept(drives, learned) -> Non
     assert abs(first.mass_kg / LOADED.mass_kg - 1.0) < 0.03
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("key", "change"),
     [("accel_offset_mps2", 0.3), ("mass_ratio", 1.8), ("mass_ratio", 0.6)],
@@ -100,6 +102,7 @@ def test_a_state_the_drive_contradicts_is_dropped(drives, learned, key, change) 
     assert wrong_valid_rows(out, drive.truth) < wrong_valid_rows(unchecked, drive.truth)
 
 
+@pytest.mark.slow
 def test_an_offset_far_outside_the_prior_is_dropped_at_the_first_row(drives, learned) -> None:
     drive, samples = drives[1]
     bad = dict(learned, accel_offset_mps2=learned["accel_offset_mps2"] + 0.3)
@@ -111,6 +114,7 @@ def test_an_offset_far_outside_the_prior_is_dropped_at_the_first_row(drives, lea
     assert wrong_valid_rows(out, drive.truth) <= wrong_valid_rows(fresh_out, drive.truth)
 
 
+@pytest.mark.slow
 def test_check_s_zero_restores_without_a_check(drives, learned) -> None:
     est, _, check, drops = run(drives[1][1][:200], learned, PriorCheckSettings(check_s=0.0))
     assert check is None and drops == []
@@ -128,6 +132,7 @@ def test_variances_are_floored() -> None:
     assert values["accel_offset_var"] == 0.0  # the caller's values untouched
 
 
+@pytest.mark.slow
 def test_the_check_stands_in_for_the_method(drives, learned) -> None:
     """While checking, what the daemon asks of the method (learned, restore, its filter)
     is the restored method's."""

@@ -460,6 +460,7 @@ def test_the_daemon_starts_from_the_config_beside_a_bad_state_file(tmp_path, bad
     assert saved["format"] == "gradientd learned state"
 
 
+@pytest.mark.slow
 def test_a_restored_state_the_drive_contradicts_is_dropped_logged_and_counted(
     tmp_path, caplog
 ) -> None:
