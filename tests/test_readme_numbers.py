@@ -1,5 +1,6 @@
-"""The numbers of the README's set-up sections come from scripts/readme-numbers.py and
-still match what their sources measure now (test counts, the demo, the unit's exposure)."""
+"""The numbers of the README and the docs pages come from scripts/readme-numbers.py and
+still match what their sources measure now (test counts, the demo, the unit's exposure, the
+paper method's scores on the evaluation suite)."""
 
 from __future__ import annotations
 
@@ -27,6 +28,8 @@ def test_every_number_is_marked_and_measured() -> None:
     keys = {m.group(1) for m in rn.MARKER.finditer((REPO / "README.md").read_text())}
     assert keys >= {"unit_tests", "hil_tests", "demo_mae_deg", "demo_within_1deg_pct",
                     "systemd_exposure"}, keys  # fmt: skip
+    accuracy = rn.markers((REPO / "docs" / "accuracy.md").read_text())
+    assert "table_evaluate" in accuracy, accuracy
 
 
 def test_a_stale_number_is_found() -> None:
@@ -37,6 +40,19 @@ def test_a_stale_number_is_found() -> None:
         "README.md:1: unit_tests says 300, measured 301",
         "README.md:1: demo_mae_deg says 0.24, measured 0.30",
     ]
+
+
+def test_a_stale_table_is_found_and_its_cells_are_keyed() -> None:
+    rn = _module()
+    table = "| scenario | MAE deg | within 0.5 deg % |\n|---|---|---|\n| a_road | 0.28 | 84.3 |"
+    text = f"# page\n<!--table:evaluate-->\n\n{table}\n\n<!--/table-->\n"
+    assert rn.markers(text) == {"table_evaluate"}
+    assert rn.stale(text, {"table_evaluate": table}, "docs/x.md") == []
+    assert rn.stale(text, {"table_evaluate": table.replace("0.28", "0.29")}, "docs/x.md") == [
+        "docs/x.md:2: the evaluate table differs from its source"
+    ]
+    assert rn._slug("within 0.5 deg %") == "within_05_deg_pct"
+    assert rn._slug("flat accel MAE m/s^2") == "flat_accel_mae_mps2"
 
 
 @pytest.mark.slow
