@@ -27,7 +27,7 @@ def test_every_number_is_marked_and_measured() -> None:
     rn = _module()
     keys = {m.group(1) for m in rn.MARKER.finditer((REPO / "README.md").read_text())}
     assert keys >= {"unit_tests", "hil_tests", "demo_mae_deg", "demo_within_1deg_pct",
-                    "systemd_exposure"}, keys  # fmt: skip
+                    "systemd_exposure", "eval_a_road_mae_deg"}, keys  # fmt: skip
     accuracy = rn.markers((REPO / "docs" / "accuracy.md").read_text())
     assert "table_evaluate" in accuracy, accuracy
 
