@@ -58,7 +58,7 @@ class MetricsSettings:
 
     enabled: bool = True
     address: str = "127.0.0.1"
-    # 29108: outside the Prometheus exporter port allocations (README, "Metrics"); 0 = an
+    # 29108: outside the Prometheus exporter port allocations (docs/metrics.md); 0 = an
     # ephemeral port (tests); the bound port is logged
     port: int = 29108
 

@@ -10,7 +10,7 @@
 #
 # usage: scripts/bench.sh [--quick] [replay|estimator|live]...
 #   --quick   smaller inputs (5-minute replay log, 1-minute estimator stream, 30 s live)
-#             to check that the benchmarks run; the README's figures use the defaults
+#             to check that the benchmarks run; docs/performance.md's figures use the defaults
 set -euo pipefail
 cd "$(dirname "$(readlink -f "$0")")/.."
 

@@ -3,7 +3,7 @@
 against the simulator's truth, the drive encoded through the car's opendbc DBC (its
 counters and checksums, replayed strictly; the cars of issue #26 packed by opendbc's own
 CANPacker) and through gradientd's own DBC with the same vehicle values: the numbers in
-the README's "Map your car" table and docs/real-cars.md.
+the table of docs/real-cars.md.
 
   .venv/bin/python scripts/realcars-mae.py [--seeds 1 2 3] [--duration 90] [--scenario country]
       [--cars honda-civic-2016-cvt ...]

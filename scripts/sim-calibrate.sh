@@ -17,7 +17,7 @@
 #   civic_cvt  configs/sim-civic-cvt-datasheet.yaml -> configs/sim-civic-cvt.yaml
 #
 # The usage drives (--usage: ordinary driving, for the coverage warnings only) are the
-# evaluation scenarios with seed 100, not the seeds the README scores.
+# evaluation scenarios with seed 100, not the seeds docs/accuracy.md scores.
 set -eu
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}

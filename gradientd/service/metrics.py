@@ -4,8 +4,8 @@ Names follow the Prometheus conventions (`promtool check metrics` is clean on a 
 scrape, tests/test_monitoring.py): `gradientd_` prefix, base units in the name
 (`_seconds`, `_degrees`, `_grams`, `_bytes`), `_total` on counters, no `_created`
 series. New metrics: add them here (or, for a value of the hot path or one read at
-scrape time, to metrics_scrape.py), named the same way, and add them to the README's
-metrics table.
+scrape time, to metrics_scrape.py), named the same way, and add them to the metrics
+table of docs/metrics.md.
 
 One `DaemonMetrics` per daemon instance (tests run several), with the process, platform
 and GC collectors. Counts the hot path updates per frame are plain numbers (HotCounts),

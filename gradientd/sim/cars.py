@@ -71,7 +71,7 @@ _XKR = CarSpec(
     "automatic",
     CarParams(),
     DriverModel(),
-    "the simulator's original car (gradientd.sim.types.CarParams defaults, see the README)",
+    "the simulator's original car (gradientd.sim.types.CarParams defaults, see docs/method.md)",
     {},
 )
 

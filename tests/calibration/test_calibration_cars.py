@@ -26,7 +26,7 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 CARS = {
     "bmw_330i": ("sim-bmw330i-datasheet.yaml", "sim-bmw330i.yaml", 8, 0.45),
     "golf_dsg": ("sim-golf-dsg-datasheet.yaml", "sim-golf-dsg.yaml", 7, 0.45),
-    # the driveline model has no CVT ratio (README, issue #12 section): 0.60 measured
+    # the driveline model has no CVT ratio (docs/real-cars.md, "Other gearboxes"): 0.60 measured
     "civic_cvt": ("sim-civic-cvt-datasheet.yaml", "sim-civic-cvt.yaml", 1, 0.8),
 }
 # A drive of each car it was not calibrated on (another seed); the bound of the stepped

@@ -133,7 +133,7 @@ def test_check_config_says_when_a_config_is_listen_only(monkeypatch, capsys) -> 
 
 
 def test_an_example_config_works_wherever_it_is_copied(tmp_path: Path) -> None:
-    """README "Running on a real car" step 2 copies it to /etc/gradientd/: no relative path."""
+    """docs/map-your-car.md, "On the box" step 3, copies it to /etc/gradientd/: no relative path."""
     from gradientd.config import load_config
 
     for name in ("jaguar-xkr.yaml", "sim-xkr-calibrated.yaml", "opel-omega-2001.yaml"):

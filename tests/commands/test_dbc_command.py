@@ -1,5 +1,5 @@
-"""`gradientd dbc`: a DBC's messages and signals as gradientd loads them (README "Map your
-car" step 1, where `cantools dump` stops on a DBC that gradientd loads)."""
+"""`gradientd dbc`: a DBC's messages and signals as gradientd loads them (docs/map-your-car.md
+step 1, where `cantools dump` stops on a DBC that gradientd loads)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The XKR's existing scenarios must not change when the simulator grows.
 
-The README's accuracy tables are computed from these drives, so new cars and sensors draw
+The accuracy tables of docs/accuracy.md are computed from these drives, so new cars and sensors draw
 from their own random streams and leave every existing message, time and truth array as it
 was. This test pins a digest of a few drives taken before the new models were added: the
 messages and signals that existed then (new messages and signals are ignored) and the truth
