@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -109,7 +110,9 @@ def current_estimate(
     stale: Sequence[float],
     invalid: Sequence[bool],
 ) -> Estimate:
-    """The latest estimate `last` as of t_s, invalid if any input has gone stale since."""
+    """The latest estimate `last` as of t_s, invalid if any input has gone stale since;
+    otherwise `last` itself with the time t_s (its source and lead kept: the output
+    frame sent on a period tick says what made the gradient it carries)."""
     if last is None:
         return Estimate(
             t_s if math.isfinite(t_s) else 0.0,
@@ -142,16 +145,5 @@ def current_estimate(
         )
     if t_s == last.t_s:
         return last
-    return Estimate(
-        t_s,
-        last.grade_deg,
-        last.valid,
-        last.status,
-        last.speed_mps,
-        last.accel_measured_mps2,
-        last.accel_flat_mps2,
-        last.grade_std_deg,
-        last.mass_kg,
-        last.stale_signal,
-        last.reason,
-    )
+    # every field but the time as it was (source and lead_deg too: issue #27)
+    return dataclasses.replace(last, t_s=t_s)

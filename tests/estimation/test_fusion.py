@@ -366,6 +366,51 @@ def test_lead_deg_is_what_the_trend_added() -> None:
     np.testing.assert_allclose(lagged, [e.grade_deg for e in plain], rtol=0, atol=1e-9)
 
 
+def ticks(samples: list[Sample], settings, period_s: float = 0.02):
+    """The daemon's output path: every sample pushed, and on each period tick of the
+    output grid `current(t)` (gradientd.service.output's cycle timer); yields (latest
+    estimate pushed, the frame's estimate at the tick)."""
+    est = make_estimator(VEHICLE, settings)
+    last = None
+    t_next = samples[0].t_s
+    for x in samples:
+        while x.t_s >= t_next:
+            if last is not None:
+                yield last, est.current(t_next)
+            t_next += period_s
+        e = est.push(x)
+        if e is not None:
+            last = e
+
+
+@pytest.mark.slow
+def test_every_period_tick_says_what_made_the_gradient() -> None:
+    """GradientSource and lead_deg on every output frame (issue #27): `current(t)` on the
+    period ticks between speed rows keeps the latest estimate's source and lead, through
+    FUSED, KINEMATIC (shifts) and FORCE_BALANCE (the accelerometer gone), and says so
+    with the lead the trend added over the crests and sags."""
+    d = synth_drive(VEHICLE, duration_s=120.0, seed=5, v0_mps=15.0, target=step_target,
+                    grade_deg=crests_and_sags)  # fmt: skip
+    acc = accel_samples(d, seed=5, offset_mps2=OFFSET, delay_s=DELAY, until_s=80.0)
+    samples = merged(d.samples, acc)
+    seen: set[int] = set()
+    n = leads = 0
+    for last, now in ticks(samples, FUSION):
+        if now.status is not last.status:  # gone stale between rows: invalid, grade 0
+            assert not now.valid and now.grade_deg == 0.0
+            continue
+        n += 1
+        same = (now.grade_deg, now.valid, now.grade_std_deg, now.mass_kg)
+        assert same == (last.grade_deg, last.valid, last.grade_std_deg, last.mass_kg)
+        assert now.source == last.source and now.lead_deg == last.lead_deg
+        if now.valid:
+            seen.add(now.source)
+            leads += now.lead_deg != 0.0
+    assert n > 5000
+    assert seen == {FUSED, KINEMATIC, FORCE_BALANCE}
+    assert leads > 500  # the trend's lead is on the frames too, not only on the rows
+
+
 @pytest.mark.slow
 def test_a_model_error_under_a_steady_force_is_not_taken_as_mass() -> None:
     """Throttle steps for 2 min (the mass is learned), then a steady cruise while the torque
