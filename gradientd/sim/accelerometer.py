@@ -27,10 +27,12 @@ import math
 
 import numpy as np
 
+from gradientd.sim.body import wheel_hop_noise
 from gradientd.sim.powertrain import RPM
 from gradientd.sim.types import CarParams, G, Record
 
 SATURATION_MPS2 = 19.99
+ROUGH_VIBRATION = 3.0  # road vibration x (1 + this) at ISO 8608 class C
 
 
 def specific_force(a: dict[str, np.ndarray], dt_s: float, lever_m: float = 0.0) -> np.ndarray:
@@ -62,13 +64,12 @@ def _vibration(
     v = np.abs(a["v_mps"])
     # road: white noise through a resonance near wheel hop (about 11 Hz), scaled so its
     # standard deviation is the spec's level at that speed
-    f0, zeta = 11.0, 0.3
-    t_k = np.arange(int(0.4 / dt_s)) * dt_s
-    wd = 2 * math.pi * f0 * math.sqrt(1 - zeta * zeta)
-    kern = np.exp(-zeta * 2 * math.pi * f0 * t_k) * np.sin(wd * t_k)
-    kern /= np.sqrt(np.sum(kern * kern))
-    road = np.convolve(rng.standard_normal(n + kern.size), kern, mode="valid")[:n]
+    road = wheel_hop_noise(rng, n, dt_s)
     road *= spec.accel_road_vib_mps2 + spec.accel_road_vib_per_mps * v
+    if "roughness" in a:
+        # a rough surface: the amplitude grows as the square root of its G_d(n0), class C
+        # shaking four times as hard as the smooth asphalt (class A) of the other drives
+        road *= 1.0 + ROUGH_VIBRATION * np.sqrt(a["roughness"])
     # engine: the firing frequency (cylinders / 2 per revolution) with torque-dependent
     # amplitude; above the physics rate's Nyquist it is left to the filter (dropped)
     f_fire = a["we_rads"] * RPM / 60.0 * car.engine.cylinders / 2.0

@@ -160,3 +160,37 @@ def smoothstep(u: float) -> float:
     if u >= 1.0:
         return 1.0
     return u * u * (3.0 - 2.0 * u)
+
+
+def rough_road_pitch_deg(car: CarParams, road: Road, s_m: np.ndarray, dt_s: float) -> np.ndarray:
+    """Body pitch (deg, nose up) from the road's unevenness: the body on its suspension
+    follows the slope between the front and the rear wheels' contact points,
+    (z(s) - z(s - wheelbase)) / wheelbase, through its pitch mode (base excitation:
+    p'' = wn^2 (u - p) + 2 zeta wn (u' - p')); 0 on a road without roughness."""
+    z = road.roughness_m
+    if z is None:
+        return np.zeros(s_m.size)
+    grid = np.arange(z.size) * road.step_m
+    wb = car.wheelbase_m
+    u = (np.interp(s_m, grid, z) - np.interp(s_m - wb, grid, z)) / wb
+    du = np.gradient(u, dt_s)
+    wn = 2 * math.pi * car.pitch_freq_hz
+    c = 2.0 * car.pitch_damping * wn
+    p = pd = 0.0
+    out = np.empty(s_m.size)
+    for k, (x, dx) in enumerate(zip(u.tolist(), du.tolist(), strict=True)):
+        pd += (wn * wn * (x - p) + c * (dx - pd)) * dt_s
+        p += pd * dt_s
+        out[k] = p
+    return np.degrees(out)
+
+
+def wheel_hop_noise(rng: np.random.Generator, n: int, dt_s: float) -> np.ndarray:
+    """Unit-variance noise through a resonance near wheel hop (about 11 Hz): what a rough
+    surface shakes into the wheels and the body (physics rate)."""
+    f0, zeta = 11.0, 0.3
+    t_k = np.arange(int(0.4 / dt_s)) * dt_s
+    wd = 2 * math.pi * f0 * math.sqrt(1 - zeta * zeta)
+    kern = np.exp(-zeta * 2 * math.pi * f0 * t_k) * np.sin(wd * t_k)
+    kern /= np.sqrt(np.sum(kern * kern))
+    return np.convolve(rng.standard_normal(n + kern.size), kern, mode="valid")[:n]

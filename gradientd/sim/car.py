@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from gradientd.sim.automatic import SteppedAutomatic
-from gradientd.sim.body import COLUMNS, Pitch, Surroundings
+from gradientd.sim.body import COLUMNS, Pitch, Surroundings, rough_road_pitch_deg
 from gradientd.sim.cvt import Cvt
 from gradientd.sim.dct import DualClutch
 from gradientd.sim.powertrain import EngineParams, GearboxParams
@@ -210,6 +210,13 @@ def simulate(
         we = max(we_new, 0.0)
         a_prev = acc
 
+    if car.load_pitch_deg or road.roughness_m is not None:
+        # the body's attitude beyond squat and dive (recorded only: it does not act back)
+        out["pitch_deg"] += car.load_pitch_deg + rough_road_pitch_deg(car, road, out["s_m"], dt_s)
+    if road.roughness_m is not None and road.roughness_class is not None:
+        # how rough the surface under the car is (sensors.py, accelerometer.py shake with it)
+        grid = np.arange(road.roughness_class.size) * road.step_m
+        out["roughness"] = np.interp(out["s_m"], grid, road.roughness_class)
     ledger = box.energy()
     e_snap = ledger.pop("snap_j")
     energy = {

@@ -58,6 +58,11 @@ class Route:
     # the ESC's hill-start assist: pulling away from a stop on a slope, the brake holds
     # while the driver's pedal builds up (off on the XKR's original drives)
     hill_start_assist: bool = False
+    # overtakes: (arc length m, seconds) at full throttle from there (kickdown: the
+    # gearbox drops one or two gears, the converter's lock-up opens), at most
+    # kickdown_over_mps above the limit; skipped with a stop within 250 m or below 10 m/s
+    kickdowns: Sequence[tuple[float, float]] = ()
+    kickdown_over_mps: float = 9.0
 
 
 @dataclass(frozen=True)
@@ -268,6 +273,7 @@ class Driver:
         limits = list(leg.limits)
         stops = [list(x) for x in leg.stops]
         bumps = sorted(leg.bumps_m)
+        kicks = sorted(leg.kickdowns)
         factor = self.style.speed_factor
         while o.s < leg.end_m:
             s, v = o.s, o.v
@@ -276,6 +282,12 @@ class Driver:
                 if s0 <= s:
                     lim = vl
             v_ref = lim * factor
+            if kicks and s >= kicks[0][0]:
+                _, kick_s = kicks.pop(0)
+                clear = not stops or stops[0][0] - s > 250.0
+                if clear and v >= 10.0:
+                    yield from self._kickdown(kick_s, v_ref + leg.kickdown_over_mps)
+                    continue
             a_des = self._target(v_ref, v)
             b = self.style.decel_mps2
             # anticipate lower limits, bumps and stops ahead
@@ -312,6 +324,13 @@ class Driver:
                     elif d < 15 and v < 2.0:
                         a_des = min(a_des, self._target(1.5, v))
             yield ("a", a_des, "D")
+
+    def _kickdown(self, seconds: float, v_max_mps: float) -> LegGen:
+        """Floor it (an overtake) for `seconds` or up to `v_max_mps`."""
+        o = self._obs
+        t_end = o.t + seconds
+        while o.t < t_end and o.v < v_max_mps:
+            yield ("raw", 1.0, 0.0, "D")
 
     def _pedal_for(self, a_des: float) -> float:
         """The pedal this driver expects to give `a_des` from rest on the current slope."""

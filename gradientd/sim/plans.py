@@ -23,7 +23,14 @@ from gradientd.sim.driver import (
     Style,
     Wait,
 )
-from gradientd.sim.road import Road, RoadBuilder, level_road, random_hilly_road
+from gradientd.sim.road import (
+    ISO_8608_G0,
+    Road,
+    RoadBuilder,
+    level_road,
+    random_hilly_road,
+    roughness_profile,
+)
 
 
 @dataclass(frozen=True)
@@ -36,6 +43,8 @@ class Variant:
     rolling_factor: float = 1.0  # rolling resistance x this (wet road, tyres)
     mass_change_kg: float = 0.0  # passengers getting in at a stop halfway through
     ac_mode: str = "variable"  # A/C compressor: variable, cycling or off
+    # the load's static pitch of the body, nose up (types.CarParams.load_pitch_deg)
+    load_pitch_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -207,6 +216,42 @@ def country(rng, duration_s, v):
     route = Route(length, limits, stops)
     style = Style(accel_mps2=1.7, decel_mps2=2.2, noise_mps2=0.07)
     return Plan(road, _maybe_split(route, v, duration_s, 11.0), style)
+
+
+def rough_country(rng, duration_s, v):
+    """The country road (the same road, limits and stops for a seed) with broken
+    stretches: every 0.5-1.3 km 150-500 m of ISO 8608 class C or D surface (patched,
+    potholed), which pitches the body and shakes the wheels and the accelerometer."""
+    plan = country(rng, duration_s, v)
+    road = plan.road
+    sections = []
+    s = float(rng.uniform(200.0, 600.0))
+    while s < road.length_m:
+        length = float(rng.uniform(150.0, 500.0))
+        g0 = ISO_8608_G0["C"] if rng.random() < 0.6 else ISO_8608_G0["D"]
+        sections.append((s, length, g0))
+        s += length + float(rng.uniform(500.0, 1300.0))
+    z, sev = roughness_profile(rng, road.length_m, sections)
+    road = dataclasses.replace(road, roughness_m=z, roughness_class=sev)
+    return dataclasses.replace(plan, road=road)
+
+
+def kickdown(rng, duration_s, v):
+    """A fast A-road with overtakes: cruising at 75-100 km/h in top gear with the
+    converter locked, then 3-5 s at full throttle: kickdown (5 -> 4 -> 3 on the XKR),
+    the lock-up open, the converter slipping and multiplying until the driver lifts."""
+    length = 27.0 * duration_s + 1000
+    road = random_hilly_road(rng, length, (-3.0, 4.0), segment_m=(300, 800), vertical_curve_m=80)
+    limits = _limits(rng, length, [21.0, 23.6, 25.0, 26.4], seg=(600, 1500))
+    stops = _stops(rng, length, (2500, 4500), (3, 8), decel=2.5)
+    kicks = []
+    s = float(rng.uniform(500.0, 900.0))
+    while s < length:
+        kicks.append((s, float(rng.uniform(3.0, 5.0))))
+        s += float(rng.uniform(600.0, 1100.0))
+    route = Route(length, limits, stops, kickdowns=kicks)
+    style = Style(accel_mps2=1.2, decel_mps2=2.0, noise_mps2=0.05)
+    return Plan(road, _maybe_split(route, v, duration_s, 22.0), style, 20.0)
 
 
 def dual_acc(rng, duration_s, v):

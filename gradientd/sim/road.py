@@ -3,6 +3,9 @@
 A road is built from segments (level, ramp, constant grade, smooth hill, crest,
 speed bump); grade changes are smoothed over vertical curves as on real roads, and
 elevation is the integral of sin(grade) over arc length, so the two always agree.
+A rough surface (`roughness_profile`, ISO 8608) is an unevenness apart from the gradient:
+it pitches the body and shakes wheels and sensors (body.py, sensors.py), while the
+gradient a map or a survey gives, the truth, is the road's own.
 """
 
 from __future__ import annotations
@@ -26,6 +29,10 @@ class Road:
     step_m: float = GRID_M
     bumps_m: tuple[float, ...] = ()  # arc length of each speed bump's start (drivers slow down)
     geo: GeoTrace | None = None  # where the road is on the earth (geo.py); None: nowhere
+    # the surface's unevenness on the same grid (m, zero mean; not in grade_rad) and its
+    # severity per grid point (ISO 8608 G_d(n0) / class C's 256e-6 m^3; 0 where smooth)
+    roughness_m: np.ndarray | None = None
+    roughness_class: np.ndarray | None = None
 
     @property
     def length_m(self) -> float:
@@ -138,6 +145,47 @@ class RoadBuilder:
             grade_rad = np.arctan(np.tan(grade_rad) + slope)
         bumps = tuple(s0 + 1.0 for s0, _, _ in self._bumps)
         return Road(grade_rad, integrate_elevation(grade_rad, GRID_M), GRID_M, bumps)
+
+
+# ISO 8608's G_d(n0) at n0 = 0.1 cycles/m (geometric mean of the class), m^3
+ISO_8608_G0 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6}
+_ROUGH_REF_G0 = ISO_8608_G0["C"]
+
+
+def roughness_profile(
+    rng: np.random.Generator,
+    length_m: float,
+    sections: list[tuple[float, float, float]],
+    corner_m: float = 60.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(unevenness m, severity) on the road grid for rough `sections` (start m, length m,
+    G_d(n0) m^3): ISO 8608's displacement spectrum G_d(n) = G_d(n0) (n / n0)^-2, a random
+    walk in distance, its wavelengths beyond `corner_m` taken out (they are the gradient's
+    and the undulation's), faded in and out over 10 m at each end of a section."""
+    n = round(length_m / GRID_M) + 1
+    s = np.arange(n) * GRID_M
+    # one-sided G_d(n) = G0 (n0/n)^2 is the random walk with increments of variance
+    # 2 pi^2 G0 n0^2 per metre
+    n0 = 0.1
+    a = math.exp(-2.0 * math.pi * GRID_M / corner_m)
+    z = np.zeros(n)
+    sev = np.zeros(n)
+    for start, length, g0 in sections:
+        sigma = math.sqrt(2.0 * math.pi**2 * g0 * n0 * n0 * GRID_M)
+        i0, i1 = int(start / GRID_M), min(n, int((start + length) / GRID_M))
+        if i1 - i0 < 2:
+            continue
+        w = rng.standard_normal(i1 - i0) * sigma
+        prof = np.empty(i1 - i0)
+        acc = 0.0
+        for k, x in enumerate(w.tolist()):  # the high-passed random walk (AR(1))
+            acc = a * acc + x
+            prof[k] = acc
+        u = s[i0:i1] - start
+        fade = np.clip(np.minimum(u, length - u) / 10.0, 0.0, 1.0)
+        z[i0:i1] += (prof - prof.mean()) * fade
+        sev[i0:i1] = np.maximum(sev[i0:i1], g0 / _ROUGH_REF_G0 * fade)
+    return z, sev
 
 
 def integrate_elevation(grade_rad: np.ndarray, step_m: float) -> np.ndarray:

@@ -265,6 +265,38 @@ _add(
 
 _add(
     Scenario(
+        "loaded_300kg",
+        "robustness",
+        "country road, 300 kg of luggage and passengers: the body pitched +0.25 deg",
+        300.0,
+        _ROBUST_BASE,
+        Variant(mass_offset_kg=300.0, load_pitch_deg=0.25),
+        base="country",
+    )
+)
+_add(
+    Scenario(
+        "rough_road",
+        "robustness",
+        "the country road with broken stretches (ISO 8608 class C and D surface)",
+        300.0,
+        plans.rough_country,
+        base="country",
+    )
+)
+_add(
+    Scenario(
+        "kickdown",
+        "robustness",
+        "fast A-road with overtakes: full throttle from 75-100 km/h, kickdown 5 -> 4 -> 3",
+        300.0,
+        plans.kickdown,
+        geo=geo_styles.COUNTRY,
+    )
+)
+
+_add(
+    Scenario(
         "hill_starts",
         "low_speed",
         "steep town streets, 3-9 deg up and down, stops on the slopes, hill-start assist",
@@ -357,13 +389,17 @@ def build_drive(
         f0=base.f0 * v.rolling_factor,
         f2_s2pm2=base.f2_s2pm2 * v.rolling_factor,
     )
+    if v.load_pitch_deg:
+        car_params = dataclasses.replace(car_params, load_pitch_deg=v.load_pitch_deg)
     wind = float(rng_env.uniform(-1.0, 1.0)) * sc.mean_wind_mps + v.headwind_mps
     env = Environment(headwind_mps=wind, gust_sigma_mps=sc.gust_sigma_mps, ac_mode=v.ac_mode)
     driver = Driver(
         plan.legs, rng_drv, plan.style, spec.driver, initial_speed_mps=plan.initial_speed_mps
     )
     rec = simulate(car_params, road, driver, env, duration, rng_car, DT_S, plan.initial_speed_mps)
-    messages = make_messages(rec, car_params, sens, rng_sens, DT_S)
+    # a rough road's wheel-speed ripple: a stream of its own (the others stay as they were)
+    rough = np.random.default_rng(ss.spawn(1)[0]) if plan.road.roughness_m is not None else None
+    messages = make_messages(rec, car_params, sens, rng_sens, DT_S, rough)
     messages.update(make_added_messages(rec, car_params, sens, ss_added, DT_S, road))
     truth = truth_from_record(rec, road, car_params.rolling_radius_m, DT_S, TRUTH_DT_S)
     params = {
@@ -374,6 +410,8 @@ def build_drive(
         "mass_change_kg": v.mass_change_kg,
         "mean_wind_mps": wind,
     }
+    if v.load_pitch_deg:
+        params["load_pitch_deg"] = v.load_pitch_deg
     if route_seed is not None:
         params["route_seed"] = float(route_seed)
         params.update(run_params)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gradientd.sim.body import wheel_hop_noise
 from gradientd.sim.drive import MessageTrace
 from gradientd.sim.powertrain import RPM
 from gradientd.sim.road import Road
@@ -229,14 +230,30 @@ def _ar1(rng: np.random.Generator, n: int, sigma: float, rho: float) -> np.ndarr
     return np.convolve(w, h)[:n]
 
 
+# a rough surface's wheel-speed ripple, relative one-sigma at ISO 8608 class C (the
+# rolling radius breathing with the dynamic load, the tyre's fore-aft give over bumps);
+# it grows as the square root of the class's G_d(n0)
+ROUGH_WHEEL_RIPPLE = 0.0015
+
+
 def make_messages(
-    rec: Record, car: CarParams, spec: SensorSpec, rng: np.random.Generator, dt_s: float
+    rec: Record,
+    car: CarParams,
+    spec: SensorSpec,
+    rng: np.random.Generator,
+    dt_s: float,
+    rough_rng: np.random.Generator | None = None,
 ) -> dict[str, MessageTrace]:
-    """All CAN message traces for one simulated drive."""
+    """All CAN message traces for one simulated drive; `rough_rng` draws the wheel-speed
+    ripple of a rough road (the record's "roughness"), apart from every other stream."""
     a = rec.arrays
     n = a["t_s"].size
     duration = float(a["t_s"][-1])
     out: dict[str, MessageTrace] = {}
+    ripple: list[np.ndarray] = []
+    if rough_rng is not None and "roughness" in a:
+        amp = ROUGH_WHEEL_RIPPLE * np.sqrt(a["roughness"])
+        ripple = [amp * wheel_hop_noise(rough_rng, n, dt_s) for _ in range(4)]
 
     # burst dropouts: pick messages and windows up front
     bursts: list[tuple[str, float, float]] = []
@@ -285,6 +302,8 @@ def make_messages(
                 phase = float(rng.uniform(0, 2 * math.pi))
                 runout = 1.0 + spec.wheel_runout * np.sin(s_m / r_i + phase)
                 kph = v * 3.6 * car.abs_radius_m / r_i * (1.0 + slip) * runout
+                if ripple:
+                    kph = kph * (1.0 + ripple[j][idx])
                 kph = kph + rng.normal(0.0, spec.wheel_noise_kph, m)
                 kph = np.where(v * 3.6 < spec.wheel_zero_below_kph, 0.0, kph)
                 sig[f"WheelSpeed{w}"] = kph

@@ -53,6 +53,11 @@ class CarParams:
     pitch_deg_per_mps2: float = 0.32  # body pitch under acceleration (squat / dive)
     pitch_freq_hz: float = 1.4
     pitch_damping: float = 0.45
+    # a load's static pitch of the body (nose up): luggage or people behind the centre of
+    # gravity squat the rear (0.25 deg for 300 kg: the accelerometer's offset moves by
+    # g sin(0.25 deg) = 0.043 m/s^2)
+    load_pitch_deg: float = 0.0
+    wheelbase_m: float = 2.75  # the rough road's pitch: the slope between the axles
     driven_axle: str = "rear"  # which wheels carry the drive force (tyre slip per axle)
     # the TCM sends GearPosition in the paper's codes (the XKR); other cars send 15
     # (invalid) there and their gear only in GearEngaged
