@@ -220,13 +220,18 @@ def choose_gear(g: ShiftSchedule, gear: int, speed_kph: float, pedal: float) -> 
     if gear > 1:
         down = downshift_speed_kph(g, gear, pedal)
         if pedal >= g.kickdown_pedal:
-            down += 25.0
+            # kickdown: shift down early, but never into a gear the speed is already past
+            # the upshift line of (the TCM would shift straight back up: it stays)
+            down = min(down + 25.0, upshift_speed_kph(g, gear - 1, pedal) - 5.0)
         if speed_kph < down:
             if g.skip_downshifts:
                 # as many gears down as the speed asks for at once (8-speed, DCT)
                 want = gear - 1
                 kick = 25.0 if pedal >= g.kickdown_pedal else 0.0
-                while want > 1 and speed_kph < downshift_speed_kph(g, want, pedal) + kick:
+                while want > 1 and speed_kph < min(
+                    downshift_speed_kph(g, want, pedal) + kick,
+                    upshift_speed_kph(g, want - 1, pedal) - 5.0,
+                ):
                     want -= 1
                 return want
             return gear - 1

@@ -156,12 +156,13 @@ def roughness_profile(
     rng: np.random.Generator,
     length_m: float,
     sections: list[tuple[float, float, float]],
-    corner_m: float = 60.0,
+    corner_m: float = 10.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(unevenness m, severity) on the road grid for rough `sections` (start m, length m,
     G_d(n0) m^3): ISO 8608's displacement spectrum G_d(n) = G_d(n0) (n / n0)^-2, a random
-    walk in distance, its wavelengths beyond `corner_m` taken out (they are the gradient's
-    and the undulation's), faded in and out over 10 m at each end of a section."""
+    walk in distance, its wavelengths beyond `corner_m` taken out (longer ones are the
+    road's gradient, which acts on the car as gradient: the undulation's, the truth's),
+    faded in and out over 10 m at each end of a section."""
     n = round(length_m / GRID_M) + 1
     s = np.arange(n) * GRID_M
     # one-sided G_d(n) = G0 (n0/n)^2 is the random walk with increments of variance

@@ -47,7 +47,7 @@ def test_the_load_pitches_the_body_and_moves_the_accelerometers_offset(country):
 
 def test_roughness_profile_has_the_iso_8608_spectrum():
     """A class C section: the displacement's spectrum G_d(n) ~ G_d(n0) (n0 / n)^2 between
-    the corner (60 m) and the grid's Nyquist (2 m^-1 .. 0.5 m), zero outside sections."""
+    the corner (10 m) and the grid's Nyquist (2 m^-1), zero outside sections."""
     rng = np.random.default_rng(3)
     g0 = ISO_8608_G0["C"]
     z, sev = roughness_profile(rng, 20000.0, [(1000.0, 18000.0, g0)])
@@ -56,7 +56,7 @@ def test_roughness_profile_has_the_iso_8608_spectrum():
     seg = z[int(2000 / GRID_M) : int(18000 / GRID_M)]
     n_f = np.fft.rfftfreq(seg.size, GRID_M)
     psd = 2.0 * GRID_M / seg.size * np.abs(np.fft.rfft(seg * np.hanning(seg.size))) ** 2 / 0.375
-    band = (n_f > 0.05) & (n_f < 0.5)
+    band = (n_f > 0.3) & (n_f < 1.0)
     fit = np.median(psd[band] * (n_f[band] / 0.1) ** 2)
     assert fit == pytest.approx(g0, rel=0.35)
 
