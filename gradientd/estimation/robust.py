@@ -173,9 +173,11 @@ class MassLearner:
         may_learn: bool,
         slip_rpm: float = 0.0,
         shift_age_s: float = math.inf,
+        brake_age_s: float = math.inf,
     ) -> None:
         """One valid sample: filtered acceleration, known force F (N), converter slip,
-        time since the last gear change ended (the end of gear position 7)."""
+        time since the last gear change ended (the end of gear position 7) and since the
+        brake was last applied."""
         opt = self.opt
         dt = t_s - self._t_last
         self._t_last = t_s
@@ -191,7 +193,14 @@ class MassLearner:
         # settled pre- and post-shift samples instead, the ratio step as excitation, was
         # tried: it biased the mass by 10-50 %, the per-gear losses and inertias are not
         # known well enough for that.)
-        if not dt <= opt.gap_reset_s or shift_age_s < opt.shift_settle_s:
+        # The brake likewise: its force (kb p, known to ~15 %) must not stay in the means
+        # the first rows after the brake hold-off high-pass against (with the means
+        # carried through, a stop after an overtake read 2250 kg as 1700).
+        if (
+            not dt <= opt.gap_reset_s
+            or shift_age_s < opt.shift_settle_s
+            or brake_age_s < opt.brake_holdoff_s
+        ):
             self._a_lp, self._f_lp, self._s_lp = accel, z, slip_rpm
             return
         w = dt / opt.excitation_time_constant_s
@@ -374,7 +383,7 @@ class RobustMethod:
         may_learn = (
             coupled and t - self._t_brake >= opt.brake_holdoff_s and gear >= opt.min_learning_gear
         )
-        lrn.step(t, am, force, extra, may_learn, row.slip_rpm, t - self._t_shift)
+        lrn.step(t, am, force, extra, may_learn, row.slip_rpm, t - self._t_shift, t - self._t_brake)
         return force, extra
 
     def step(self, row: FrontRow) -> Estimate:
