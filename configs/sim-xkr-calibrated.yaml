@@ -19,6 +19,10 @@ vehicle:
   gear_ratios: {1: 3.59, 2: 2.19, 3: 1.41, 4: 1.0, 5: 0.83, reverse: 3.16}
   final_drive_ratio: 3.06
   tyre_radius_m: 0.335
+  # the tyres' slip per m/s^2 of traction (issue #27): the front end takes it out of the
+  # measured acceleration; the accelerometer's calibration on the level drives
+  # (estimator.fusion.tyre_slip_per_mps2 of configs/sim-xkr-fusion.yaml)
+  tyre_slip_per_mps2: 0.0034
   torque_converter:
     speed_ratio: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.86]
     torque_ratio: [1.95, 1.824, 1.701, 1.58, 1.463, 1.349, 1.24, 1.137, 1.044, 1.0]

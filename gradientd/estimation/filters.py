@@ -29,7 +29,14 @@ from operator import mul
 
 import numpy as np
 
-__all__ = ["MIN_SPAN_S", "SlopeWindow", "slope_window_batch", "window_starts"]
+__all__ = [
+    "MIN_SPAN_S",
+    "RangeWindow",
+    "SlopeWindow",
+    "range_window_batch",
+    "slope_window_batch",
+    "window_starts",
+]
 
 # A window must span at least this long, or the slope is not defined (no division by ~0).
 MIN_SPAN_S = 1e-3
@@ -86,6 +93,66 @@ class SlopeWindow:
         e = [x - dbar for x in d]
         s = sum(map(mul, e, e))
         return sum(map(mul, e, self._y1)) / s, sum(map(mul, e, self._y2)) / s
+
+
+class RangeWindow:
+    """max - min of one channel over a sliding time window (monotonic deques: O(1) a
+    sample on average)."""
+
+    __slots__ = ("_hi", "_lo", "window_s")
+
+    def __init__(self, window_s: float) -> None:
+        self.window_s = float(window_s)
+        self._hi: deque[tuple[float, float]] = deque()
+        self._lo: deque[tuple[float, float]] = deque()
+
+    def reset(self) -> None:
+        self._hi.clear()
+        self._lo.clear()
+
+    def push(self, t_s: float, x: float) -> float:
+        """Add a sample; the range of the samples within (t_s - window_s, t_s] (the new
+        one always counts, also where t_s - window_s rounds to t_s)."""
+        hi, lo = self._hi, self._lo
+        while hi and hi[-1][1] <= x:
+            hi.pop()
+        hi.append((t_s, x))
+        while lo and lo[-1][1] >= x:
+            lo.pop()
+        lo.append((t_s, x))
+        cut = t_s - self.window_s
+        while len(hi) > 1 and hi[0][0] <= cut:
+            hi.popleft()
+        while len(lo) > 1 and lo[0][0] <= cut:
+            lo.popleft()
+        return hi[0][1] - lo[0][1]
+
+
+def range_window_batch(
+    t_s: np.ndarray, x: np.ndarray, window_s: float, segment_start: np.ndarray
+) -> np.ndarray:
+    """`RangeWindow.push` over arrays: max - min of x over (t - window_s, t] within each
+    row's segment (segment_start: its first row)."""
+    n = len(t_s)
+    if n == 0:
+        return np.zeros(0)
+    rows = np.arange(n)
+    first = np.searchsorted(t_s, t_s - window_s, side="right")
+    first = np.minimum(np.maximum(first, segment_start), rows)  # the row itself counts
+    out = np.empty(n)
+    # windows hold few rows: each row's span as a column block, in chunks of rows so that
+    # the (rows x span) block stays small
+    span = int(np.max(rows - first)) + 1
+    chunk = max(1, (1 << 22) // span)
+    for c0 in range(0, n, chunk):
+        r = rows[c0 : c0 + chunk]
+        idx = r[:, None] - np.arange(span)[None, :]
+        ok = idx >= first[r][:, None]
+        vals = x[np.maximum(idx, 0)]
+        hi = np.where(ok, vals, -np.inf).max(axis=1)
+        lo = np.where(ok, vals, np.inf).min(axis=1)
+        out[c0 : c0 + chunk] = hi - lo
+    return out
 
 
 def window_starts(

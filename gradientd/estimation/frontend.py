@@ -48,9 +48,11 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-from gradientd.estimation.filters import SlopeWindow
+from gradientd.estimation.converter import ConverterMap
+from gradientd.estimation.filters import RangeWindow, SlopeWindow
 from gradientd.estimation.frontend_inputs import (
     _BRAKE,
+    _ENGINE,
     _GEAR,
     _SHIFTING,
     _SPEED,
@@ -76,7 +78,7 @@ from gradientd.estimation.frontend_inputs import (
 )
 from gradientd.estimation.frontend_row import FlatRoadPrediction, FrontRow
 from gradientd.estimation.frontend_status import StatusGates, current_estimate, input_status
-from gradientd.estimation.plausibility import WheelCheck
+from gradientd.estimation.plausibility import WheelCheck, max_torque_nm
 from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import Estimate, Sample, Signal, Status
 
@@ -137,17 +139,25 @@ class Estimator:
         "_accel_max",
         "_brake_max",
         "_checked",
+        "_conv_map",
+        "_engine_env",
+        "_engine_mapped",
         "_fwd_gear",
         "_gates",
         "_gear",
         "_grade_max",
         "_invalid",
+        "_jerk",
+        "_jerk_max",
         "_last",
         "_limits",
+        "_load_max",
         "_pred",
         "_prev_ok",
         "_row",
         "_seg_start",
+        "_shift_hold",
+        "_slip",
         "_stale",
         "_step",
         "_switch_only",
@@ -179,6 +189,19 @@ class Estimator:
         self._step = method.step
         method.bind(self)  # the Method interface: the method may keep its front end
         self._pred = FlatRoadPrediction(vehicle, settings)
+        self._slip = vehicle.tyre_slip_per_mps2
+        self._engine_env = vehicle.engine
+        self._load_max = settings.envelope.max_torque_share if vehicle.engine else 0.0
+        self._engine_mapped = Signal.ENGINE_SPEED in settings.mapped_signals
+        self._shift_hold = settings.shift_holdoff_s
+        self._jerk = RangeWindow(settings.filter.window_s)
+        self._jerk_max = settings.envelope.max_accel_change_mps2
+        conv_known = modes(vehicle, settings.mapped_signals).mu != LOCKUP
+        self._conv_map = (
+            ConverterMap(vehicle.converter.coupling_speed_ratio)
+            if conv_known and vehicle.converter is not None and settings.envelope.converter_states
+            else None
+        )
         self._gates = StatusGates(settings)
         self._limits = limits(vehicle)
         self._checked = tuple(SLOT[s] for s in checked_signals(vehicle, settings))
@@ -229,6 +252,9 @@ class Estimator:
         self._seg_start = _NEG_INF
         self._last: Estimate | None = None
         self._window.reset()
+        self._jerk.reset()
+        if self._conv_map is not None:
+            self._conv_map.reset()
         self.method.reset()
 
     @property
@@ -376,23 +402,31 @@ class Estimator:
         # only a brake switch: released = no brake force; pressed = force unknown
         pressed = self._switch_only and val[_SWITCH] >= 0.5
         if bad_signal is None:
-            a, ratio_gear, ratio, mu, slip, reason, clutch_open = self._pred.predict(
+            a, ratio_gear, ratio, mu, slip, reason, clutch_open, traction, sr = self._pred.predict(
                 t, v, val, gear, self._fwd_gear, self._t_shift, self._wheels_ok, pressed
             )
         else:
             a, ratio_gear, ratio, mu, slip, reason, clutch_open = None, -1, 0.0, 1.0, 0.0, "", False
+            traction = sr = 0.0
 
         # 3. integrate a_flat to a flat-road speed u and filter u and v identically
         window = self._window
         slopes = None
+        jerk = False
         if a is not None:
+            # the wheels turn faster than the car by the tyres' slip under traction: the
+            # car's speed is what the window differentiates (vehicle.tyre_slip_per_mps2)
+            v_car = v * (1.0 - self._slip * traction)
             dt = t - self._t_prev_speed
             if self._prev_ok and dt <= stale[_SPEED]:
                 self._u += 0.5 * (self._a_prev + a) * dt
             else:
                 window.reset()
+                self._jerk.reset()
                 self._seg_start = t
-            window.push(t, v, self._u)
+            window.push(t, v_car, self._u)
+            if self._jerk_max > 0.0:
+                jerk = self._jerk.push(t, a) > self._jerk_max
             self._a_prev = a
             self._prev_ok = True
             slopes = window.slopes()
@@ -403,7 +437,20 @@ class Estimator:
 
         # 4. gradient: g sin(theta) = a_flat - a_meas (both filtered)
         accel_meas = accel_flat = grade = 0.0
-        violation = brake > self._brake_max
+        violation = brake > self._brake_max or jerk
+        conv = self._conv_map
+        if conv is not None and a is not None and ratio_gear > 0 and sr == sr:
+            # the converter in a state its learned capacity does not know (gradientd.
+            # estimation.converter): an unseen speed ratio, a flare, the lock-up slipping
+            steady = gear >= 1 and t - self._t_shift >= self._shift_hold and brake <= 0.5
+            if not conv.step(t, sr, val[_ENGINE], val[_TORQUE], steady):
+                violation = True
+        env = self._engine_env
+        if self._load_max > 0.0 and a is not None and env is not None:
+            # full load (a kickdown): outside what the model was calibrated and verified on
+            e_rpm = val[_ENGINE] if self._engine_mapped else 0.0
+            if val[_TORQUE] > self._load_max * max_torque_nm(env, e_rpm):
+                violation = True
         have = False
         if slopes is not None:
             am, af = slopes

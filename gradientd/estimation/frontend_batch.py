@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from gradientd.estimation.filters import slope_window_batch, window_starts
+from gradientd.estimation.converter import converter_map_batch
+from gradientd.estimation.filters import range_window_batch, slope_window_batch, window_starts
 from gradientd.estimation.frontend import (
     IGNORED_SIGNALS,
     LOCKUP,
@@ -34,7 +35,7 @@ from gradientd.estimation.frontend import (
     limits,
     modes,
 )
-from gradientd.estimation.plausibility import WheelCheck, check_row
+from gradientd.estimation.plausibility import WheelCheck, check_row, max_torque_nm_array
 from gradientd.model.driveline import DrivelineModel, wheel_force_n
 from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.model.vehicle import (
@@ -341,6 +342,7 @@ def _front_end_arrays(
         lo_hi = vehicle.cvt_ratio_range or (0.0, 0.0)
         reason_cvt = drive & ~((ratio >= lo_hi[0]) & (ratio <= lo_hi[1]))
     mu = np.ones(m)
+    sr_all = np.full(m, math.nan)
     slip = np.zeros(m)
     clutch_open = np.zeros(m, dtype=bool)
     mode = md.mu if md.mu != LOCKUP else md.clutch
@@ -358,6 +360,7 @@ def _front_end_arrays(
             sr = np.where(running, turbine / np.where(running, engine, 1.0), 1.0)
             assert vehicle.converter is not None  # modes() gives mu only with a converter
             mu = torque_multiplication_array(sr, vehicle.converter)
+            sr_all = sr
         else:
             clutch_open = (ratio_gear > 0) & (np.abs(slip) > settings.max_clutch_slip_rpm)
     # cross-signal plausibility (gradientd.estimation.plausibility), row by row where an
@@ -418,6 +421,19 @@ def _front_end_arrays(
             vals[_TORQUE], mu, ratio, bp, v, etas[eta_gear], vehicle, model.coeffs
         )
 
+    # the car's speed: the wheels' less the tyres' slip under traction (the streaming
+    # front end's v (1 - eps traction), 0 traction where there is no prediction)
+    eps = vehicle.tyre_slip_per_mps2
+    if eps:
+        traction = (
+            driveline_force_n(vals[_TORQUE], mu, ratio, vehicle.final_drive_ratio,
+                              vehicle.tyre_radius_m)
+            - bp * vehicle.brake_coefficient_n_per_bar
+        ) / vehicle.mass_kg  # fmt: skip
+        v_car = v * (1.0 - eps * np.where(model_ok, traction, 0.0))
+    else:
+        v_car = v
+
     # 3. segments of contiguous model rows; integrate a_flat to u
     row = np.arange(m)
     dt = np.diff(tr, prepend=-np.inf) if m else tr
@@ -431,7 +447,7 @@ def _front_end_arrays(
     seg_start_t = np.where(model_ok & (seg_first >= 0), tr[np.maximum(seg_first, 0)], -np.inf)
     flt = settings.filter
     starts = window_starts(tr, seg_start_row, flt.window_s, flt.max_samples)
-    am, af, ok = slope_window_batch(tr, v, u, starts)
+    am, af, ok = slope_window_batch(tr, v_car, u, starts)
     ok &= model_ok
     finite_slopes = np.isfinite(am) & np.isfinite(af)
     have = ok & finite_slopes
@@ -443,6 +459,25 @@ def _front_end_arrays(
     grade = np.degrees(np.arcsin(x))
     env = settings.envelope
     violation = ((brake > env.max_brake_bar) & ~speed_invalid) | (ok & ~finite_slopes)
+    if env.max_accel_change_mps2 > 0.0:
+        # the prediction changing fast within the window (a tip-in, a lift-off)
+        a_model = np.where(model_ok, a, 0.0)
+        jerk = range_window_batch(tr, a_model, flt.window_s, seg_start_row)
+        violation |= model_ok & (jerk > env.max_accel_change_mps2)
+    if env.converter_states and md.mu != LOCKUP and vehicle.converter is not None:
+        # the converter in a state its learned capacity does not know (as streaming)
+        active = model_ok & (ratio_gear > 0) & ~np.isnan(sr_all)
+        steady = (gear >= 1) & (tr - t_shift >= settings.shift_holdoff_s) & (brake <= 0.5)
+        conv_ok = converter_map_batch(
+            tr, sr_all, vals[_ENGINE], vals[_TORQUE], steady, active,
+            vehicle.converter.coupling_speed_ratio,
+        )  # fmt: skip
+        violation |= ~conv_ok
+    if vehicle.engine is not None and env.max_torque_share > 0.0:
+        # full load, as the streaming front end decides it on rows with a prediction
+        e_rpm = vals[_ENGINE] if Signal.ENGINE_SPEED in settings.mapped_signals else np.zeros(m)
+        full = vals[_TORQUE] > env.max_torque_share * max_torque_nm_array(vehicle.engine, e_rpm)
+        violation |= full & model_ok
     violation |= have & (
         (np.abs(am) > env.max_abs_accel_mps2) | (np.abs(grade) > env.max_abs_grade_deg)
     )

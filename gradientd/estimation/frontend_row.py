@@ -155,9 +155,12 @@ class FlatRoadPrediction:
         t_shift: float,
         wheels_ok: bool,
         pressed: bool,
-    ) -> tuple[float | None, int, float, float, float, str, bool]:
-        """(a_flat or None, ratio_gear, ratio, mu, slip_rpm, reason, clutch_open) at t, from
-        the held values `val` (by slot), the held gear and the last forward gear.
+    ) -> tuple[float | None, int, float, float, float, str, bool, float, float]:
+        """(a_flat or None, ratio_gear, ratio, mu, slip_rpm, reason, clutch_open, traction,
+        sr) at t, from the held values `val` (by slot), the held gear and the last forward
+        gear; traction is the ideal drive force less the brake force per unit mass (m/s^2,
+        0 where there is no prediction), for the tyres' slip; sr the converter's speed
+        ratio (NaN where it is not known).
 
         a_flat of eq. (3) with (2) or (1) (or the driveline model); during a shift the
         ratio of the gear being left and the shifting eta. None where there is no
@@ -170,6 +173,8 @@ class FlatRoadPrediction:
         slip = 0.0
         reason = ""
         clutch_open = False
+        traction = 0.0
+        sr = math.nan
         if not wheels_ok and v >= self._gate:
             reason = "wheel_speeds"
         if gear >= 0:
@@ -208,7 +213,8 @@ class FlatRoadPrediction:
                 if md.mu != LOCKUP:
                     # modes() gives a converter mode only to a car with a converter
                     assert self._conv is not None
-                    mu = torque_multiplication(speed_ratio(turbine, engine), self._conv)
+                    sr = speed_ratio(turbine, engine)
+                    mu = torque_multiplication(sr, self._conv)
                 elif ratio_gear > 0 and abs(slip) > self._clutch_max:
                     clutch_open = True  # the clutch, not the engine, sets the torque
             if (
@@ -223,6 +229,11 @@ class FlatRoadPrediction:
             if not reason and not clutch_open and not pressed:
                 brake = val[_BRAKE]
                 bp = brake if brake > 0.0 else 0.0
+                vh = self.vehicle
+                drive = driveline_force_n(
+                    val[_TORQUE], mu, ratio, vh.final_drive_ratio, vh.tyre_radius_m
+                )
+                traction = (drive - bp * vh.brake_coefficient_n_per_bar) / vh.mass_kg
                 drv = self._drv
                 if drv is None:
                     a = flat_road_accel_mps2(
@@ -230,7 +241,6 @@ class FlatRoadPrediction:
                         self._coeffs,
                     )  # fmt: skip
                 else:
-                    vh = self.vehicle
                     ideal = driveline_force_n(
                         val[_TORQUE], mu, ratio, vh.final_drive_ratio, vh.tyre_radius_m
                     )
@@ -240,7 +250,7 @@ class FlatRoadPrediction:
                         self._coeffs,
                     )  # fmt: skip
 
-        return a, ratio_gear, ratio, mu, slip, reason, clutch_open
+        return a, ratio_gear, ratio, mu, slip, reason, clutch_open, traction, sr
 
     def _plausible(self, v: float, ratio: float, md: Modes, val: list[float]) -> str:
         """The cross-signal checks of gradientd.estimation.plausibility for this row."""

@@ -31,9 +31,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
 from gradientd.model.params import EngineEnvelope, PlausibilitySettings
 
-__all__ = ["WheelCheck", "check_row", "torque_limits"]
+__all__ = ["WheelCheck", "check_row", "max_torque_nm", "max_torque_nm_array", "torque_limits"]
 
 _RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
@@ -121,6 +123,22 @@ def _median(values: Sequence[float]) -> float:
     s = sorted(values)
     n = len(s)
     return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+
+def max_torque_nm(engine: EngineEnvelope, engine_rpm: float) -> float:
+    """The most torque the engine gives at engine_rpm (its torque and its power limit),
+    N*m; 0 rpm (not known): the torque limit alone."""
+    omega = engine_rpm * _RPM_TO_RAD_S
+    if omega > 1.0:
+        return min(engine.max_torque_nm, engine.max_power_kw * 1000.0 / omega)
+    return engine.max_torque_nm
+
+
+def max_torque_nm_array(engine: EngineEnvelope, engine_rpm: np.ndarray) -> np.ndarray:
+    """`max_torque_nm` on an array of engine speeds."""
+    omega = np.asarray(engine_rpm, dtype=float) * _RPM_TO_RAD_S
+    cap = engine.max_power_kw * 1000.0 / np.where(omega > 1.0, omega, 1.0)
+    return np.where(omega > 1.0, np.minimum(engine.max_torque_nm, cap), engine.max_torque_nm)
 
 
 def torque_limits(engine: EngineEnvelope, engine_rpm: float, margin: float) -> tuple[float, float]:

@@ -146,6 +146,13 @@ class VehicleParams:
     engine: EngineEnvelope | None = None
     # Optional richer driveline (gradientd.model.driveline.DrivelineParams; None = the paper's).
     driveline: Any = None
+    # The tyres' longitudinal slip per m/s^2 of traction (net tyre force / mass), averaged
+    # over the wheels the speed signal averages: 1 / (c_x g), c_x the slip stiffness per
+    # unit of wheel load (~15-25 for car tyres: 0.004-0.007). The wheels turn faster
+    # than the car moves by that share under drive (slower braking), so a fast change
+    # of traction (a kickdown, a lift-off) moves the wheel speed on its own; the front end
+    # takes it out of the measured acceleration. 0: not modelled (the paper's)
+    tyre_slip_per_mps2: float = 0.0
 
     @property
     def forward_gears(self) -> int:
@@ -206,6 +213,20 @@ class EnvelopeSettings:
     max_abs_accel_mps2: float = 3.0  # |filtered measured acceleration| above this
     max_abs_grade_deg: float = 25.0  # implausible result: model or input fault
     holdoff_s: float = 0.5  # stays OUTSIDE_ENVELOPE this long after the condition ends
+    # the ECU torque above this share of what the engine gives at its speed (full load:
+    # a kickdown, an overtake; needs vehicle.engine): the ECU's torque model, the
+    # driveline's efficiency and the converter are least known there and no calibration
+    # drive covers it (the paper's "hard acceleration"); 0: off
+    max_torque_share: float = 0.85
+    # the flat-road prediction changing by more than this within one window (a tip-in,
+    # a lift-off): the lag-matched force balance then hangs on the torque signal's
+    # timing to the wheels (the ECU's estimate leads the cylinders by tens of ms, the
+    # tyres and driveline wind up): 1.5 m/s^2 x 30 ms over 0.5 s reads 0.5 deg; 0: off
+    max_accel_change_mps2: float = 1.5
+    # a torque converter (engine and turbine speed mapped) in a state its capacity,
+    # learned online, does not know: an unseen speed ratio below the coupling point, the
+    # torque not what the capacity says (gradientd.estimation.converter); False: off
+    converter_states: bool = True
 
 
 def _default_staleness() -> Mapping[Signal, float]:
@@ -441,6 +462,7 @@ def parse_vehicle(section: Section) -> VehicleParams:
         parse = resolve("gradientd.model.driveline:parse_driveline")
         driveline = parse(section.section("driveline"), n)
     section.mark_used("driveline")
+    slip = section.number("tyre_slip_per_mps2", 0.0, ge=0.0, le=0.05)
     section.finish()
     return VehicleParams(
         mass_kg=mass,
@@ -464,6 +486,7 @@ def parse_vehicle(section: Section) -> VehicleParams:
         cvt_ratio_range=cvt_range,
         engine=engine,
         driveline=driveline,
+        tyre_slip_per_mps2=slip,
     )
 
 
@@ -540,6 +563,11 @@ def parse_estimator(section: Section, vehicle: VehicleParams) -> EstimatorSettin
         max_abs_accel_mps2=es.number("max_abs_accel_mps2", de.max_abs_accel_mps2, gt=0.0, le=20.0),
         max_abs_grade_deg=es.number("max_abs_grade_deg", de.max_abs_grade_deg, gt=0.0, le=90.0),
         holdoff_s=es.number("holdoff_s", de.holdoff_s, ge=0.0, le=10.0),
+        max_torque_share=es.number("max_torque_share", de.max_torque_share, ge=0.0, le=2.0),
+        max_accel_change_mps2=es.number(
+            "max_accel_change_mps2", de.max_accel_change_mps2, ge=0.0, le=100.0
+        ),
+        converter_states=es.boolean("converter_states", de.converter_states),
     )
     es.finish()
 

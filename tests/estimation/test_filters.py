@@ -4,8 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from gradientd.estimation.filters import MIN_SPAN_S, SlopeWindow, slope_window_batch, window_starts
+from gradientd.estimation.filters import (
+    MIN_SPAN_S,
+    RangeWindow,
+    SlopeWindow,
+    range_window_batch,
+    slope_window_batch,
+    window_starts,
+)
 
 
 def run(t, y1, y2, window_s=0.5, max_samples=64):
@@ -109,3 +118,29 @@ def test_batch_equals_streaming_with_segments() -> None:
             assert not ok[k]
         else:
             assert ok[k] and s1[k] == stream[k][0] and s2[k] == stream[k][1]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    dts=st.lists(st.floats(0.001, 0.3), min_size=1, max_size=120),
+    xs=st.lists(st.floats(-50.0, 50.0), min_size=120, max_size=120),
+    t0=st.sampled_from([0.0, 1.7e9, 6.4e16]),
+    cut=st.integers(0, 119),
+)
+def test_range_window_is_max_minus_min_and_its_batch_twin_agrees(dts, xs, t0, cut) -> None:
+    """max - min over (t - window, t], the newest sample always in (also where t - window
+    rounds to t at huge epoch times); the batch twin the same, a segment restarting it."""
+    t = t0 + np.cumsum(dts)
+    x = np.array(xs[: len(t)])
+    cut = min(cut, len(t) - 1)
+    seg = np.where(np.arange(len(t)) >= cut, cut, 0)
+    w = RangeWindow(0.5)
+    stream = []
+    for i in range(len(t)):
+        if i == cut and cut > 0:
+            w.reset()
+        stream.append(w.push(float(t[i]), float(x[i])))
+    for i in range(len(t)):
+        inside = [x[k] for k in range(seg[i], i + 1) if t[k] > t[i] - 0.5 or k == i]
+        assert stream[i] == pytest.approx(max(inside) - min(inside))
+    np.testing.assert_allclose(range_window_batch(t, x, 0.5, seg), stream)

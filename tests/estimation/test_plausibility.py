@@ -75,7 +75,21 @@ def test_each_check_alone_catches_its_fault(drive_data, check, fault, harmful) -
     # the check itself fires (switched off, it cannot: this fails)
     assert alone.statuses.get(f"IMPLAUSIBLE_INPUT:{check}", 0) > 0, alone.statuses
     if harmful:
-        off = _run(drive_data, fault, set())
+        config, drive, samples, clean = drive_data
+        config = _with_checks(config, set())
+        # issue #27's envelopes (full load, the prediction jumping, a converter state its
+        # learned capacity does not know) are a second line against a torque read far
+        # too high: off too, to show what the check alone stops
+        env = dataclasses.replace(
+            config.estimator.envelope,
+            max_torque_share=0.0,
+            max_accel_change_mps2=0.0,
+            converter_states=False,
+        )
+        config = dataclasses.replace(
+            config, estimator=dataclasses.replace(config.estimator, envelope=env)
+        )
+        off = run_fault("a_road", fault, config, clean=clean, samples=samples, drive=drive)
         assert off.escaped > 0, off  # no check: the fault gives wrong VALID estimates
 
 
