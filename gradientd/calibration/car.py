@@ -132,6 +132,18 @@ def _of(drives: Sequence[RecordedDrive], *kinds: str) -> list[RecordedDrive]:
     return [d for d in drives if d.kind in kinds]
 
 
+def fitting_settings(settings: EstimatorSettings) -> EstimatorSettings:
+    """The settings the fits see the drives through: without the envelopes that keep a
+    published estimate out of states the model was not verified in (full load, the
+    prediction jumping, a converter state not seen: issue #27). A calibration drive's
+    runs to speed at full throttle are what the driveline fit is for."""
+    env = dataclasses.replace(
+        settings.envelope, max_torque_share=0.0, max_accel_change_mps2=0.0,
+        converter_states=False,
+    )  # fmt: skip
+    return dataclasses.replace(settings, envelope=env)
+
+
 def calibrate_car(
     vehicle: VehicleParams,
     settings: EstimatorSettings,
@@ -140,6 +152,7 @@ def calibrate_car(
 ) -> Calibration:
     """Fit everything the drives allow (see the module docstring); ValueError when a
     step that was asked for has no usable data (e.g. coastdown logs without a run)."""
+    settings = fitting_settings(settings)
     out = Calibration(vehicle)
     coast = _of(drives, "coastdown")
     brakes = _of(drives, "braking")

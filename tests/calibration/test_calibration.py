@@ -107,8 +107,10 @@ def test_the_written_config_runs_fusion_with_the_fitted_driveline(calibrated) ->
     assert 0.1 <= dl.engine_inertia_kgm2 <= 0.6
     fit = report["driveline"]
     # the rotating masses and losses explain the flat-road acceleration better than eta
-    # (by a quarter on these short drives; 0.070 -> 0.022 m/s^2 on the full calibration)
-    assert fit["accel_mae_after_mps2"] < 0.75 * fit["accel_mae_before_mps2"]
+    # (by a quarter on these short drives with the wheel speed taken as the car's; with
+    # the tyres' slip out of it, vehicle.tyre_slip_per_mps2 in the base config, part of
+    # the transients the inertias explained is gone: 0.0247 -> 0.0220 m/s^2, a ninth)
+    assert fit["accel_mae_after_mps2"] < 0.92 * fit["accel_mae_before_mps2"]
     text = path.read_text()
     assert "calibrated with gradientd calibrate: coastdown, braking, eta_exact, driveline" in text
     assert text.count("  driveline:") == 1 and text.count("  method:") == 1
