@@ -25,6 +25,9 @@ from gradientd.can.codec import FrameDecoder, OutputEncoder, id_label
 from gradientd.can.logs import LogStats, read_frames, time_ordered
 from gradientd.samples import POSITION_SIGNALS, Estimate, Sample, Signal
 
+# the GNSS inputs the estimator holds (the daemon pushes every sample; replay the same)
+_ESTIMATOR_GNSS = frozenset({Signal.ALTITUDE, Signal.GNSS_FIX})
+
 RESTART_GAP_S = 60.0  # log time jumping forward by more: a new recording
 MAX_OUTPUT_GAP_S = 1.0  # output frames over a gap in the log: at most this much of them
 RELATIVE_BELOW_S = 1e8  # first time stamp below this (3 years): relative time, not epoch
@@ -203,7 +206,8 @@ def replay(
     (gradientd.estimation.benchmark: inclinometer with acceleration correction) at that speed sample
     (each NaN while there is none); `on_output_frame(t_s,
     payload)` each output frame on the output-period grid; `on_position(sample)` each
-    decoded sample of POSITION_SIGNALS (GNSS; the estimator ignores them, issue #16).
+    decoded sample of POSITION_SIGNALS (GNSS, issue #16; the estimator takes altitude
+    and fix as the daemon gives them, the fusion method's absolute reference, issue #27).
     Frames out of time order by up to `reorder_s` are put back in order
     (`time_ordered`); if time goes back by more than a second (e.g. between logs) the
     estimator starts afresh. `integrity="lenient"` uses frames that fail their
@@ -280,9 +284,12 @@ def replay(
                 signal = sample.signal
                 if signal is GEAR:
                     gear = sample.value
-                elif signal in POSITION_SIGNALS:  # not for the estimator (issue #16)
+                elif signal in POSITION_SIGNALS:  # the fleet's (issue #16) ...
                     if on_position is not None:
                         on_position(sample)
+                    if signal not in _ESTIMATOR_GNSS:
+                        continue
+                    push(sample)  # ... and altitude and fix the fusion method's (#27)
                     continue
                 elif signal is INCL:
                     incl = sample.value

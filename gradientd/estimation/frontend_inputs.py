@@ -52,12 +52,16 @@ HELD_SIGNALS = (
     Signal.GEAR_RATIO,
     Signal.BRAKE_SWITCH,
     Signal.LONGITUDINAL_ACCEL,
+    # GNSS altitude and fix: the fusion method's absolute reference for the
+    # accelerometer's offset (issue #27); held like the others, never required
+    Signal.ALTITUDE,
+    Signal.GNSS_FIX,
 )
 SLOT = {s: i for i, s in enumerate(HELD_SIGNALS)}
 (_SPEED, _TORQUE, _GEAR, _BRAKE, _ENGINE, _TURBINE, _SLIP, _INCL, _RATIO, _SWITCH,
- _LONG_ACCEL) = range(len(HELD_SIGNALS))  # fmt: skip
+ _LONG_ACCEL, _ALTITUDE, _GNSS_FIX) = range(len(HELD_SIGNALS))  # fmt: skip
 # accepted and ignored (not counted as unknown): the fleet work's, not an estimator input
-IGNORED_SIGNALS = POSITION_SIGNALS
+IGNORED_SIGNALS = POSITION_SIGNALS - set(HELD_SIGNALS)
 
 # The held gear before the first gear sample (not a code any car sends).
 NO_GEAR = -9
@@ -83,6 +87,8 @@ def limits(vehicle: VehicleParams) -> tuple[tuple[float, float], ...]:
         (0.0, 100.0),  # gear_ratio
         (0.0, 1.0),  # brake_switch
         (-50.0, 50.0),  # longitudinal_accel m/s^2
+        (-1000.0, 20000.0),  # altitude m
+        (0.0, 15.0),  # gnss_fix code
     )
 
 

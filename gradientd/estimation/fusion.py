@@ -80,14 +80,28 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from operator import mul
 
 from gradientd.estimation.frontend import Estimator, FrontRow
 from gradientd.estimation.fusion_checks import DisagreementCheck, FrozenCheck
+from gradientd.estimation.fusion_gnss import GnssAltitude
 from gradientd.estimation.fusion_options import FusionOptions, parse_fusion
-from gradientd.estimation.fusion_state import _B, _B1, _EPS, _K, _O, _P, _S, _TAU, _TH, LearnedState
+from gradientd.estimation.fusion_state import (
+    _B,
+    _B1,
+    _BG,
+    _BH,
+    _EPS,
+    _H,
+    _K,
+    _O,
+    _P,
+    _S,
+    _TAU,
+    _TH,
+    LearnedState,
+)
 from gradientd.estimation.kalman import Kalman
-from gradientd.estimation.kinematics import KinematicPath
+from gradientd.estimation.kinematics import KinematicPath, LineSums
 from gradientd.estimation.robust import RobustMethod
 from gradientd.estimation.standstill import StopClock
 from gradientd.model.driveline import MIN_SPEED_FOR_POWER_LOSS_MPS, DrivelineModel
@@ -108,6 +122,9 @@ __all__ = [
 _G = GRAVITY_MPS2
 _DEG = math.pi / 180.0
 _ACCEL = Signal.LONGITUDINAL_ACCEL
+_ALT = Signal.ALTITUDE
+_FIX = Signal.GNSS_FIX
+_NAN = math.nan
 _VALID = Status.VALID
 _REVERSE = int(Gear.REVERSE)
 
@@ -127,6 +144,7 @@ class FusionMethod(LearnedState):
         "_coeffs",
         "_disagree",
         "_dist",
+        "_dist_h",
         "_dist_kf",
         "_dl",
         "_etas",
@@ -134,6 +152,8 @@ class FusionMethod(LearnedState):
         "_front",
         "_frozen",
         "_gear_prev",
+        "_gnss",
+        "_gust_tau",
         "_k_env_hold",
         "_kb",
         "_kf",
@@ -162,8 +182,8 @@ class FusionMethod(LearnedState):
         "_t_phi",
         "_t_prev",
         "_t_upd",
-        "_tr_s",
-        "_tr_t",
+        "_tr",
+        "_tr_sums",
         "_var_last",
         "_window_s",
         "f_updates",
@@ -200,8 +220,9 @@ class FusionMethod(LearnedState):
             opt.pitch_damping,
         )
         self._kin.set_short_window(opt.short_window_s)
-        self._tr_t: deque[float] = deque()
-        self._tr_s: deque[float] = deque()
+        # the trend's window of kinematic output rows (t, s, 0, 0) and their line's sums
+        self._tr: deque[tuple[float, float, float, float]] = deque()
+        self._tr_sums = LineSums()
         self._stale_a = settings.staleness(_ACCEL)
         self._max_accel = opt.max_abs_accel_mps2
         self._k_env_hold = settings.envelope.holdoff_s
@@ -214,9 +235,10 @@ class FusionMethod(LearnedState):
         self._r_corr = max(1.0, flt.window_s / opt.update_period_s)
         k0 = _G * _DEG * opt.pitch_deg_per_mps2
         sk = _G * _DEG * opt.pitch_std_deg_per_mps2
-        self._prior = (
+        o_std = max(opt.accel_offset_std_mps2, opt.accel_offset_floor_std_mps2)
+        self._prior: tuple[tuple[float, float], ...] = (
             (0.0, 1.0),  # s: up to ~6 deg; set from the first measurement
-            (opt.accel_offset_mps2, opt.accel_offset_std_mps2**2),
+            (opt.accel_offset_mps2, o_std * o_std),
             (0.0, opt.bias_std_mps2**2),
             (1.0, (opt.mass_std_kg / vehicle.mass_kg) ** 2),
             (k0, sk * sk),
@@ -224,7 +246,17 @@ class FusionMethod(LearnedState):
             (opt.tyre_slip_per_mps2, opt.tyre_slip_std_per_mps2**2),
             (0.0, opt.bias_speed_std_per_s**2),
             (0.0, opt.accessory_power_std_w**2),
+            (0.0, opt.bias_gust_std_mps2**2),
         )
+        # GNSS altitude where mapped: the offset's absolute reference (fusion_gnss)
+        self._gnss: GnssAltitude | None = None
+        if _ALT in settings.mapped_signals:
+            self._gnss = GnssAltitude(
+                _H, _BH, opt.gnss_altitude_std_m, opt.gnss_altitude_tau_s,
+                opt.gnss_altitude_noise_m, opt.gnss_gap_s,
+            )  # fmt: skip
+            self._prior += self._gnss.prior()
+        self._gust_tau = opt.bias_gust_time_constant_s
         # random-walk noise per second (the gradient's is per metre)
         self._q = (
             0.0,
@@ -236,6 +268,7 @@ class FusionMethod(LearnedState):
             0.0,
             opt.bias_speed_drift_per_s_sqrt_s**2,
             opt.accessory_power_drift_w_per_sqrt_s**2,
+            0.0,  # the gusts: a Gauss-Markov state (decayed in _update)
         )
         self._front: Estimator | None = None
         # calibration only (gradientd.calibration.fusion): the road is level
@@ -264,6 +297,7 @@ class FusionMethod(LearnedState):
         self._gear_prev: int | None = None
         self._dist = 0.0
         self._dist_kf = 0.0
+        self._dist_h = 0.0
         self._s_last = 0.0
         self._lead_last = 0.0
         self._var_last = math.inf
@@ -274,8 +308,8 @@ class FusionMethod(LearnedState):
         self.f_updates = 0
         self._disagree.reset()
         self._frozen.reset()
-        self._tr_t.clear()
-        self._tr_s.clear()
+        self._tr.clear()
+        self._tr_sums.resum(())
 
     @property
     def disagreements(self) -> int:
@@ -286,6 +320,8 @@ class FusionMethod(LearnedState):
         self._kf = Kalman([m for m, _ in self._prior], [v for _, v in self._prior])
         self._kf_ready = False
         self._kin.set_delay(self._kf.x[_TAU])
+        if self._gnss is not None:
+            self._gnss.reset()
 
     # -- per row ------------------------------------------------------------------
     def step(self, row: FrontRow) -> Estimate:
@@ -294,10 +330,29 @@ class FusionMethod(LearnedState):
             return self.step_with_accel(row, math.nan, -math.inf)
         # flagged invalid by the sender (LongAccelValid = 0 -> NaN): as if absent
         f_x = math.nan if front.invalid(_ACCEL) else front.value(_ACCEL)
-        return self.step_with_accel(row, f_x, front.updated_s(_ACCEL))
+        if self._gnss is None:
+            return self.step_with_accel(row, f_x, front.updated_s(_ACCEL))
+        t_alt = front.updated_s(_ALT)
+        alt = fix = _NAN
+        if t_alt > self._gnss.t_s:  # a new altitude (else only its age counts)
+            t_fix = front.updated_s(_FIX)
+            # the fix code: NaN where not mapped (the altitude alone), 0 where flagged invalid
+            if t_fix != -math.inf:
+                fix = 0.0 if front.invalid(_FIX) else front.value(_FIX)
+            alt = _NAN if front.invalid(_ALT) else front.value(_ALT)
+        return self.step_with_accel(row, f_x, front.updated_s(_ACCEL), alt, t_alt, fix)
 
-    def _traction(self, row: FrontRow) -> float:
-        """Driveline force minus brake force per unit mass (raw, for the slip regressor)."""
+    def _traction(self, row: FrontRow, f_x: float, fresh: bool) -> float:
+        """The tyres' longitudinal force per unit mass, for their slip: what the
+        accelerometer reads is the non-gravitational force per unit mass, (F_tyres - air
+        and rolling resistance) / m, so F_tyres / m = f_x + (A + B v + C v^2) / m0, in
+        step with the wheels (the torque signal leads them, and is a model: at a
+        kickdown's lift-off that read as a degree); without it, the driveline's force
+        less the brakes'."""
+        if fresh:
+            v = row.speed_mps
+            c = self._coeffs
+            return f_x + (c[0] + c[1] * v + c[2] * v * v) / self._m0
         drive = row.torque_nm * row.mu * row.ratio * self._fd_r if row.model_gear >= 0 else 0.0
         bp = row.brake_bar if row.brake_bar > 0.0 else 0.0
         return (drive - bp * self._kb) / self._m0
@@ -335,12 +390,23 @@ class FusionMethod(LearnedState):
             var += ec * ec
         return (force - extra * am) / m0, var
 
-    def step_with_accel(self, row: FrontRow, f_x: float, f_x_t_s: float) -> Estimate:
-        """`step` with the accelerometer's held value and time given (the batch twin's)."""
+    def step_with_accel(
+        self,
+        row: FrontRow,
+        f_x: float,
+        f_x_t_s: float,
+        alt_m: float = _NAN,
+        alt_t_s: float = -math.inf,
+        fix: float = _NAN,
+    ) -> Estimate:
+        """`step` with the accelerometer's (and GNSS altitude's and fix's) held value and
+        time given (the batch twin's)."""
         opt = self._opt
         t, v = row.t_s, row.speed_mps
         dt = t - self._t_prev
         self._t_prev = t
+        if self._gnss is not None:
+            self._gnss.observe(t, alt_m, alt_t_s, fix)
         fresh = math.isfinite(f_x) and t - f_x_t_s <= self._stale_a
         # a frozen reading (a substitute value, a hung sensor) while the car moves: road
         # and engine vibration make a live accelerometer change from sample to sample
@@ -348,13 +414,15 @@ class FusionMethod(LearnedState):
         if fresh:
             self._seen_accel = True
         hint = row.accel_measured_mps2 if row.have_slopes else 0.0
-        kin = self._kin.advance(t, v, f_x, fresh, self._traction(row), hint)
+        traction = self._traction(row, f_x, fresh)
+        kin = self._kin.advance(t, v, f_x, fresh, traction, hint, fresh)
         kf = self._kf
         x = kf.x
         if 0.0 < dt <= 1.0:
             step_m = abs(v) * dt
             self._dist += step_m
             self._dist_kf += step_m
+            self._dist_h += -step_m if row.gear == _REVERSE else step_m
         # a stop long enough for people to get in re-opens the mass, by its length
         due = self._stops.advance(t, v)
         if due > 0.0:
@@ -383,6 +451,8 @@ class FusionMethod(LearnedState):
             self._excite(t, phi)
         zk = kin.z
         h_k = ((_O, 1.0), (_K, kin.pitch_reg), (_TAU, -kin.delay_reg), (_EPS, -kin.slip_reg))
+        r_km = self._r_k(v)
+        var_hk = s_f = _NAN  # (computed once a row where both sides are valid)
         if k_ok and f_ok and self._kf_ready:
             # an accelerometer the sender does not flag but that reads nonsense (stuck, a
             # substitute value, a fault): the two gradients disagree, for a while, by far
@@ -392,7 +462,8 @@ class FusionMethod(LearnedState):
             s_k = zk - x[_O] - kin.pitch_reg * x[_K] + kin.slip_reg * x[_EPS]
             phi_p = self._phi_p(phi)
             s_f = self._force_pred(phi_p, v) - row.accel_measured_mps2
-            spread = kf.variance(h_k) + self._r_k(v) + var_f
+            var_hk = kf.variance(h_k)
+            spread = var_hk + r_km + var_f
             spread += kf.variance(self._h_bias(phi_p, v))
             self._disagree.step(t, s_k, s_f, spread)
         k_ok = k_ok and not self._disagree.holding(t)
@@ -405,19 +476,21 @@ class FusionMethod(LearnedState):
             f_learn = f_ok and row.mu <= 1.0
             self._update(t, zk_tau, h_k, f_learn, phi, var_f, row.accel_measured_mps2, v)
             x = self._kf.x
+            var_hk = s_f = _NAN  # the filter moved
         am_f = row.accel_measured_mps2
         af = row.accel_flat_mps2
         if k_ok and self._kf_ready:
             # (the delay is matched in the window itself, not by a noisy -tau J term)
             s = zk - x[_O] - kin.pitch_reg * x[_K] + kin.slip_reg * x[_EPS]
-            r_k = self._r_k(v)
-            var = self._kf.variance(h_k) + r_k
+            r_k = r_km
+            var = (self._kf.variance(h_k) if var_hk != var_hk else var_hk) + r_k
             source = KINEMATIC
             # the kinematic side describes the instant the window's lag plus the
             # accelerometer's delay ago (the wheel speeds are delayed to match it)
             lag = kin.lag_s + self._kin.delay_s
             if f_ok:
-                s_f = self._force_pred(self._phi_p(phi), v) - am_f
+                if s_f != s_f:
+                    s_f = self._force_pred(self._phi_p(phi), v) - am_f
                 w = r_k / (r_k + var_f)
                 s += w * (s_f - s)
                 var *= 1.0 - w
@@ -435,9 +508,9 @@ class FusionMethod(LearnedState):
             self._s_last, self._var_last, self._lead_last = s, var, lead
             self._dist = 0.0
             return self._estimate(t, v, am_f, af, s, var, source, lead)
-        if self._tr_t:
-            self._tr_t.clear()
-            self._tr_s.clear()
+        if self._tr:
+            self._tr.clear()
+            self._tr_sums.resum(())
         if fresh and self._var_last < math.inf and not self._disagree.holding(t):
             # the gradient held across the few metres where the wheel speeds are no good
             walk = opt.grade_walk_mps2_per_sqrt_m
@@ -468,21 +541,19 @@ class FusionMethod(LearnedState):
         trend_window_s of consecutive kinematic rows, shrunk by the dead band: 0 on an even
         road, the rate through a vertical curve less the band (m/s^3)."""
         opt = self._opt
-        ts, ss = self._tr_t, self._tr_s
-        ts.append(t)
-        ss.append(s)
+        rows, sums = self._tr, self._tr_sums
+        row = (t, s, 0.0, 0.0)
+        rows.append(row)
+        sums.add(*row)
         win = opt.trend_window_s
         cut = t - win
-        while ts[0] < cut:
-            ts.popleft()
-            ss.popleft()
-        n = len(ts)
-        if n < 3 or t - ts[0] < 0.5 * win:
+        while rows[0][0] < cut:
+            sums.drop(*rows.popleft())
+        if len(rows) < 3 or t - rows[0][0] < 0.5 * win:
             return 0.0
-        d = [x - t for x in ts]
-        dbar = sum(d) / n
-        e = [x - dbar for x in d]
-        rate = sum(map(mul, e, ss)) / sum(map(mul, e, e))
+        if sums.stale():
+            sums.resum(rows)
+        rate = sums.slopes()[1]
         band = opt.trend_deadband_mps3
         return rate - band if rate > band else (rate + band if rate < -band else 0.0)
 
@@ -528,9 +599,16 @@ class FusionMethod(LearnedState):
         self._t_upd = t
         q = self._q
         walk = opt.grade_walk_mps2_per_sqrt_m
+        gnss = self._gnss
+        if gnss is not None:
+            # the altitude climbs by the gradient over the distance since the last update
+            gnss.predict(kf, _S, self._dist_h, dtu)
+        self._dist_h = 0.0
         kf.add_noise(_S, walk * walk * self._dist_upd(t))
         for i in (_O, _B, _TH, _B1, _P):
             kf.add_noise(i, q[i] * dtu)
+        a_g = math.exp(-dtu / self._gust_tau)
+        kf.decay(_BG, a_g, self._prior[_BG][1] * (1.0 - a_g * a_g))
         x = kf.x
         pred = x[_O]
         for i, hi in h_k[1:]:
@@ -555,6 +633,8 @@ class FusionMethod(LearnedState):
             if kf.update(h_f, nu, var_f * self._r_corr, gate, lim, hold):
                 self.f_updates += 1
         self._phi_excited = False
+        if gnss is not None:
+            gnss.update(kf, gate)
         th = kf.x[_TH]
         if not kf.healthy() or not 0.4 < th < 2.5:
             self._new_filter()
@@ -568,12 +648,18 @@ class FusionMethod(LearnedState):
         """What the force balance says a_meas + s is, th phi_p - A / m0 - beta - beta1 v
         (phi_p from `_phi_p`): less a_meas, its gradient; less s, its a_meas."""
         x = self._kf.x
-        return x[_TH] * phi_p - self._a0 - x[_B] - x[_B1] * v
+        return x[_TH] * phi_p - self._a0 - x[_B] - x[_BG] - x[_B1] * v
 
     def _h_bias(self, phi_p: float, v: float) -> tuple[tuple[int, float], ...]:
         """The force balance's sparse row in what it learns: bias, mass, accessory power
         (phi_p from `_phi_p`)."""
-        return ((_B, -1.0), (_TH, phi_p), (_B1, -v), (_P, self._kf.x[_TH] * self._kp))
+        return (
+            (_B, -1.0),
+            (_TH, phi_p),
+            (_B1, -v),
+            (_P, self._kf.x[_TH] * self._kp),
+            (_BG, -1.0),
+        )
 
     def _dist_upd(self, t: float) -> float:
         """Distance since the last filter update (the gradient's random walk is per metre)."""
@@ -587,10 +673,11 @@ class FusionMethod(LearnedState):
         sd = opt.accel_noise_mps2 + opt.accel_noise_per_mps * abs(v)
         return sd * sd
 
+
     def _bias_prior_var(self, v: float) -> float:
         """What the resistance bias is not known better than without the accelerometer."""
         p = self._prior
-        return p[_B][1] + p[_B1][1] * v * v
+        return p[_B][1] + p[_BG][1] + p[_B1][1] * v * v
 
     def _estimate(
         self,

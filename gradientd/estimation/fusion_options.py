@@ -25,6 +25,10 @@ class FusionOptions:
     accel_offset_mps2: float = 0.0
     accel_offset_std_mps2: float = 0.1  # ~0.6 deg: a mounting tolerance; 0.01-0.02 measured
     accel_offset_drift_mps2_per_sqrt_h: float = 0.01  # temperature drift of the bias
+    # at a cold start the offset's one-sigma is at least this, whatever the config says:
+    # the configured value was measured at another load and temperature, perhaps on a
+    # floor that was not level (0.03 ~ 0.18 deg); 0: the config's one-sigma as it is
+    accel_offset_floor_std_mps2: float = 0.03
     # body pitch against the road per m/s^2 of acceleration (squat / dive) and its dynamics
     pitch_deg_per_mps2: float = 0.2
     pitch_std_deg_per_mps2: float = 0.2
@@ -78,9 +82,15 @@ class FusionOptions:
     stop_s: float = 3.0
     stop_speed_mps: float = 0.3
     bias_std_mps2: float = 0.05  # b / m: 10 m/s of headwind on a saloon is ~0.1
-    # (wind gusts, the road's surface: ~0.02 m/s^2 within seconds at speed; with 0.003
-    # the filter read such a change under a steady force as mass)
-    bias_drift_mps2_per_sqrt_s: float = 0.01
+    # the lasting part of beta (the road's surface, tyre temperature, a steady wind)
+    # wanders slowly; what changes within seconds is apart, below (with this at 0.01
+    # and no gust state, beta took every lasting offset and the accelerometer's none)
+    bias_drift_mps2_per_sqrt_s: float = 0.002
+    # gusts, the surface from metre to metre: a Gauss-Markov part of beta (~0.02 m/s^2
+    # within seconds at speed; with 0.003 the filter read such a change under a steady
+    # force as mass), mean zero: it takes nothing lasting
+    bias_gust_std_mps2: float = 0.02
+    bias_gust_time_constant_s: float = 5.0
     # its part growing with speed (a headwind w adds C (2 v w + w^2)): d beta / d v
     bias_speed_std_per_s: float = 0.005
     bias_speed_drift_per_s_sqrt_s: float = 0.0001
@@ -125,6 +135,14 @@ class FusionOptions:
     # the same accelerometer value this long while moving: frozen, not used
     frozen_s: float = 1.0
     disagreement_hold_s: float = 2.0
+    # GNSS altitude (where mapped, fix code > 0): the absolute reference that tells the
+    # offset from the resistance bias (gradientd.estimation.fusion_gnss). The receiver's
+    # slowly wandering error (one-sigma, time constant) and its white noise: a plain
+    # automotive module without corrections, taken a little worse than typical
+    gnss_altitude_std_m: float = 5.0
+    gnss_altitude_tau_s: float = 200.0
+    gnss_altitude_noise_m: float = 1.0
+    gnss_gap_s: float = 2.0  # no altitude this long: the fix was lost (its error afresh)
     fallback: RobustOptions = field(default_factory=RobustOptions)
 
 
@@ -133,6 +151,7 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "accel_offset_mps2": (-3.0, 3.0, False),
     "accel_offset_std_mps2": (0.0, 3.0, True),
     "accel_offset_drift_mps2_per_sqrt_h": (0.0, 1.0, False),
+    "accel_offset_floor_std_mps2": (0.0, 3.0, False),
     "pitch_deg_per_mps2": (-2.0, 2.0, False),
     "pitch_std_deg_per_mps2": (0.0, 2.0, True),
     "pitch_freq_hz": (0.2, 10.0, True),
@@ -157,6 +176,8 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "stop_speed_mps": (0.0, 5.0, True),
     "bias_std_mps2": (0.0, 3.0, True),
     "bias_drift_mps2_per_sqrt_s": (0.0, 1.0, False),
+    "bias_gust_std_mps2": (0.0, 1.0, False),
+    "bias_gust_time_constant_s": (0.0, 600.0, True),
     "bias_speed_std_per_s": (0.0, 1.0, True),
     "bias_speed_drift_per_s_sqrt_s": (0.0, 1.0, False),
     "accessory_power_std_w": (0.0, 20000.0, True),
@@ -179,6 +200,10 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "disagreement_min_s": (0.0, 600.0, False),
     "frozen_s": (0.0, 600.0, True),
     "disagreement_hold_s": (0.0, 600.0, False),
+    "gnss_altitude_std_m": (0.0, 100.0, True),
+    "gnss_altitude_tau_s": (0.0, 1e5, True),
+    "gnss_altitude_noise_m": (0.0, 100.0, True),
+    "gnss_gap_s": (0.0, 600.0, True),
 }
 
 

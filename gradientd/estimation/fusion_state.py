@@ -1,7 +1,8 @@
 """The fusion method's state vector and what of it is learned and kept across restarts.
 
     x = [s = g sin(theta), o, beta = b / m, th = m0 / m, kappa (pitch), tau (delay),
-         eps (tyre slip), beta1 (bias per m/s), P (accessory power)]
+         eps (tyre slip), beta1 (bias per m/s), P (accessory power), beta_g (gusts),
+         h (altitude), b_h (the GNSS altitude's error; h and b_h only where mapped)]
 
 (gradientd.estimation.fusion explains each.) `LearnedState` is FusionMethod's part that
 hands the learned values out as plain numbers and takes them back
@@ -24,8 +25,10 @@ __all__ = ["LearnedState"]
 _G = GRAVITY_MPS2
 _DEG = math.pi / 180.0
 
-# state indices
-_S, _O, _B, _TH, _K, _TAU, _EPS, _B1, _P = range(9)
+# state indices (the last two only with GNSS altitude mapped)
+_S, _O, _B, _TH, _K, _TAU, _EPS, _B1, _P, _BG, _H, _BH = range(12)
+N_STATES = 10  # without GNSS
+N_STATES_GNSS = 12
 
 
 class LearnedState:

@@ -45,6 +45,33 @@ class Kalman:
         """Random-walk process noise q on state i (a prediction step with F = I)."""
         self.p[i][i] += q
 
+    def integrate(self, i: int, j: int, c: float) -> None:
+        """x_i += c x_j (a prediction with F = I + c e_i e_j^T: P <- F P F^T), e.g. an
+        altitude that climbs by the gradient times the distance."""
+        p = self.p
+        n = self.n
+        self.x[i] += c * self.x[j]
+        row_j = p[j][:]
+        pjj = row_j[j]
+        pij = p[i][j]
+        for k in range(n):
+            p[i][k] += c * row_j[k]
+        for k in range(n):
+            p[k][i] = p[i][k] if k != i else p[i][i]
+        # the column's own term: P_ii gets c P_ji twice and c^2 P_jj
+        p[i][i] += c * pij + c * c * pjj
+
+    def decay(self, i: int, a: float, q: float) -> None:
+        """x_i *= a and process noise q on it (a first-order Gauss-Markov state over one
+        step: a = exp(-dt / tau), q = sigma^2 (1 - a^2))."""
+        p = self.p
+        self.x[i] *= a
+        for k in range(self.n):
+            p[i][k] *= a
+            p[k][i] = p[i][k]
+        p[i][i] *= a
+        p[i][i] += q
+
     def variance(self, h: Sequence[tuple[int, float]]) -> float:
         """H P H^T for a sparse row h = ((index, coefficient), ...)."""
         p = self.p

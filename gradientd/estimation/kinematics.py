@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from operator import mul
+from collections.abc import Iterable
 
 from gradientd.estimation.filters import MIN_SPAN_S
 
@@ -38,6 +38,102 @@ __all__ = ["KinematicPath", "KinematicRow"]
 
 _REST_CONFIRM_S = 0.25
 _MAX_DELAY_S = 0.3
+
+
+class LineSums:
+    """Running sums of a least-squares line fit of three channels v, u, q against t over a
+    sliding window: `add` and `drop` samples in O(1), `slopes` in O(1). The sums are of
+    the samples less a reference sample (the window's oldest when last re-summed), so
+    they stay well conditioned with epoch times and growing integrals; `stale` asks for a
+    fresh sum from the samples once enough have come and gone that rounding could tell."""
+
+    __slots__ = ("_moves", "n", "q", "ref", "t", "tq", "tt", "tu", "tv", "u", "v")
+
+    def __init__(self) -> None:
+        self.ref = (0.0, 0.0, 0.0, 0.0)
+        self._zero()
+
+    def _zero(self) -> None:
+        self.n = 0
+        self.t = self.tt = self.v = self.tv = self.u = self.tu = self.q = self.tq = 0.0
+        self._moves = 0
+
+    def add(self, t: float, v: float, u: float, q: float) -> None:
+        if self.n == 0:  # the first sample of an empty window: the reference
+            self._zero()
+            self.ref = (t, v, u, q)
+        t0, v0, u0, q0 = self.ref
+        dt, dv, du, dq = t - t0, v - v0, u - u0, q - q0
+        self.n += 1
+        self.t += dt
+        self.tt += dt * dt
+        self.v += dv
+        self.tv += dt * dv
+        self.u += du
+        self.tu += dt * du
+        self.q += dq
+        self.tq += dt * dq
+        self._moves += 1
+
+    def drop(self, t: float, v: float, u: float, q: float) -> None:
+        t0, v0, u0, q0 = self.ref
+        dt, dv, du, dq = t - t0, v - v0, u - u0, q - q0
+        self.n -= 1
+        self.t -= dt
+        self.tt -= dt * dt
+        self.v -= dv
+        self.tv -= dt * dv
+        self.u -= du
+        self.tu -= dt * du
+        self.q -= dq
+        self.tq -= dt * dq
+        self._moves += 1
+
+    def stale(self) -> bool:
+        return self._moves > 256
+
+    def resum(self, rows: Iterable[tuple[float, float, float, float]]) -> None:
+        """Sum afresh from the window's samples, the oldest the new reference."""
+        self._zero()
+        for row in rows:
+            self.add(*row)
+        self._moves = 0
+
+    def slopes(self) -> tuple[float, float, float, float, float]:
+        """(sum of squared time deviations, slope of v, of u, of q, mean time)."""
+        n = self.n
+        mt = self.t / n
+        ss = self.tt - self.t * mt
+        return (
+            ss,
+            (self.tv - mt * self.v) / ss,
+            (self.tu - mt * self.u) / ss,
+            (self.tq - mt * self.q) / ss,
+            self.ref[0] + mt,
+        )
+
+
+def _short_slope(w: deque[tuple[float, float, float, float]], t: float, short_s: float) -> float:
+    """slope(u) - slope(v) over the newest short_s of the window (NaN: too few rows),
+    from the newest rows back (the short window holds a few of them)."""
+    cut = t - short_s
+    m = 0
+    sd = sdd = su = sdu = sv = sdv = 0.0
+    for r in reversed(w):
+        if r[0] <= cut:
+            break
+        d = r[0] - t
+        m += 1
+        sd += d
+        sdd += d * d
+        su += r[2]
+        sdu += d * r[2]
+        sv += r[1]
+        sdv += d * r[1]
+    if m < 3:
+        return math.nan
+    mean = sd / m
+    return ((sdu - mean * su) - (sdv - mean * sv)) / (sdd - mean * sd)
 
 
 class KinematicRow:
@@ -83,7 +179,6 @@ class KinematicPath:
         "_min_v",
         "_pd",
         "_pitch",
-        "_q",
         "_rest",
         "_rest_n",
         "_rest_pend",
@@ -94,17 +189,16 @@ class KinematicPath:
         "_seg",
         "_short",
         "_stale_v",
-        "_t",
+        "_sums",
         "_t_below",
         "_t_moving",
         "_t_prev",
         "_u",
-        "_v",
         "_vh",
+        "_w",
         "_warmup",
         "_win",
         "_wn",
-        "_y",
         "_ya_prev",
         "_zeta",
     )
@@ -130,10 +224,8 @@ class KinematicPath:
         self._rest_tol = rest_tolerance_mps2
         self._wn = 2.0 * math.pi * pitch_freq_hz
         self._zeta = pitch_damping
-        self._t: deque[float] = deque(maxlen=max_samples)
-        self._v: deque[float] = deque(maxlen=max_samples)
-        self._y: deque[float] = deque(maxlen=max_samples)
-        self._q: deque[float] = deque(maxlen=max_samples)
+        self._w: deque[tuple[float, float, float, float]] = deque()  # (t, v, u, v F / m0)
+        self._sums = LineSums()
         self._hist: deque[tuple[float, float, float]] = deque()
         self._rest_z: deque[tuple[float, float]] = deque()
         self._rest_pend: deque[tuple[float, float]] = deque()
@@ -170,10 +262,8 @@ class KinematicPath:
         )
 
     def _clear(self) -> None:
-        self._t.clear()
-        self._v.clear()
-        self._y.clear()
-        self._q.clear()
+        self._w.clear()
+        self._sums.resum(self._w)
         self._hist.clear()
         self._vh.clear()
         self._seg = math.inf
@@ -182,11 +272,19 @@ class KinematicPath:
         self._ya_prev = 0.0
 
     def advance(
-        self, t: float, v: float, f_x: float, fresh: bool, traction_mps2: float, accel_hint: float
+        self,
+        t: float,
+        v: float,
+        f_x: float,
+        fresh: bool,
+        traction_mps2: float,
+        accel_hint: float,
+        measured_traction: bool = False,
     ) -> KinematicRow:
         """One row: wheel speed v, accelerometer f_x (fresh: valid and not stale), the
-        traction force per unit mass, and an acceleration for the pitch filter when the
-        window has none (the front end's)."""
+        traction force per unit mass (measured_traction: from the accelerometer, in its
+        time, else a model's in the wheels' time), and an acceleration for the pitch
+        filter when the window has none (the front end's)."""
         out = self._row
         dt = t - self._t_prev
         self._t_prev = t
@@ -195,9 +293,8 @@ class KinematicPath:
             self._t_below = t
         if v != 0.0 or self._t_moving == -math.inf:
             self._t_moving = t
-        ts = self._t
         if not fresh or not dt <= self._stale_v:
-            if ts:
+            if self._w:
                 self._clear()
             if not fresh:
                 self._pitch_step(accel_hint, dt)
@@ -230,48 +327,34 @@ class KinematicPath:
                 vq = q0 + w * (q1 - q0)
             else:
                 v, vq = vh[0][1], vh[0][2]
-        ts.append(t)
-        self._v.append(v)
-        self._y.append(self._u)
-        self._q.append(vq)
+        if measured_traction:
+            # the tyres' force from the accelerometer is in its own time already
+            vq = v * traction_mps2
+        w_ = self._w
+        win = self._sums
+        if len(w_) >= self._max_n:  # as many samples as the window holds: the oldest goes
+            win.drop(*w_.popleft())
+        row = (t, v, self._u, vq)
+        w_.append(row)
+        win.add(*row)
         cut = t - self._win
-        while len(ts) > 1 and ts[0] <= cut:
-            ts.popleft()
-            self._v.popleft()
-            self._y.popleft()
-            self._q.popleft()
-        n = len(ts)
-        if n < 2 or not t - ts[0] >= MIN_SPAN_S:
+        while len(w_) > 1 and w_[0][0] <= cut:
+            win.drop(*w_.popleft())
+        n = len(w_)
+        if n < 2 or not t - w_[0][0] >= MIN_SPAN_S:
             self._pitch_step(accel_hint, dt)
             out.valid = out.moving = False
             return out
-        # least-squares slopes, the weights of gradientd.estimation.filters.SlopeWindow
-        d = [x - t for x in ts]
-        dbar = sum(d) / n
-        e = [x - dbar for x in d]
-        ss = sum(map(mul, e, e))
-        am = sum(map(mul, e, self._v)) / ss
-        ak = sum(map(mul, e, self._y)) / ss
-        sq = sum(map(mul, e, self._q))
+        # least-squares slopes, the weights of gradientd.estimation.filters.SlopeWindow,
+        # from running sums (O(1) a row; re-summed from the samples now and then)
+        if win.stale():
+            win.resum(w_)
+        _, am, ak, sq, mean_t = win.slopes()
         # the same slopes over the newest short_window_s only: less lag, more noise
         zs = 0.0
         short = self._short
         if short > 0.0:
-            k0 = n - 1
-            cut_s = t - short
-            while k0 > 0 and ts[k0 - 1] > cut_s:
-                k0 -= 1
-            m = n - k0
-            if m >= 3:
-                ds = d[k0:]
-                db = sum(ds) / m
-                es = [x - db for x in ds]
-                sss = sum(map(mul, es, es))
-                vs = list(self._v)[k0:]
-                ys = list(self._y)[k0:]
-                zs = (sum(map(mul, es, ys)) - sum(map(mul, es, vs))) / sss
-            else:
-                zs = math.nan
+            zs = _short_slope(w_, t, short)
         self._pitch_step(am, dt)
         hist = self._hist
         hist.append((t, ak, am))
@@ -284,12 +367,12 @@ class KinematicPath:
         else:
             out.delay_reg = out.accel_rate = 0.0
         out.pitch_rate = self._pd
-        out.lag_s = -dbar
+        out.lag_s = t - mean_t
         out.z = ak - am
         out.z_short = zs if short > 0.0 and zs == zs else out.z
         out.accel_mps2 = am
         out.pitch_reg = self._pitch
-        out.slip_reg = sq / ss
+        out.slip_reg = sq
         warm = t - self._seg >= self._warmup
         window = self._win
         moving = warm and t - self._t_below >= window

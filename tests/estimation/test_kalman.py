@@ -65,3 +65,31 @@ def test_a_consider_state_still_widens_the_others_gain_denominator() -> None:
     known.update([(0, 1.0), (1, 1.0)], 1.0, 1.0, gate=1e9)
     assert considered.x[1] == 0.0
     assert 0.0 < considered.x[0] < known.x[0]
+
+
+@settings(max_examples=100, deadline=None)
+@given(p=spd, c=st.floats(-3.0, 3.0), ij=st.sampled_from([(0, 1), (2, 0), (3, 1), (1, 3)]))
+def test_integrate_is_the_matrix_prediction(p, c, ij) -> None:
+    """x_i += c x_j: x <- F x, P <- F P F^T with F = I + c e_i e_j^T."""
+    i, j = ij
+    x = np.linspace(0.1, 0.4, N)
+    kf = _filter(p, x)
+    kf.integrate(i, j, c)
+    f = np.eye(N)
+    f[i, j] += c
+    np.testing.assert_allclose(kf.x, f @ x, atol=1e-12)
+    np.testing.assert_allclose(np.array(kf.p), f @ p @ f.T, atol=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(p=spd, a=st.floats(0.0, 1.0), q=st.floats(0.0, 2.0), i=st.integers(0, N - 1))
+def test_decay_is_the_gauss_markov_prediction(p, a, q, i) -> None:
+    x = np.linspace(0.1, 0.4, N)
+    kf = _filter(p, x)
+    kf.decay(i, a, q)
+    f = np.eye(N)
+    f[i, i] = a
+    want = f @ p @ f.T
+    want[i, i] += q
+    np.testing.assert_allclose(kf.x, f @ x, atol=1e-12)
+    np.testing.assert_allclose(np.array(kf.p), want, atol=1e-9)

@@ -108,7 +108,11 @@ def test_an_offset_far_outside_the_prior_is_dropped_at_the_first_row(drives, lea
     bad = dict(learned, accel_offset_mps2=learned["accel_offset_mps2"] + 0.3)
     _, out, check, drops = run(samples, bad)
     assert check is not None and check.verdict == "dropped"
-    assert "after 0 s of driving" in drops[0]
+    # at the first row: by the drive's disagreement, or (the offset's prior one-sigma at a
+    # cold start being at least accel_offset_floor_std_mps2, issue #27, above the state's)
+    # as a value further from the config's than learning moves it
+    assert "after 0 s of driving" in drops[0] or "than learning moves it" in drops[0]
+    assert len(out) > 0 and check.driving_s == 0.0
     # as a start without any state (its first seconds' transient), no worse
     _, fresh_out, _, _ = run(samples)
     assert wrong_valid_rows(out, drive.truth) <= wrong_valid_rows(fresh_out, drive.truth)
