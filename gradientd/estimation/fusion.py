@@ -84,6 +84,7 @@ from collections import deque
 from gradientd.estimation.frontend import Estimator, FrontRow
 from gradientd.estimation.fusion_checks import DisagreementCheck, FrozenCheck
 from gradientd.estimation.fusion_gnss import GnssAltitude
+from gradientd.estimation.fusion_noise import RoadNoise
 from gradientd.estimation.fusion_options import FusionOptions, parse_fusion
 from gradientd.estimation.fusion_state import (
     _B,
@@ -163,6 +164,7 @@ class FusionMethod(LearnedState):
         "_lead_last",
         "_m0",
         "_max_accel",
+        "_noise",
         "_opt",
         "_phi_excited",
         "_phi_lp",
@@ -257,6 +259,7 @@ class FusionMethod(LearnedState):
             )  # fmt: skip
             self._prior += self._gnss.prior()
         self._gust_tau = opt.bias_gust_time_constant_s
+        self._noise = RoadNoise(opt.noise_time_constant_s)
         # random-walk noise per second (the gradient's is per metre)
         self._q = (
             0.0,
@@ -308,6 +311,7 @@ class FusionMethod(LearnedState):
         self.f_updates = 0
         self._disagree.reset()
         self._frozen.reset()
+        self._noise.reset()
         self._tr.clear()
         self._tr_sums.resum(())
 
@@ -451,7 +455,7 @@ class FusionMethod(LearnedState):
             self._excite(t, phi)
         zk = kin.z
         h_k = ((_O, 1.0), (_K, kin.pitch_reg), (_TAU, -kin.delay_reg), (_EPS, -kin.slip_reg))
-        r_km = self._r_k(v)
+        r_km = self._r_k_model(v)
         var_hk = s_f = _NAN  # (computed once a row where both sides are valid)
         if k_ok and f_ok and self._kf_ready:
             # an accelerometer the sender does not flag but that reads nonsense (stuck, a
@@ -462,10 +466,20 @@ class FusionMethod(LearnedState):
             s_k = zk - x[_O] - kin.pitch_reg * x[_K] + kin.slip_reg * x[_EPS]
             phi_p = self._phi_p(phi)
             s_f = self._force_pred(phi_p, v) - row.accel_measured_mps2
+            # the road's noise: how much the two gradients' difference shakes beyond
+            # what their noise models allow (gradientd.estimation.fusion_noise)
+            if row.mu <= 1.0 and v >= opt.noise_min_speed_mps:
+                self._noise.step(t, s_k - s_f, r_km + var_f)
+            else:  # a launch, the converter multiplying: not the road's noise
+                self._noise.idle(t)
+            # (the modelled noise only: a sensor fault's step would read as road noise
+            # and widen the check's own threshold until it never trips)
             var_hk = kf.variance(h_k)
             spread = var_hk + r_km + var_f
             spread += kf.variance(self._h_bias(phi_p, v))
             self._disagree.step(t, s_k, s_f, spread)
+        else:
+            self._noise.idle(t)
         k_ok = k_ok and not self._disagree.holding(t)
         if k_ok and t - self._t_upd >= opt.update_period_s:
             # the window already delays the wheel speeds by the current tau: the filter
@@ -482,12 +496,13 @@ class FusionMethod(LearnedState):
         if k_ok and self._kf_ready:
             # (the delay is matched in the window itself, not by a noisy -tau J term)
             s = zk - x[_O] - kin.pitch_reg * x[_K] + kin.slip_reg * x[_EPS]
-            r_k = r_km
+            r_k = r_km + self._noise.excess
             var = (self._kf.variance(h_k) if var_hk != var_hk else var_hk) + r_k
             source = KINEMATIC
             # the kinematic side describes the instant the window's lag plus the
             # accelerometer's delay ago (the wheel speeds are delayed to match it)
             lag = kin.lag_s + self._kin.delay_s
+            w = 0.0
             if f_ok:
                 if s_f != s_f:
                     s_f = self._force_pred(self._phi_p(phi), v) - am_f
@@ -496,6 +511,11 @@ class FusionMethod(LearnedState):
                 var *= 1.0 - w
                 source = FUSED
                 lag -= w * self._kin.delay_s  # the force balance is not delayed
+            if self._noise.excess > 0.0:
+                # a rough road: what still shakes the output is smoothed over distance
+                walk = opt.grade_walk_mps2_per_sqrt_m
+                ds = abs(v) * dt if 0.0 < dt <= 0.2 else 0.0
+                s = self._noise.smooth(t, s, ds, 1.0 - w, walk * walk, self._window_s)
             if opt.short_window_s > 0.0:
                 # the slow part fused, the fast part from the short kinematic window where
                 # it stands out of its noise (soft threshold: a sharp dip or crest, not
@@ -667,12 +687,15 @@ class FusionMethod(LearnedState):
         self._dist_kf = 0.0
         return d + 0.1
 
-    def _r_k(self, v: float) -> float:
-        """The kinematic measurement's noise variance (vibration rises with speed)."""
+    def _r_k_model(self, v: float) -> float:
+        """The kinematic measurement's modelled noise variance (vibration rises with speed)."""
         opt = self._opt
         sd = opt.accel_noise_mps2 + opt.accel_noise_per_mps * abs(v)
         return sd * sd
 
+    def _r_k(self, v: float) -> float:
+        """... and what the road adds now (fusion_noise: a rough surface, bumps)."""
+        return self._r_k_model(v) + self._noise.excess
 
     def _bias_prior_var(self, v: float) -> float:
         """What the resistance bias is not known better than without the accelerometer."""

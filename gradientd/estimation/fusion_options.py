@@ -105,6 +105,15 @@ class FusionOptions:
     accel_noise_mps2: float = 0.012
     accel_noise_per_mps: float = 0.0006  # road vibration grows with speed
     force_noise_mps2: float = 0.03
+    # the kinematic side's noise beyond accel_noise_*: the spread of the two gradients'
+    # difference around its running mean over this time (gradientd.estimation.fusion_noise:
+    # a rough surface, patches, bumps pitch the body and shake the sensor); 0: off
+    noise_time_constant_s: float = 3.0
+    # ... learned at this speed and above with the converter not multiplying only: at a
+    # launch the difference shakes with the converter and the take-up, not the road
+    # (hill_starts, seeds 0-1: 0.254 deg MAE from 0 or 5 m/s, 0.226 from 10; rough_road
+    # 0.154: scripts/fusion-ablation.py)
+    noise_min_speed_mps: float = 10.0
     drive_force_error: float = 0.02  # share of the driveline force (efficiency per gear)
     brake_force_error: float = 0.15  # share of kb bp the brake model may be off by
     converter_force_error: float = 0.1  # share of the multiplied torque while slipping
@@ -186,6 +195,8 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "accel_noise_mps2": (0.0, 2.0, True),
     "accel_noise_per_mps": (0.0, 0.1, False),
     "force_noise_mps2": (0.0, 2.0, True),
+    "noise_time_constant_s": (0.0, 600.0, False),
+    "noise_min_speed_mps": (0.0, 100.0, False),
     "drive_force_error": (0.0, 1.0, False),
     "brake_force_error": (0.0, 1.0, False),
     "converter_force_error": (0.0, 1.0, False),
