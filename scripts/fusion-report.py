@@ -2,7 +2,7 @@
 """Issue #13's "must show": the fusion method against robust + driveline on the suite.
 
     .venv/bin/python scripts/fusion-report.py [--seeds 0-4] [--jobs 2] [--scenarios a,b]
-        [--json out.json] [--from-json a.json,b.json]
+        [--json out.json] [--from-json a.json,b.json] [--runs fusion,robust]
 
 For every scenario of the suite (evaluation and robustness drives, and the low-speed
 ones) and every seed, three streaming runs (the code the daemon runs, on the same
@@ -60,13 +60,15 @@ def stream(samples, config) -> dict[str, np.ndarray]:
     return compare.run_method(samples, config.vehicle, config.estimator)
 
 
-def run_job(job: tuple[str, int]) -> list[dict]:
+def run_job(job: tuple[str, int, tuple[str, ...]]) -> list[dict]:
     from gradientd.sim.scenarios import build_drive
 
-    name, seed = job
+    name, seed, runs = job
     drive = build_drive(name, seed)
     out = []
     for label, method, cfg_path, with_accel in RUNS:
+        if label not in runs:
+            continue
         cfg = load_config(ROOT / cfg_path)
         if cfg.estimator.method != method:
             options = cfg.estimator.options if cfg.estimator.method == method else None
@@ -200,18 +202,24 @@ def main(argv: list[str] | None = None) -> int:
         "--from-json", help="comma-separated --json files of earlier runs (e.g. the suite run "
         "in parts on several machines): print their tables, simulate nothing"
     )  # fmt: skip
+    p.add_argument(
+        "--runs", default=",".join(r[0] for r in RUNS),
+        help="comma-separated runs to make (default: all; the targets need all three)",
+    )  # fmt: skip
     args = p.parse_args(argv)
+    runs = tuple(args.runs.split(","))
     if args.scenarios:
         names = args.scenarios.split(",")
     else:
         names = [n for n, s in SCENARIOS.items() if s.kind in ("evaluation", "robustness")]
         names += [n for n in LOW_SPEED if n in SCENARIOS]
-    jobs = [(n, s) for n in names for s in args.seeds]
+    jobs = [(n, s, runs) for n in names for s in args.seeds]
     if args.from_json:
         loaded = [r for f in args.from_json.split(",") for r in json.loads(Path(f).read_text())]
         have = {(r["scenario"], r["seed"]) for r in loaded}
         names = [n for n in names if any((n, s) in have for s in args.seeds)]
-        parts = [[r for r in loaded if (r["scenario"], r["seed"]) in set(jobs)]]
+        wanted = {(n, s) for n, s, _ in jobs}
+        parts = [[r for r in loaded if (r["scenario"], r["seed"]) in wanted and r["run"] in runs]]
     elif args.jobs > 1:
         from multiprocessing import Pool
 
@@ -222,16 +230,22 @@ def main(argv: list[str] | None = None) -> int:
     results = [r for part in parts for r in part]
     seeds = ",".join(str(s) for s in args.seeds)
     print(
-        f"Seeds {seeds}. Command: `.venv/bin/python scripts/fusion-report.py --seeds {seeds}`."
+        f"Seeds {seeds}. Command: `.venv/bin/python scripts/fusion-report.py --seeds {seeds}"
+        + ("" if len(runs) == len(RUNS) else f" --runs {args.runs}")
+        + (f" --scenarios {args.scenarios}" if args.scenarios else "")
+        + "`."
         " Main columns: valid estimates at >= 8 m/s; low-speed: below it.\n"
     )
     for label, method, cfg_path, with_accel in RUNS:
+        if label not in runs:
+            continue
         acc = "with" if with_accel else "without"
         print(f"### {label}: method {method} on `{cfg_path}`, {acc} the accelerometer\n")
         print(table(results, label, names))
         print()
-    print("Issue #13 targets (fusion, worst seed):")
-    print("\n".join(targets(results, names)))
+    if len(runs) == len(RUNS):
+        print("Issue #13 targets (fusion, worst seed):")
+        print("\n".join(targets(results, names)))
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
     return 0
