@@ -120,6 +120,7 @@ def test_batch_equals_streaming_with_segments() -> None:
             assert ok[k] and s1[k] == stream[k][0] and s2[k] == stream[k][1]
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(
     dts=st.lists(st.floats(0.001, 0.3), min_size=1, max_size=120),

@@ -20,6 +20,8 @@ from gradientd.estimation import make_estimator
 from gradientd.samples import Signal
 from gradientd.sim import build_drive
 
+pytestmark = pytest.mark.slow  # two whole drives: the fast loop (plain `pytest`) skips it
+
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "sim-xkr-fusion.yaml"
 
 

@@ -24,6 +24,7 @@ def _accel_minus_ideal(d):
     )
 
 
+@pytest.mark.slow  # a whole drive
 def test_the_load_pitches_the_body_and_moves_the_accelerometers_offset(country):
     """+300 kg and +0.25 deg of static pitch on the same road, driver and sensors: the
     mass, the recorded pitch and the accelerometer's reading all move by what they say."""
@@ -61,6 +62,7 @@ def test_roughness_profile_has_the_iso_8608_spectrum():
     assert fit == pytest.approx(g0, rel=0.35)
 
 
+@pytest.mark.slow  # a whole drive
 def test_a_rough_road_pitches_the_body_and_shakes_wheels_and_accelerometer(country):
     """Same road, driver and sensors as the country drive, with broken stretches: there
     the body pitches (tenths of a degree), the wheel speeds ripple and the accelerometer
@@ -90,6 +92,7 @@ def test_a_rough_road_pitches_the_body_and_shakes_wheels_and_accelerometer(count
             np.testing.assert_array_equal(x, rough.messages[name].signals[sig])
 
 
+@pytest.mark.slow  # a whole drive
 def test_kickdowns_drop_gears_at_full_throttle_with_the_lockup_open():
     d = build_drive("kickdown", 0, 150.0)
     x = d.truth.extra
