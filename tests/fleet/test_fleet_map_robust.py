@@ -94,7 +94,9 @@ def test_a_drive_with_a_biased_accelerometer_is_named_and_left_out(
     summary = json.loads((tmp_path / "map.json").read_text())
     assert summary["excluded"] == [BIASED]
     bad = next(d for d in summary["drives"] if d["drive"] == BIASED)
-    assert 2.6 < bad["bias_deg"] < 3.2  # asin(0.5 / 9.81) = 2.92 deg
+    # asin(0.5 / 9.81) = 2.92 deg, less what the fusion's online offset learning (issue #27
+    # item 2) takes out within the drive (1.98 deg left on this 150 s drive)
+    assert 1.0 < bad["bias_deg"] < 3.2
     line = next(x for x in err.splitlines() if x.startswith(f"map: drive {BIASED} left out"))
     assert f"{bad['bias_deg']:+.2f} deg" in line
     assert map_rms(tmp_path) <= clean_rms + MARGIN_DEG
