@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
+from array import array
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -23,8 +24,43 @@ from gradientd.commissioning.recording import from_frames
 log = logging.getLogger("gradientd")
 
 MOVING_MPS = 3.0
-MAX_FRAMES = 150_000  # at most ~25 MB held, ~5 s of checks on the worker thread
+MAX_FRAMES = 150_000  # at most ~3.5 MB held (FrameBuffer), ~5 s of checks on the worker thread
 MAX_STEP_S = 1.0  # a longer gap between two estimates is no driving time
+_EXTENDED = 1 << 31
+
+
+class FrameBuffer:
+    """Frames kept compactly while the daemon waits for enough driving: ~22 bytes a classic
+    frame in flat arrays, where a tuple of Python objects takes ~170 (the soak's RSS bound:
+    tests/hil/test_faults_soak.py)."""
+
+    __slots__ = ("_data", "_ids", "_lens", "_t")
+
+    def __init__(self) -> None:
+        self._t = array("d")
+        self._ids = array("I")  # frame id, bit 31 the extended flag
+        self._lens = array("B")
+        self._data = bytearray()
+
+    def append(self, frame: tuple[float, int, bool, bytes]) -> None:
+        t_s, fid, ext, data = frame
+        self._t.append(t_s)
+        self._ids.append(fid | _EXTENDED if ext else fid)
+        self._lens.append(len(data))
+        self._data += data
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def frames(self) -> list[tuple[float, int, bool, bytes]]:
+        """The frames as (t_s, frame_id, is_extended, data), in the order kept."""
+        out = []
+        pos = 0
+        data = bytes(self._data)
+        for t_s, key, n in zip(self._t, self._ids, self._lens, strict=True):
+            out.append((t_s, key & ~_EXTENDED, bool(key & _EXTENDED), data[pos : pos + n]))
+            pos += n
+        return out
 
 
 def live_commissioning(config: Any) -> LiveCommissioning | None:
@@ -41,7 +77,7 @@ class LiveCommissioning:
         # the physics checks need MIN_DRIVING_S of it (counted from the frames' speed)
         self.after_s = max(after_s, MIN_DRIVING_S + 5.0)
         self.max_frames = max_frames
-        self.frames: list[tuple[float, int, bool, bytes]] = []
+        self.frames = FrameBuffer()
         self.driven_s = 0.0
         self._last_t = -1.0
         self.started = False  # the check was handed to the worker (or ran)
@@ -64,8 +100,8 @@ class LiveCommissioning:
     def take(self) -> list[tuple[float, int, bool, bytes]]:
         """The frames kept, handed over once (nothing is kept after)."""
         self.started = True
-        frames, self.frames = self.frames, []
-        return frames
+        frames, self.frames = self.frames, FrameBuffer()
+        return frames.frames()
 
     def run(self, frames: list[tuple[float, int, bool, bytes]]) -> list[str]:
         """The checks on the frames (blocking: the worker thread's job); logs each line."""

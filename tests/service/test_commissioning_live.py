@@ -129,3 +129,20 @@ def test_the_daemon_logs_the_findings_after_its_first_drive(
     assert lines[0].startswith("commissioning: 1 findings on the first 2")
     assert any(x.startswith("commissioning: rotation: engine_speed: ") and "twice the speed" in x
                for x in lines)  # fmt: skip
+
+
+def test_the_kept_frames_are_compact_and_come_back_as_they_were() -> None:
+    """The daemon keeps up to MAX_FRAMES for the one-shot check: flat arrays, not a tuple
+    of Python objects per frame (the soak's RSS bound)."""
+    from gradientd.commissioning.live import FrameBuffer
+
+    buf = FrameBuffer()
+    frames = [
+        (k * 0.01, 0x1FFFFFFF if k % 3 == 0 else 0x386, k % 3 == 0, bytes([k % 256] * (k % 9)))
+        for k in range(1000)
+    ]
+    for f in frames:
+        buf.append(f)
+    assert len(buf) == 1000 and buf.frames() == frames
+    held = sum(a.itemsize * len(a) for a in (buf._t, buf._ids, buf._lens)) + len(buf._data)
+    assert held < 30 * 1000  # ~22 bytes a classic frame
