@@ -23,7 +23,7 @@ from typing import IO, Any
 
 from gradientd.can.codec import FrameDecoder, OutputEncoder, id_label
 from gradientd.can.logs import LogStats, read_frames, time_ordered
-from gradientd.samples import POSITION_SIGNALS, Estimate, Sample, Signal
+from gradientd.samples import POSITION_SIGNALS, SOURCE_NAMES, Estimate, Sample, Signal, Status
 
 # the GNSS inputs the estimator holds (the daemon pushes every sample; replay the same)
 _ESTIMATOR_GNSS = frozenset({Signal.ALTITUDE, Signal.GNSS_FIX})
@@ -61,6 +61,10 @@ class ReplaySummary:
     estimates: int = 0
     valid_estimates: int = 0
     status_counts: Counter[str] = field(default_factory=Counter)
+    # why not VALID (IMPLAUSIBLE_INPUT's check, Estimate.reason) and where the VALID ones
+    # came from (Estimate.source by name)
+    reason_counts: Counter[str] = field(default_factory=Counter)
+    source_counts: Counter[str] = field(default_factory=Counter)
     output_frames: int = 0
     output_frames_skipped: int = 0  # output-grid ticks not written over gaps in the log
     estimator_resets: int = 0
@@ -111,6 +115,13 @@ class ReplaySummary:
         lines.append(f"estimates: {self.estimates} (valid: {self.valid_estimates}, {share:.1f} %)")
         for status, n in self.status_counts.most_common():
             lines.append(f"  {status}: {n}")
+            if status == "IMPLAUSIBLE_INPUT":
+                for reason, k in self.reason_counts.most_common():
+                    lines.append(f"    {reason or 'unnamed'}: {k}")
+        if self.source_counts:
+            lines.append("valid estimates by source:")
+            for source, n in self.source_counts.most_common():
+                lines.append(f"  {source}: {n}")
         if self.reference_n:
             lines.append(
                 f"valid estimates vs the inclinometer benchmark: mean |error| "
@@ -236,6 +247,9 @@ def replay(
     ignored: Counter[str] = Counter()
     started = time.perf_counter()
     status_counts: Counter[Any] = Counter()
+    reason_counts: Counter[str] = Counter()
+    source_counts: Counter[int] = Counter()
+    IMPLAUSIBLE = Status.IMPLAUSIBLE_INPUT
     n_estimates = n_valid = 0
     span_s = 0.0  # log time of the recordings before the current one
     gap_ticks = max(1, math.ceil(MAX_OUTPUT_GAP_S / period))
@@ -305,8 +319,11 @@ def replay(
                 if est is not None:
                     n_estimates += 1
                     status_counts[est.status] += 1
+                    if est.status is IMPLAUSIBLE:
+                        reason_counts[est.reason] += 1
                     if est.valid:
                         n_valid += 1
+                        source_counts[est.source] += 1
                         if ref == ref:
                             ref_err_sum += abs(est.grade_deg - ref)
                             ref_n += 1
@@ -330,6 +347,10 @@ def replay(
     summary.estimates = n_estimates
     summary.valid_estimates = n_valid
     summary.status_counts = Counter({s.name: n for s, n in status_counts.items()})
+    summary.reason_counts = reason_counts
+    summary.source_counts = Counter(
+        {SOURCE_NAMES.get(s, str(s)): n for s, n in source_counts.items()}
+    )
     summary.reference_n = ref_n
     summary.reference_mae_deg = ref_err_sum / ref_n if ref_n else math.nan
     summary.log_span_s = span_s + ((t_last - t_first) if t_first == t_first else 0.0)

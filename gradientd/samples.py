@@ -56,6 +56,10 @@ class Gear(enum.IntEnum):
     NEUTRAL = 0  # neutral or park
 
 
+# Estimate.source by name, as GradientSource's VAL_ table in dbc/gradientd.dbc names it
+SOURCE_NAMES = {0: "FORCE_BALANCE", 1: "FUSED", 2: "KINEMATIC"}
+
+
 class Status(enum.IntEnum):
     """Validity of an estimate; values match GradientStatus in dbc/gradientd.dbc (4 bits).
 

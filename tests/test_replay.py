@@ -116,6 +116,13 @@ def test_cli_writes_csv_frames_summary_and_plot(drive_log, tmp_path: Path, capsy
     err = capsys.readouterr().err
     assert "frames read:" in err and "frames rejected: 0" in err and "estimates:" in err
     assert "vs the inclinometer benchmark" in err
+    # why and where from (issue #26 item 4): the last two columns and the summary's counts
+    assert list(rows[0])[-2:] == ["reason", "source"]
+    assert {r["source"] for r in rows if r["valid"] == "1"} == {"FORCE_BALANCE"}
+    assert all(r["source"] == "" for r in rows if r["valid"] == "0")
+    assert all(r["reason"] for r in rows if r["status"] == "IMPLAUSIBLE_INPUT")
+    n_valid = sum(r["valid"] == "1" for r in rows)
+    assert f"valid estimates by source:\n  FORCE_BALANCE: {n_valid}" in err
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
 
     # output frames: on the 20 ms grid in log time, decodable through the DBC
@@ -239,3 +246,21 @@ def test_progress_on_request(drive_log, tmp_path: Path, capsys) -> None:
     err = capsys.readouterr().err
     assert "replay:" in err and "lines" in err
     assert math.isfinite(float(err.split("t=")[-1].split(" s")[0]))
+
+
+def test_the_summary_says_why_not_valid_and_where_valid_came_from() -> None:
+    """IMPLAUSIBLE_INPUT by the check that failed, VALID by source (issue #26 item 4)."""
+    from collections import Counter
+
+    from gradientd.replay import ReplaySummary
+
+    s = ReplaySummary(
+        estimates=10,
+        valid_estimates=6,
+        status_counts=Counter({"VALID": 6, "IMPLAUSIBLE_INPUT": 4}),
+        reason_counts=Counter({"wheel_speeds": 3, "torque_envelope": 1}),
+        source_counts=Counter({"FUSED": 5, "KINEMATIC": 1}),
+    )
+    text = s.format()
+    assert "  IMPLAUSIBLE_INPUT: 4\n    wheel_speeds: 3\n    torque_envelope: 1\n" in text
+    assert "valid estimates by source:\n  FUSED: 5\n  KINEMATIC: 1" in text

@@ -17,7 +17,9 @@ output frames stop after 1 s (--frames-out never runs away).
 Output: CSV with t_s,grade_deg,valid,status,speed_mps,accel_measured_mps2,accel_flat_mps2,
 one row per estimate; when the config maps an inclinometer also inclinometer_deg (raw)
 and reference_deg, the paper's benchmark (inclinometer corrected by the acceleration,
-gradientd.estimation.benchmark with its default gain and zero).
+gradientd.estimation.benchmark with its default gain and zero); last reason (why not VALID:
+the plausibility check that failed) and source (where a VALID one came from:
+FORCE_BALANCE, FUSED, KINEMATIC). --summary counts both.
 Exit status: 0 done, 65 nothing could be decoded from the logs (no sample of any mapped
 input: the wrong config or DBC, or not a CAN log), 66 a log cannot be read (missing,
 a directory, FIFO or device), 78 config or DBC error.
@@ -36,7 +38,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from gradientd.commands.exits import EX_DATAERR, EX_NOINPUT
-from gradientd.samples import Estimate
+from gradientd.samples import SOURCE_NAMES, Estimate
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -103,8 +105,10 @@ class _CsvSink:
         self.stream = stream
         self.with_inclinometer = with_inclinometer
         header = "t_s,grade_deg,valid,status,speed_mps,accel_measured_mps2,accel_flat_mps2"
-        extra = ",inclinometer_deg,reference_deg\n" if with_inclinometer else "\n"
-        stream.write(header + extra)
+        extra = ",inclinometer_deg,reference_deg" if with_inclinometer else ""
+        # last, so that positional readers keep their columns: why not VALID (the check
+        # that failed) and where a VALID one came from
+        stream.write(header + extra + ",reason,source\n")
         self.rows = 0
 
     def __call__(self, est: Estimate, incl: float, gear: float, ref: float) -> None:
@@ -114,9 +118,9 @@ class _CsvSink:
         )
         if self.with_inclinometer:
             row += f",{incl:.3f}" if incl == incl else ","
-            row += f",{ref:.4f}\n" if ref == ref else ",\n"
-        else:
-            row += "\n"
+            row += f",{ref:.4f}" if ref == ref else ","
+        source = SOURCE_NAMES.get(est.source, str(est.source)) if est.valid else ""
+        row += f",{est.reason},{source}\n"
         self.stream.write(row)
         self.rows += 1
 
