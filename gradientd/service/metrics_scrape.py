@@ -21,7 +21,7 @@ from prometheus_client.core import (
 from prometheus_client.registry import Collector
 from prometheus_client.utils import floatToGoString
 
-from gradientd.samples import Status
+from gradientd.samples import SOURCE_NAMES, Status
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +72,7 @@ class HotCounts:
         "mass_kg",
         "received",
         "sent",
+        "source",
         "status",
     )
 
@@ -83,6 +84,7 @@ class HotCounts:
         self.grade_std_deg = 0.0  # its one-sigma uncertainty (0 when the method gives none)
         self.mass_kg = 0.0  # estimated mass (0 when the method does not estimate it)
         self.status = Status.NOT_AVAILABLE  # of the last output frame
+        self.source = -1  # where its gradient came from (Estimate.source; -1 not VALID)
         self.latency_counts = [0] * (len(LATENCY_BUCKETS_S) + 1)  # per bucket, last = +Inf
         self.latency_sum = 0.0
         self.bus_errors = [0] * len(ERROR_CLASSES)  # error frames by class (ERROR_CLASSES)
@@ -128,6 +130,7 @@ class ScrapeCollector(Collector):
             GaugeMetricFamily("gradientd_estimated_mass_grams", ""),
             GaugeMetricFamily("gradientd_status", "", labels=["gradientd_status"]),
             GaugeMetricFamily("gradientd_status_code", ""),
+            GaugeMetricFamily("gradientd_gradient_source", "", labels=["source"]),
             HistogramMetricFamily("gradientd_rx_to_tx_latency_seconds", ""),
             GaugeMetricFamily("gradientd_input_age_seconds", "", labels=["signal"]),
             CounterMetricFamily("gradientd_frames_rejected", "", labels=["message", "reason"]),
@@ -252,6 +255,15 @@ class ScrapeCollector(Collector):
             "Status code of the last output frame (GradientStatus in the DBC; 0 = VALID)",
             value=int(status),
         )
+        sources = GaugeMetricFamily(
+            "gradientd_gradient_source",
+            "Where the last output frame's VALID gradient came from (GradientSource in the "
+            "DBC; 1 for the current one, all 0 when not VALID)",
+            labels=["source"],
+        )
+        for code, name in SOURCE_NAMES.items():
+            sources.add_metric([name], 1.0 if code == h.source else 0.0)
+        yield sources
         errors = CounterMetricFamily(
             "gradientd_bus_errors",
             "CAN error frames by error class (bus_off, controller, protocol, no_ack, ...)",

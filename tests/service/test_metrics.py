@@ -73,6 +73,7 @@ def test_values_and_scrape_callbacks_reach_the_scrape(served):
     hot.grade_std_deg = 0.3
     hot.mass_kg = 2150.0
     hot.status = Status.VALID
+    hot.source = 1  # FUSED
     hot.observe_latency(0.0003)
     hot.observe_latency(0.0018)
     hot.observe_latency(7.0)
@@ -92,6 +93,8 @@ def test_values_and_scrape_callbacks_reach_the_scrape(served):
     assert v[("gradientd_estimated_mass_grams", ())] == 2150000.0
     assert v[("gradientd_status", (("gradientd_status", "VALID"),))] == 1
     assert v[("gradientd_status", (("gradientd_status", "NOT_AVAILABLE"),))] == 0
+    assert v[("gradientd_gradient_source", (("source", "FUSED"),))] == 1
+    assert v[("gradientd_gradient_source", (("source", "FORCE_BALANCE"),))] == 0
     bucket = "gradientd_rx_to_tx_latency_seconds_bucket"
     assert v[(bucket, (("le", "0.0005"),))] == 1
     assert v[(bucket, (("le", "0.002"),))] == 2
