@@ -51,7 +51,7 @@ from gradientd.calibration.driveline import (
     fit_driveline,
     gears_with_data,
 )
-from gradientd.calibration.gnss import GnssFixes
+from gradientd.calibration.drives import KINDS, RecordedDrive
 from gradientd.estimation import FrontBatch, front_end_batch
 from gradientd.estimation.benchmark import (
     BenchmarkParams,
@@ -60,7 +60,7 @@ from gradientd.estimation.benchmark import (
     calibrate_benchmark,
 )
 from gradientd.model.params import EstimatorSettings, VehicleParams
-from gradientd.samples import Gear, Sample, Signal
+from gradientd.samples import Gear, Signal
 
 __all__ = [
     "KINDS",
@@ -70,36 +70,10 @@ __all__ = [
     "calibrate_car",
 ]
 
-# what a recorded drive is for (the `gradientd calibrate` flag it was given with)
-KINDS = ("coastdown", "braking", "level", "drive", "usage", "gnss")
 METHODS = ("auto", "mangan2007", "robust", "fusion")  # what CalibrationOptions.method takes
 # The robust method's shift hold-off with a fitted driveline: its rotating mass per gear
 # explains most of a shift's transient, so it settles sooner than the paper's model (0.5 s).
 DRIVELINE_SHIFT_HOLDOFF_S = 0.3
-
-
-@dataclass(frozen=True)
-class RecordedDrive:
-    """One recorded drive: its samples, what it is for, and its reference gradient if any.
-
-    kind: coastdown / braking (level-road tests), level (a drive on a level road),
-    drive (a drive with a reference gradient: `reference`, else the inclinometer
-    benchmark), usage (ordinary driving, no reference: the operating range to cover),
-    gnss (ordinary driving with `gnss`, its fixes on the log's clock: the reference).
-    """
-
-    name: str
-    kind: str
-    samples: Sequence[Sample]
-    reference: tuple[np.ndarray, np.ndarray] | None = None  # (t_s, grade_deg) surveyed
-    gnss: GnssFixes | None = None
-    gnss_source: str = "the bus"  # where the fixes came from (the report says)
-
-    def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ValueError(f"unknown kind of drive {self.kind!r}; one of {', '.join(KINDS)}")
-        if self.kind == "gnss" and self.gnss is None:
-            raise ValueError(f"{self.name}: a GNSS drive without GNSS fixes")
 
 
 @dataclass(frozen=True)

@@ -1,17 +1,19 @@
 """Recorded drives as the calibration reads them: a sample CSV or a CAN log, and references.
 
-`load_drive` reads one drive: a sample CSV (columns t_s,signal,value) or a CAN log
-(candump/ASC/BLF/TRC) decoded through the config's DBC and signal map, as `gradientd
-replay` decodes it; `read_reference` a reference gradient (t_s, grade_deg);
-`drive_gnss` a drive's GNSS fixes: from the bus, or from a track (given, or beside the log
-by name: gradientd.calibration.tracks) put on the log's clock. Used by `gradientd
-calibrate` and the accelerometer's calibration (gradientd.calibration.fusion).
+`RecordedDrive` is one drive as `calibrate_car` takes it. `load_drive` reads one: a
+sample CSV (columns t_s,signal,value) or a CAN log (candump/ASC/BLF/TRC) decoded through
+the config's DBC and signal map, as `gradientd replay` decodes it; `read_reference` a
+reference gradient (t_s, grade_deg); `drive_gnss` a drive's GNSS fixes: from the bus, or
+from a track (given, or beside the log by name: gradientd.calibration.tracks) put on the
+log's clock. Used by `gradientd calibrate` and the accelerometer's calibration
+(gradientd.calibration.fusion).
 """
 
 from __future__ import annotations
 
 import csv
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,9 +23,36 @@ from gradientd.calibration.gnss import GnssFixes, fixes_from_samples
 from gradientd.calibration.tracks import align_track, read_track, sidecar_track
 from gradientd.samples import Sample, Signal
 
-__all__ = ["MIN_FIXES", "drive_gnss", "load_drive", "read_reference"]
+__all__ = ["KINDS", "MIN_FIXES", "RecordedDrive", "drive_gnss", "load_drive", "read_reference"]
+
+# what a recorded drive is for (the `gradientd calibrate` flag it was given with)
+KINDS = ("coastdown", "braking", "level", "drive", "usage", "gnss")
 
 MIN_FIXES = 10  # fewer GNSS fixes on the bus than this: look for a track
+
+
+@dataclass(frozen=True)
+class RecordedDrive:
+    """One recorded drive: its samples, what it is for, and its reference gradient if any.
+
+    kind: coastdown / braking (level-road tests), level (a drive on a level road),
+    drive (a drive with a reference gradient: `reference`, else the inclinometer
+    benchmark), usage (ordinary driving, no reference: the operating range to cover),
+    gnss (ordinary driving with `gnss`, its fixes on the log's clock: the reference).
+    """
+
+    name: str
+    kind: str
+    samples: Sequence[Sample]
+    reference: tuple[np.ndarray, np.ndarray] | None = None  # (t_s, grade_deg) surveyed
+    gnss: GnssFixes | None = None
+    gnss_source: str = "the bus"  # where the fixes came from (the report says)
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown kind of drive {self.kind!r}; one of {', '.join(KINDS)}")
+        if self.kind == "gnss" and self.gnss is None:
+            raise ValueError(f"{self.name}: a GNSS drive without GNSS fixes")
 
 
 def _read_sample_csv(path: Path) -> list[Sample]:
