@@ -89,9 +89,7 @@ def parse_daemon(section: Section) -> DaemonSettings:
         ),
         log_level=section.string("log_level", d.log_level, choices=LOG_LEVELS),
         listen_only=section.boolean("listen_only", d.listen_only),
-        reload_timeout_s=section.number(
-            "reload_timeout_s", d.reload_timeout_s, ge=0.5, le=300.0
-        ),
+        reload_timeout_s=section.number("reload_timeout_s", d.reload_timeout_s, ge=0.5, le=300.0),
         commissioning_after_s=section.number(
             "commissioning_after_s", d.commissioning_after_s, ge=0.0, le=86400.0
         ),

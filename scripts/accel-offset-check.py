@@ -59,9 +59,10 @@ def main() -> int:
     args = p.parse_args()
     cfg = load_config(args.config)
     spec = SCENARIOS["cal_level_mixed"].sensors
-    car = GRAVITY_MPS2 * math.sin(math.radians(spec.accel_mount_deg)) * (
-        1.0 + spec.accel_gain_error
-    ) + spec.accel_bias_mps2
+    car = (
+        GRAVITY_MPS2 * math.sin(math.radians(spec.accel_mount_deg)) * (1.0 + spec.accel_gain_error)
+        + spec.accel_bias_mps2
+    )
     print(f"SensorSpec offset {car:.5f} m/s^2 (turn-on bias one-sigma "
           f"{spec.accel_bias_drift_mps2:g}); errors in m/s^2 (x 5.84 = deg)")  # fmt: skip
     print("seed | drives' own offsets | level alone: fit, -spec, -own | all three: fit, "
@@ -80,8 +81,10 @@ def main() -> int:
               + f" | {o1:.5f} {o1 - car:+.5f} {o1 - own['cal_level_mixed']:+.5f}"
               + f" | {o3:.5f} {o3 - car:+.5f} {o3 - mean_own:+.5f}", flush=True)  # fmt: skip
     e1, e3 = np.array(rows).T
-    print(f"RMS error against the SensorSpec: level alone {math.sqrt(np.mean(e1**2)):.5f}, "
-          f"all three {math.sqrt(np.mean(e3**2)):.5f} m/s^2 over {len(rows)} seeds")
+    print(
+        f"RMS error against the SensorSpec: level alone {math.sqrt(np.mean(e1**2)):.5f}, "
+        f"all three {math.sqrt(np.mean(e3**2)):.5f} m/s^2 over {len(rows)} seeds"
+    )
     return 0
 
 

@@ -94,8 +94,10 @@ def main() -> int:
     print(f"\nnewly found (not by the names known before issue #26): {len(gained)} messages")
     for line in gained:
         print(f"  {line}")
-    print(f"\nno longer taken for one (1-bit flags, words such as MsgCntr = message centre, "
-          f"crc inside another word, signed fields): {len(lost)} messages")
+    print(
+        f"\nno longer taken for one (1-bit flags, words such as MsgCntr = message centre, "
+        f"crc inside another word, signed fields): {len(lost)} messages"
+    )
     for line in lost:
         print(f"  {line}")
     print(f"\nambiguous (a config names the field): {len(ambiguous)} messages")

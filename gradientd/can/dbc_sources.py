@@ -234,4 +234,3 @@ def merge(dbcs: Sequence[DbcFile]) -> DbcFile:
         files={n: f for n, f in files.items() if f != str(first.path)},
         includes=tuple(includes[1:]),
     )
-

@@ -283,4 +283,3 @@ def compose(
     files = (parts[-1][0], *(p[0] for p in parts[:-1]))
     text, flagged = flag_extended_ids(leading_zeros("".join(chunks)))
     return Composed(path, text, tuple(segments), files, flagged)
-

@@ -79,4 +79,3 @@ def error_line(command: str, exc: Exception) -> tuple[int, str]:
     return EX_SOFTWARE, (
         f"{prefix} internal error: {type(exc).__name__}: {text} (--debug shows the traceback)"
     )
-

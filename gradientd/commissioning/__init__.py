@@ -158,9 +158,7 @@ def check_recording(
     return ctx.findings, _summary(ctx, held)
 
 
-def commission(
-    config: Any, text: str, recording: Recording, source: str = "a recording"
-) -> Report:
+def commission(config: Any, text: str, recording: Recording, source: str = "a recording") -> Report:
     """Every check on the recording, the fixes applied and checked again (MAX_PASSES)."""
     from gradientd.config import ConfigError, parse_config
 

@@ -228,8 +228,11 @@ def check_speed(ctx: Context) -> None:
     if len(units) > 1:
         if ("as configured", 1.0) in units:
             return
-        ctx.findings.note("speed", ctx.signal_key(Signal.VEHICLE_SPEED),
-                          "the evidence disagrees: " + "; ".join(h for _, _, h in evidence))
+        ctx.findings.note(
+            "speed",
+            ctx.signal_key(Signal.VEHICLE_SPEED),
+            "the evidence disagrees: " + "; ".join(h for _, _, h in evidence),
+        )
         return
     unit, factor = units.pop()
     if unit == "as configured":

@@ -113,9 +113,7 @@ class LearnedState:
         if any(k not in kept for k in keys):
             return None
         p = self._kf.p
-        return [
-            [p[kept[a][0]][kept[b][0]] * kept[a][1] * kept[b][1] for b in keys] for a in keys
-        ]
+        return [[p[kept[a][0]][kept[b][0]] * kept[a][1] * kept[b][1] for b in keys] for a in keys]
 
     def restore(self, values: Mapping[str, float], *, reset_load: bool = False) -> None:
         """Start from saved values (gradientd.service.state checked them). reset_load: the car may

@@ -272,9 +272,7 @@ def run_scenario(
     runtime = time.perf_counter() - t0
     gate = float(getattr(config.estimator, "speed_gate_mps", 8.0))
     t = np.asarray(result.t_s, dtype=float)
-    bench = (
-        _benchmark(samples, benchmark_params(config, seed, car), t) if with_benchmark else None
-    )
+    bench = _benchmark(samples, benchmark_params(config, seed, car), t) if with_benchmark else None
     score, grade_true = score_result(name, drive, result, gate, runtime)
     if bench is not None:
         ok = np.isfinite(bench) & (np.abs(np.interp(t, drive.truth.t_s, drive.truth.speed_mps))

@@ -52,8 +52,10 @@ def _post_checksum(scheme: str | None) -> Any:
 
 def _limits(signal: Any) -> tuple[float, float]:
     """The physical values a DBC signal's raw field can carry."""
-    raw = (-(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1) if signal.is_signed else (
-        0, (1 << signal.length) - 1
+    raw = (
+        (-(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1)
+        if signal.is_signed
+        else (0, (1 << signal.length) - 1)
     )
     a, b = (raw[0] * signal.scale + signal.offset, raw[1] * signal.scale + signal.offset)
     return (min(a, b), max(a, b))

@@ -121,9 +121,7 @@ def _corrupt(run: Run, index: int) -> tuple[Path, float]:
     prot = protections(run.config)[message.name]
     assert prot is not None
     lines = run.real_log.read_text().splitlines(keepends=True)
-    label = (
-        f"{message.frame_id:08X}#" if message.is_extended_frame else f"{message.frame_id:03X}#"
-    )
+    label = f"{message.frame_id:08X}#" if message.is_extended_frame else f"{message.frame_id:03X}#"
     hits = [i for i, line in enumerate(lines) if f" {label}" in line]
     i = hits[index]
     head, data_hex = lines[i].rstrip("\n").split("#")
