@@ -74,6 +74,7 @@ fi
 
 phase "ruff"
 .venv/bin/ruff check .
+.venv/bin/ruff format --check .
 
 phase "mypy (config in pyproject.toml)"
 .venv/bin/mypy
