@@ -33,7 +33,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gradientd.model.params import EngineEnvelope, PlausibilitySettings
+from gradientd.model.plausibility_settings import EngineEnvelope, PlausibilitySettings
 
 __all__ = ["WheelCheck", "check_row", "max_torque_nm", "max_torque_nm_array", "torque_limits"]
 

@@ -17,7 +17,7 @@ import pytest
 from gradientd.config import load_config
 from gradientd.estimation.plausibility import WheelCheck
 from gradientd.evaluation.faults import FAULTS, _stream, run_fault, with_wheel_values
-from gradientd.model.params import PlausibilitySettings
+from gradientd.model.plausibility_settings import PlausibilitySettings
 from gradientd.sim import build_drive
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "sim-xkr-calibrated.yaml"
