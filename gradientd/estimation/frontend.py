@@ -255,6 +255,7 @@ class Estimator:
         self._jerk.reset()
         if self._conv_map is not None:
             self._conv_map.reset()
+        self._pred.reset()
         self.method.reset()
 
     @property

@@ -390,11 +390,30 @@ def _front_end_arrays(
         engine_env = vehicle.engine or pl.default_engine
         torque = vals[_TORQUE]
         conv = md.mu != LOCKUP
+        brake_all = vals[_BRAKE]
         for i in np.flatnonzero(cand).tolist():
             reasons[i] = check_row(
                 pl, engine_env, pl.checks, float(exp[i]), float(eng[i]), float(inp[i]),
-                float(torque[i]), conv,
+                float(torque[i]), conv, float(brake_all[i]),
             )  # fmt: skip
+        if "brake_with_drive" in pl.checks:
+            # as FlatRoadPrediction decides it row by row: over the rows with every input
+            # fresh, the brake and the drive coinciding for brake_drive_min_s on end trip
+            # it; it stays suspect from a trip until a row where the brake reads released
+            ok = np.flatnonzero(inputs_ok)
+            both = reasons[ok] == "brake_with_drive"
+            k = np.arange(ok.size)
+            run0 = np.maximum.accumulate(np.where(both, -1, k)) + 1  # each run's first row
+            t_ok = tr[ok]
+            trip = both & (t_ok - t_ok[np.minimum(run0, ok.size - 1)] >= pl.brake_drive_min_s)
+            released = ~(brake_all[ok] > pl.brake_drive_min_bar)
+            latched_ok = np.maximum.accumulate(np.where(trip, k, -1)) > np.maximum.accumulate(
+                np.where(released, k, -1)
+            )
+            latched = np.zeros(m, dtype=bool)
+            latched[ok] = latched_ok
+            reasons = np.where((reasons == "brake_with_drive") & ~latched, "", reasons)
+            reasons = np.where(cand & (reasons == "") & latched, "brake_with_drive", reasons)
     implausible_row = reasons != ""
     model_ok = geared & ~implausible_row & ~clutch_open & ~pressed
     brake = vals[_BRAKE]

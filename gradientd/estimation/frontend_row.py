@@ -100,10 +100,15 @@ class FrontRow:
 
 
 class FlatRoadPrediction:
-    """Gear, ratio, converter/clutch, plausibility and a_flat of one row (no state of its
-    own: the config's constants, the held values passed in)."""
+    """Gear, ratio, converter/clutch, plausibility and a_flat of one row (the config's
+    constants, the held values passed in; its one state: a brake held suspect by the
+    brake_with_drive check until it reads released)."""
 
     __slots__ = (
+        "_brake_latched",
+        "_brake_min_s",
+        "_brake_release_bar",
+        "_brake_t0",
         "_clutch_max",
         "_coeffs",
         "_conv",
@@ -144,6 +149,15 @@ class FlatRoadPrediction:
         self._plaus_engine = vehicle.engine or pl.default_engine
         self._gate = settings.speed_gate_mps
         self._shift_hold = settings.shift_holdoff_s
+        self._brake_release_bar = pl.brake_drive_min_bar
+        self._brake_min_s = pl.brake_drive_min_s
+        self._brake_latched = False
+        self._brake_t0 = math.nan  # since when the brake and the drive coincide
+
+    def reset(self) -> None:
+        """Forget the suspect brake (a new recording)."""
+        self._brake_latched = False
+        self._brake_t0 = math.nan
 
     def predict(
         self,
@@ -177,6 +191,9 @@ class FlatRoadPrediction:
         sr = math.nan
         if not wheels_ok and v >= self._gate:
             reason = "wheel_speeds"
+        both = False  # the brake and the drive coincide on this row
+        if self._brake_latched and not val[_BRAKE] > self._brake_release_bar:
+            self._brake_latched = False  # released: believed again
         if gear >= 0:
             ratio_gear = eta_gear = gear
         elif gear == _SHIFTING and fwd_gear > 0:
@@ -226,6 +243,16 @@ class FlatRoadPrediction:
                 and t - t_shift >= self._shift_hold
             ):
                 reason = self._plausible(v, ratio, md, val)
+                if reason == "brake_with_drive":
+                    both = True
+                    if self._brake_t0 != self._brake_t0:
+                        self._brake_t0 = t
+                    if t - self._brake_t0 >= self._brake_min_s:
+                        self._brake_latched = True
+                    elif not self._brake_latched:
+                        reason = ""  # (a change of pedals, so far)
+                if not reason and self._brake_latched:
+                    reason = "brake_with_drive"
             if not reason and not clutch_open and not pressed:
                 brake = val[_BRAKE]
                 bp = brake if brake > 0.0 else 0.0
@@ -250,6 +277,8 @@ class FlatRoadPrediction:
                         self._coeffs,
                     )  # fmt: skip
 
+        if not both:
+            self._brake_t0 = math.nan
         return a, ratio_gear, ratio, mu, slip, reason, clutch_open, traction, sr
 
     def _plausible(self, v: float, ratio: float, md: Modes, val: list[float]) -> str:
@@ -268,5 +297,5 @@ class FlatRoadPrediction:
         )
         return check_row(
             self._plaus, self._plaus_engine, self._plaus_checks, expected, engine, turbine,
-            val[_TORQUE], md.mu != LOCKUP,
+            val[_TORQUE], md.mu != LOCKUP, val[_BRAKE],
         )  # fmt: skip

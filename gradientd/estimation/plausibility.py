@@ -20,9 +20,12 @@ inputs agree again): a contradicting input never gives a VALID estimate.
     torque_envelope  engine torque outside the engine's envelope at its speed:
                      min(max_torque_nm, max_power_kw / omega) plus a margin; overrun drag
                      beyond -(0.35 max torque)
+    brake_with_drive a brake pressure while the engine drives hard (issue #25: a pressure
+                     stuck on); the front end keeps the brake suspect until it reads
+                     released (gradientd.estimation.frontend_row, frontend_batch)
     cvt_ratio        (gradientd.estimation.frontend) a CVT's ratio outside cvt_ratio_range
 
-Thresholds: ``estimator.plausibility:`` (gradientd.model.params.PlausibilitySettings); the
+Thresholds: ``estimator.plausibility:`` (gradientd.model.plausibility_settings); the
 engine envelope: ``vehicle.engine`` (a generous default without it).
 """
 
@@ -159,12 +162,14 @@ def check_row(
     input_rpm: float,
     torque_nm: float,
     converter: bool,
+    brake_bar: float = 0.0,
 ) -> str:
     """The first failed check's name, "" when the inputs agree.
 
     expected_input_rpm: wheel speed through the gear's ratio and the final drive (NaN for
     a CVT, whose ratio is measured from these very speeds); engine_rpm / input_rpm: the
-    mapped speeds (NaN when not mapped); converter: an automatic's converter between them.
+    mapped speeds (NaN when not mapped); converter: an automatic's converter between them;
+    brake_bar: the brake pressure (0 where only a switch is mapped: never implausible).
     """
     running = p.min_running_rpm <= engine_rpm <= engine.max_rpm * 1.1
     if "engine_speed" in checks and engine_rpm == engine_rpm and not running:
@@ -193,4 +198,8 @@ def check_row(
         lo, hi = torque_limits(engine, rpm if rpm == rpm else 0.0, p.torque_margin)
         if not lo <= torque_nm <= hi:
             return "torque_envelope"
+    if "brake_with_drive" in checks and brake_bar > p.brake_drive_min_bar:
+        rpm = engine_rpm if engine_rpm == engine_rpm else expected_input_rpm
+        if torque_nm > p.brake_drive_torque_rel * max_torque_nm(engine, rpm if rpm == rpm else 0.0):
+            return "brake_with_drive"
     return ""

@@ -34,6 +34,7 @@ PLAUSIBILITY_CHECKS = (
     "converter_ratio",
     "gear_ratio",
     "torque_envelope",
+    "brake_with_drive",
 )
 
 
@@ -59,6 +60,18 @@ class PlausibilitySettings:
     min_running_rpm: float = 300.0  # below: the engine is not running (while in gear)
     max_converter_speed_ratio: float = 1.5  # turbine / engine; overrun stays near 1
     torque_margin: float = 0.10  # over the engine's envelope (ECU torque tolerance)
+    # brake_with_drive: a brake pressure above brake_drive_min_bar while the engine gives
+    # more than brake_drive_torque_rel of what it can at its speed, for brake_drive_min_s
+    # on end. A driver does not brake on load for that long, and cars with a brake
+    # override cut the torque when both pedals are pressed; a brake pressure stuck on (or
+    # read from another signal) does. The pedals overlap only in a change from one to the
+    # other: on the simulator's clean drives up to 0.26 of the envelope with the brake
+    # above 2 bar, never for 0.5 s (scripts/brake-drive-survey.py). Once tripped the brake
+    # stays suspect until it reads released (<= brake_drive_min_bar): a pressure stuck on
+    # is not believed again when the throttle closes.
+    brake_drive_min_bar: float = 2.0
+    brake_drive_torque_rel: float = 0.2
+    brake_drive_min_s: float = 0.5
     # the envelope of a car whose config has no vehicle.engine (generous: any car's)
     default_engine: EngineEnvelope = field(
         default_factory=lambda: EngineEnvelope(1500.0, 600.0, 9000.0)
@@ -100,6 +113,13 @@ def parse_plausibility(sec: Section) -> PlausibilitySettings:
             "max_converter_speed_ratio", d.max_converter_speed_ratio, gt=1.0, le=5.0
         ),
         torque_margin=sec.number("torque_margin", d.torque_margin, ge=0.0, le=1.0),
+        brake_drive_min_bar=sec.number(
+            "brake_drive_min_bar", d.brake_drive_min_bar, gt=0.0, le=50.0
+        ),
+        brake_drive_torque_rel=sec.number(
+            "brake_drive_torque_rel", d.brake_drive_torque_rel, gt=0.0, le=1.5
+        ),
+        brake_drive_min_s=sec.number("brake_drive_min_s", d.brake_drive_min_s, ge=0.0, le=60.0),
     )
     sec.finish()
     return out
