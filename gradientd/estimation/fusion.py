@@ -122,7 +122,14 @@ _ALT = Signal.ALTITUDE
 _FIX = Signal.GNSS_FIX
 _NAN = math.nan
 _VALID = Status.VALID
+_IMPLAUSIBLE = Status.IMPLAUSIBLE_INPUT
 _REVERSE = int(Gear.REVERSE)
+# the front end's plausibility reasons that make the wheel speed itself suspect: the
+# kinematic side differentiates it, so it is not used either (a speed unit confused, a
+# frozen or saturated sensor show as the wheels against the engine through the ratio).
+# Not cvt_ratio: a CVT's ratio leaves its configured range on clean drives (the Civic's
+# motorway and kickdown: 10-31 coverage points; scripts/clean-compare.py).
+_SPEED_REASONS = frozenset({"wheel_speeds", "gear_ratio"})
 
 # Estimate.source (GradientSource in dbc/gradientd.dbc): where a valid gradient came from.
 FORCE_BALANCE = 0  # the sensorless force balance (paper, robust; fusion's fallback)
@@ -155,6 +162,7 @@ class FusionMethod(FusionFilter):
         "_lead_last",
         "_m0",
         "_max_accel",
+        "_max_s",
         "_noise",
         "_opt",
         "_prior",
@@ -213,6 +221,8 @@ class FusionMethod(FusionFilter):
         self._stale_a = settings.staleness(_ACCEL)
         self._max_accel = opt.max_abs_accel_mps2
         self._k_env_hold = settings.envelope.holdoff_s
+        # the front end's envelope on the gradient holds for the kinematic side too
+        self._max_s = _G * math.sin(math.radians(settings.envelope.max_abs_grade_deg))
         self._frozen = FrozenCheck(opt.frozen_s, opt.min_speed_mps)
         self._disagree = DisagreementCheck(
             opt.max_disagreement_mps2, opt.disagreement_min_s, opt.disagreement_hold_s
@@ -414,6 +424,9 @@ class FusionMethod(FusionFilter):
             self._t_gear = t
         # the kinematic measurement z = s + o + kappa P - tau J - eps Q
         k_ok = False
+        speed_bad = row.status is _IMPLAUSIBLE and row.reason in _SPEED_REASONS
+        if speed_bad:
+            self._t_env_k = t
         if kin.valid:
             if abs(kin.accel_mps2) > self._max_accel:
                 self._t_env_k = t
@@ -503,13 +516,16 @@ class FusionMethod(FusionFilter):
                 s += dz - thr if dz > thr else (dz + thr if dz < -thr else 0.0)
             lead = lag * self._trend(t, s) if opt.trend_window_s > 0.0 else 0.0
             s += lead
-            self._s_last, self._var_last, self._lead_last = s, var, lead
-            self._dist = 0.0
-            return self._estimate(t, v, am_f, af, s, var, source, lead)
+            if abs(s) <= self._max_s:
+                self._s_last, self._var_last, self._lead_last = s, var, lead
+                self._dist = 0.0
+                return self._estimate(t, v, am_f, af, s, var, source, lead)
+            # a gradient no road has: the kinematic side is not used for the hold-off
+            self._t_env_k = t
         if self._tr:
             self._tr.clear()
             self._tr_sums.resum(())
-        if fresh and self._var_last < math.inf and not self._disagree.holding(t):
+        if fresh and not speed_bad and self._var_last < math.inf and not self._disagree.holding(t):
             # the gradient held across the few metres where the wheel speeds are no good
             walk = opt.grade_walk_mps2_per_sqrt_m
             var = self._var_last + walk * walk * self._dist
