@@ -367,6 +367,7 @@ def _front_end_arrays(
     # estimate could be valid, exactly as the streaming front end decides it
     pl = settings.plausibility
     gate = settings.speed_gate_mps
+    brake = vals[_BRAKE]
     reasons = np.where(geared & reason_cvt, "cvt_ratio", "").astype(object)
     reasons = np.where(inputs_ok & wheels_bad & (v >= gate) & (reasons == ""), "wheel_speeds",
                        reasons)  # fmt: skip
@@ -390,11 +391,10 @@ def _front_end_arrays(
         engine_env = vehicle.engine or pl.default_engine
         torque = vals[_TORQUE]
         conv = md.mu != LOCKUP
-        brake_all = vals[_BRAKE]
         for i in np.flatnonzero(cand).tolist():
             reasons[i] = check_row(
                 pl, engine_env, pl.checks, float(exp[i]), float(eng[i]), float(inp[i]),
-                float(torque[i]), conv, float(brake_all[i]),
+                float(torque[i]), conv, float(brake[i]),
             )  # fmt: skip
         if "brake_with_drive" in pl.checks:
             # as FlatRoadPrediction decides it row by row: over the rows with every input
@@ -406,7 +406,7 @@ def _front_end_arrays(
             run0 = np.maximum.accumulate(np.where(both, -1, k)) + 1  # each run's first row
             t_ok = tr[ok]
             trip = both & (t_ok - t_ok[np.minimum(run0, ok.size - 1)] >= pl.brake_drive_min_s)
-            released = ~(brake_all[ok] > pl.brake_drive_min_bar)
+            released = ~(brake[ok] > pl.brake_drive_min_bar)
             latched_ok = np.maximum.accumulate(np.where(trip, k, -1)) > np.maximum.accumulate(
                 np.where(released, k, -1)
             )
@@ -416,7 +416,6 @@ def _front_end_arrays(
             reasons = np.where(cand & (reasons == "") & latched, "brake_with_drive", reasons)
     implausible_row = reasons != ""
     model_ok = geared & ~implausible_row & ~clutch_open & ~pressed
-    brake = vals[_BRAKE]
     bp = np.where(brake > 0.0, brake, 0.0)
     if settings.model == "driveline":
         drv = DrivelineModel.build(vehicle)

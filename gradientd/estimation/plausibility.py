@@ -193,13 +193,17 @@ def check_row(
             lo, hi = p.engine_speed_ratio
             if not lo * expected_input_rpm <= engine_rpm <= hi * expected_input_rpm + 300.0:
                 return "gear_ratio"
+    # the engine's speed for its envelope: mapped, else the wheels' through the gear
+    rpm = engine_rpm if engine_rpm == engine_rpm else expected_input_rpm
+    rpm = rpm if rpm == rpm else 0.0
     if "torque_envelope" in checks:
-        rpm = engine_rpm if engine_rpm == engine_rpm else expected_input_rpm
-        lo, hi = torque_limits(engine, rpm if rpm == rpm else 0.0, p.torque_margin)
+        lo, hi = torque_limits(engine, rpm, p.torque_margin)
         if not lo <= torque_nm <= hi:
             return "torque_envelope"
-    if "brake_with_drive" in checks and brake_bar > p.brake_drive_min_bar:
-        rpm = engine_rpm if engine_rpm == engine_rpm else expected_input_rpm
-        if torque_nm > p.brake_drive_torque_rel * max_torque_nm(engine, rpm if rpm == rpm else 0.0):
-            return "brake_with_drive"
+    if (
+        "brake_with_drive" in checks
+        and brake_bar > p.brake_drive_min_bar
+        and torque_nm > p.brake_drive_torque_rel * max_torque_nm(engine, rpm)
+    ):
+        return "brake_with_drive"
     return ""
