@@ -24,6 +24,7 @@ reason, and counts the others in one warning line. `load_dbc` loads a file the s
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
 from collections.abc import Iterable, Mapping
@@ -34,9 +35,13 @@ import cantools
 from cantools.database import Database
 
 from gradientd import bundled
-from gradientd.can.dbc_bounds import check_dbc_bounds, check_parse_cost, signal_problem
+from gradientd.can.dbc_bounds import (
+    check_dbc_bounds,
+    check_file_parse_cost,
+    check_parse_cost,
+    signal_problem,
+)
 from gradientd.can.dbc_text import compose
-from gradientd.files import read_regular
 from gradientd.validate import ConfigError
 
 log = logging.getLogger("gradientd")
@@ -247,15 +252,10 @@ def read_dbc(path: str | Path, text: str | None = None, made: bool = False) -> D
     gradientd.can.dbc_text); see the module docstring. Raises ConfigError only when
     cantools cannot parse the file even with the broken parts blanked out. `made`: `text`
     is a generator script's output, not the file's."""
-    if text is None:  # the file alone first: a huge one is refused before composing it
-        # (1.3 s for 31 MiB)
-        try:
-            raw = read_regular(path, MAX_DBC_BYTES)
-        except OSError:
-            raw = None  # compose names what is wrong with it
-        if raw is not None:
-            check_parse_cost(raw, path)
-        del raw
+    if text is None:  # the file alone first: a huge one is refused before composing it,
+        # after reading little more of it than the bound's worth
+        with contextlib.suppress(OSError):  # compose names what is wrong with the file
+            check_file_parse_cost(path, MAX_DBC_BYTES)
     composed = compose(path, MAX_DBC_BYTES, text, made)
     try:
         # its includes in place, before cantools sees any of it: bounded by its cost

@@ -6,7 +6,8 @@ holds ~220 bytes per character of it (scripts/dbc-cost.py: a 31 MB DBC under the
 file cap took 1.3 GB RSS and 38 s here, 644 MB in the issue, where the unit allows 256 MB;
 a DBC of one 2 MB comment, 447 MB). `check_parse_cost` counts the tokens first (one
 regular expression over the bytes whose quantifiers are possessive, so that it holds no
-such state itself; it stops at the cap: 0.1 s at most) and refuses, with one line, a DBC
+such state itself; it stops at the cap: 0.1 s at most; of a file it reads only a prefix
+long enough to decide, `check_file_parse_cost`) and refuses, with one line, a DBC
 of more than MAX_DBC_TOKENS tokens or with a string longer than MAX_STRING_BYTES, before
 any of it is parsed (gradientd.can.dbc, on every DBC it reads).
 
@@ -23,8 +24,10 @@ calls it before cantools' strict parse of a whole DBC (`parse_dbc`); its lenient
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
+from gradientd.files import open_regular
 from gradientd.validate import ConfigError
 
 MAX_MESSAGE_BYTES = 64  # CAN FD
@@ -96,28 +99,54 @@ def check_dbc_bounds(text: str, path: str | Path) -> None:
 
 def count_tokens(data: bytes | str, limit: int | None = None) -> int:
     """The DBC's tokens, counting stops past `limit` (then limit + 1)."""
-    return _scan(data, limit)[0]
+    return _scan(data, limit).tokens
 
 
-def _scan(data: bytes | str, limit: int | None) -> tuple[int, int, int]:
-    """(tokens, the longest string's length, its offset); stops past `limit` tokens or
-    at the first string longer than MAX_STRING_BYTES."""
-    n = longest = at = 0
+@dataclass(frozen=True)
+class _Scan:
+    """How far a scan got: tokens, where a string over MAX_STRING_BYTES starts (-1: none
+    found), and where the scan of a longer prefix resumes (`last`: the start of the first
+    token the prefix may have cut)."""
+
+    tokens: int = 0
+    long_string_at: int = -1
+    last: int = 0
+
+
+def _scan(
+    data: bytes | bytearray | str,
+    limit: int | None,
+    resume: _Scan | None = None,
+    whole: bool = True,
+) -> _Scan:
+    """The tokens (stops past `limit` tokens or at the first string longer than
+    MAX_STRING_BYTES). Not `whole`: `data` is a prefix of the file, and a token that
+    ends within a byte of its end may be cut (a word, a string, or a string's escape cut
+    from its backslash, which reads as two tokens): it is not counted, and the scan of a
+    longer prefix resumes at it (`resume`); a string over the bound is over it in the
+    file too (the file's is at least as long)."""
+    start = resume or _Scan()
+    n = start.tokens
     if isinstance(data, str):
         pattern, quote = _TOKEN_TEXT, '"'
     else:
         pattern, quote = _TOKEN, 0x22  # type: ignore[assignment]
-    for m in pattern.finditer(data):  # type: ignore[arg-type]
+    prev = m = None
+    for match in pattern.finditer(data, start.last):  # type: ignore[arg-type]
+        prev, m = m, match
         n += 1
-        if data[m.start()] == quote:
-            size = m.end() - m.start()
-            if size > longest:
-                longest, at = size, m.start()
-                if size > MAX_STRING_BYTES:
-                    break
+        begin = m.start()
+        if data[begin] == quote and m.end() - begin > MAX_STRING_BYTES:
+            return _Scan(n, begin, begin)
         if limit is not None and n > limit:
             break
-    return n, longest, at
+    last = len(data)
+    if not whole:  # at most the last two tokens end within a byte of the prefix's end
+        for cut in (m, prev):
+            if cut is None or cut.end() < len(data) - 1:
+                break
+            n, last = n - 1, cut.start()
+    return _Scan(n, -1, last)
 
 
 def parse_cost(data: bytes | str) -> int:
@@ -126,22 +155,29 @@ def parse_cost(data: bytes | str) -> int:
     return COST_BYTES_PER_TOKEN * count_tokens(raw)
 
 
-def check_parse_cost(data: bytes | str, path: str | Path, limit: int | None = None) -> None:
-    """Raise a ConfigError if parsing the DBC (its bytes, or its text with its includes in
-    place) would cost more than the budget: more than `limit` tokens, default
+def check_parse_cost(
+    data: bytes | bytearray | str, path: str | Path, limit: int | None = None
+) -> None:
+    """Raise a ConfigError if parsing the DBC (its bytes, or its text with its includes
+    in place) would cost more than the budget: more than `limit` tokens, default
     MAX_DBC_TOKENS, or a string over MAX_STRING_BYTES."""
     limit = MAX_DBC_TOKENS if limit is None else limit
-    tokens, longest, at = _scan(data, limit)
-    if longest > MAX_STRING_BYTES:
+    _refuse_if_costly(data, path, limit, _scan(data, limit))
+
+
+def _refuse_if_costly(
+    data: bytes | bytearray | str, path: str | Path, limit: int, scan: _Scan
+) -> None:
+    if scan.long_string_at >= 0:
         newline = "\n" if isinstance(data, str) else b"\n"
         raise ConfigError(
             f"DBC too large to parse within the memory budget: a quoted string of more than "
             f"{MAX_STRING_BYTES:,} bytes (cantools holds ~220 bytes per character while it "
             "reads one): shorten that comment",
             file=path,
-            line=data.count(newline, 0, at) + 1,  # type: ignore[arg-type]
+            line=data.count(newline, 0, scan.long_string_at) + 1,  # type: ignore[arg-type]
         )
-    if tokens <= limit:
+    if scan.tokens <= limit:
         return
     mib = COST_BYTES_PER_TOKEN * limit / 2**20
     raise ConfigError(
@@ -151,3 +187,36 @@ def check_parse_cost(data: bytes | str, path: str | Path, limit: int | None = No
         "messages the config maps (and the output message)",
         file=path,
     )
+
+
+def check_file_parse_cost(
+    path: str | Path, max_bytes: int, limit: int | None = None, first_bytes: int = 1 << 18
+) -> None:
+    """`check_parse_cost` on a file, read only as far as it needs: a growing prefix
+    (`first_bytes`, then as far as the bound would reach at its density), each scanned
+    on from the last one's last token, so a DBC far over the bound is refused after reading a little
+    more than the bound's worth of it.
+
+    The tokens a prefix's scan counts are the file's (the one it may have cut is left to
+    the next prefix, `_scan`), and a string it finds over the bound is over it in the
+    file, so a refusal of a prefix is the file's. Reading all of an 8 MiB DBC into fresh
+    memory took 0.4-0.5 s in user-mode-linux, where its refusal should take a fraction of
+    a second (tests/hil/test_faults_dbc_cost.py). Raises the OSError of `open_regular`.
+    """
+    limit = MAX_DBC_TOKENS if limit is None else limit
+    data = bytearray()
+    want = first_bytes
+    scan = None
+    with open_regular(path, max_bytes) as f:
+        while True:
+            data += f.read(min(want, max_bytes + 1) - len(data))
+            end = len(data) < want or len(data) > max_bytes  # the end (or the reader's cap)
+            scan = _scan(data, limit, scan, whole=end)  # on from where the last one stopped
+            _refuse_if_costly(data, path, limit, scan)
+            if end:
+                return
+            # the next prefix: where the bound would fall at this prefix's density (and a
+            # margin), so that a refusal reads little past it; at least a quarter more, at
+            # most 4x (a file far under the bound is read in a few steps)
+            ahead = int(len(data) * (limit + 1) / max(scan.tokens, 1) * 1.05)
+            want = min(max(ahead, len(data) + len(data) // 4 + 1), 4 * len(data))

@@ -9,7 +9,7 @@ measure the load):
   by its length, naming its line;
 - one over it, and one of 31 MB (under the 32 MiB file cap: 1.3 GB and 38 s for cantools),
   are refused with one line naming the file, before cantools sees them, in well under a
-  second and without growing the process beyond reading the file;
+  second, after reading only a prefix of the file (its size does not matter);
 - the largest DBC opendbc ships is well inside the bound;
 - the cost estimate (tokens x COST_BYTES_PER_TOKEN) is within 25 % of what the parse took.
 """
@@ -85,7 +85,7 @@ def test_a_dbc_over_the_bound_is_refused_fast_with_one_line(tmp_path, size_mib) 
     )
     assert r["error"] is not None and "too large to parse within the memory budget" in r["error"]
     assert r["cpu_s"] < 1.5  # 0.27-0.30 s unloaded
-    assert r["rss_mib"] < BASE_RSS_MIB + 2.2 * size_mib + 20  # the file read (twice at most)
+    assert r["rss_mib"] < BASE_RSS_MIB + 8  # a prefix read (~1.3 MiB), whatever the size
     with pytest.raises(ConfigError) as info:
         read_dbc(path)
     message = str(info.value)
@@ -103,7 +103,7 @@ def test_one_long_comment_is_refused_fast_with_its_line(tmp_path) -> None:
     print(f"2 MiB comment: refused in {r['s']:.2f} s ({r['cpu_s']:.2f} s of CPU), peak RSS "
           f"{r['rss_mib']:.0f} MiB")  # fmt: skip
     assert r["error"] is not None and "a quoted string of more than 16,384 bytes" in r["error"]
-    assert r["cpu_s"] < 1.5 and r["rss_mib"] < BASE_RSS_MIB + 2.2 * 2 + 20
+    assert r["cpu_s"] < 1.5 and r["rss_mib"] < BASE_RSS_MIB + 8
     with pytest.raises(ConfigError) as info:
         read_dbc(path)
     assert info.value.line == text.count("\n") + 2

@@ -7,7 +7,9 @@ during that reload took 8.8 s).
   budget under the unit's MemoryMax, and the output goes on meanwhile.
 - An 8 MiB DBC (1.6 M tokens; the 31 MiB case is tests/can/test_dbc_cost.py's: the
   UML guest has 256 MiB in all) and one with a 2 MiB comment: "reload refused" in under a
-  second each, one line naming the bound, no RSS growth beyond reading the file.
+  second each, one line naming the bound, no RSS growth beyond reading a prefix of the
+  file (gradientd.can.dbc_bounds.check_file_parse_cost: reading all 8 MiB into fresh
+  memory took 0.4-0.5 s in user-mode-linux, and the refusal 0.9-1.6 s in all).
 - SIGTERM a moment into the reload of the large DBC: the process ends within a second.
 
 Every time bound is the daemon's own time: beyond what load took of it in the same run
@@ -149,7 +151,7 @@ def test_a_big_dbc_by_sighup_is_bounded_and_refused_fast_past_the_bound(
     assert "a quoted string of more than 16,384 bytes" in log
     assert log.count("reload refused, keeping the running config") == 2
     assert hwm_large < MEMORY_MAX_MIB * 0.75  # the unit's MemoryMax, with a margin
-    assert hwm_huge - hwm_large < 2 * 8 + 8  # the file read, nothing parsed
+    assert hwm_huge - hwm_large < 8  # a prefix of the file read (~1.3 MiB), nothing parsed
     assert max(took_refused) < 1.0
     assert own < 1.0  # the output never stalled for long (beyond what load took)
     assert faultkit.daemon_log_problems(log) == []
