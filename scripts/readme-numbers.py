@@ -63,7 +63,9 @@ def _run(argv: list[str], timeout: float = 600) -> str:
 
 
 def _collected(*args: str) -> str:
-    out = _run([PYTHON, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", *args])
+    out = _run(
+        [PYTHON, "-m", "pytest", "--collect-only", "-q", "-n", "0", "-p", "no:cacheprovider", *args]
+    )
     # "N tests collected", or "N/TOTAL tests collected (K deselected)" with -m
     m = re.search(r"^(\d+)(?:/\d+)? tests? collected", out, re.M)
     if not m:

@@ -84,7 +84,7 @@ phase "pyright (config in pyproject.toml)"
 
 phase "unit and integration tests, the slow ones included" "3-9 min; one dot per test"
 heartbeat_start
-.venv/bin/python -m pytest -q -p no:cacheprovider -m "not hil" --durations=15 \
+.venv/bin/python -m pytest -q -n 0 -p no:cacheprovider -m "not hil" --durations=15 \
     --ignore=tests/hil tests | tee -a "$PYTEST_LOG"
 heartbeat_stop
 
@@ -102,6 +102,6 @@ phase "hardware-in-the-loop tests on vcan" \
     "10-15 min: boots user-mode-linux where this kernel has no vcan, then one line per test"
 heartbeat_start
 GRADIENTD_REQUIRE_VCAN=1 scripts/vcan-run --timeout 2400 -- \
-    env PYTHONUNBUFFERED=1 .venv/bin/python -m pytest -v -p no:cacheprovider -m hil \
+    env PYTHONUNBUFFERED=1 .venv/bin/python -m pytest -v -n 0 -p no:cacheprovider -m hil \
     --durations=10 tests/hil | tee -a "$PYTEST_LOG"
 heartbeat_stop
