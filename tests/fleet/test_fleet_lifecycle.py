@@ -45,10 +45,18 @@ def many(source_logs, tmp_path_factory) -> Path:
     return root
 
 
+def _sigint_default() -> None:
+    """In the child before exec: Ctrl-C's default. A background job of a non-interactive
+    shell (`.ci/run &`) inherits SIGINT ignored, as POSIX says, and Python then leaves it
+    ignored: the batch would run to its end, exit 0, on the test's SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(inputs: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
     argv = [sys.executable, "-m", "gradientd", "batch", str(inputs), "--out", str(out),
             "--config", str(CONFIG), "--jobs", "2", "--quiet", *extra]  # fmt: skip
-    return subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    return subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_sigint_default)  # fmt: skip
 
 
 def wait_for(what, timeout_s: float = 120.0, label: str = "") -> None:
