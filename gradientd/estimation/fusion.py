@@ -83,7 +83,7 @@ import math
 from collections import deque
 
 from gradientd.estimation.frontend import Estimator, FrontRow
-from gradientd.estimation.fusion_checks import DisagreementCheck, FrozenCheck
+from gradientd.estimation.fusion_checks import AccelGainCheck, DisagreementCheck, FrozenCheck
 from gradientd.estimation.fusion_filter import FusionFilter
 from gradientd.estimation.fusion_gnss import GnssAltitude
 from gradientd.estimation.fusion_noise import RoadNoise
@@ -152,6 +152,7 @@ class FusionMethod(FusionFilter):
         "_fd_r",
         "_front",
         "_frozen",
+        "_gain",
         "_gear_prev",
         "_gnss",
         "_gust_tau",
@@ -224,6 +225,16 @@ class FusionMethod(FusionFilter):
         # the front end's envelope on the gradient holds for the kinematic side too
         self._max_s = _G * math.sin(math.radians(settings.envelope.max_abs_grade_deg))
         self._frozen = FrozenCheck(opt.frozen_s, opt.min_speed_mps)
+        self._gain = AccelGainCheck(
+            opt.gain_highpass_s,
+            opt.gain_time_constant_s,
+            opt.gain_min_excitation_mps2,
+            opt.gain_min,
+            opt.gain_max,
+            opt.gain_min_correlation,
+            opt.max_abs_fx_mps2,
+            opt.gain_hold_s,
+        )
         self._disagree = DisagreementCheck(
             opt.max_disagreement_mps2, opt.disagreement_min_s, opt.disagreement_hold_s
         )
@@ -306,6 +317,7 @@ class FusionMethod(FusionFilter):
         self.f_updates = 0
         self._disagree.reset()
         self._frozen.reset()
+        self._gain.reset()
         self._noise.reset()
         self._tr.clear()
         self._tr_sums.resum(())
@@ -314,6 +326,11 @@ class FusionMethod(FusionFilter):
     def disagreements(self) -> int:
         """How often the accelerometer disagreed with the force balance (each time once)."""
         return self._disagree.count
+
+    @property
+    def accel_gain_check(self) -> AccelGainCheck:
+        """The accelerometer's range and fast-part check (its failures, latest gain)."""
+        return self._gain
 
     # -- per row ------------------------------------------------------------------
     def step(self, row: FrontRow) -> Estimate:
@@ -405,6 +422,7 @@ class FusionMethod(FusionFilter):
         fresh = self._frozen.fresh(t, f_x, fresh, v)
         if fresh:
             self._seen_accel = True
+            self._gain.reading(t, f_x)
         hint = row.accel_measured_mps2 if row.have_slopes else 0.0
         traction = self._traction(row, f_x, fresh)
         kin = self._kin.advance(t, v, f_x, fresh, traction, hint, fresh)
@@ -427,6 +445,15 @@ class FusionMethod(FusionFilter):
         speed_bad = row.status is _IMPLAUSIBLE and row.reason in _SPEED_REASONS
         if speed_bad:
             self._t_env_k = t
+            self._gain.gap()
+        elif kin.moving and row.gear != _REVERSE and t - self._t_gear >= opt.shift_settle_s:
+            # the accelerometer's fast part against dv/dt's, both lag-matched (reversing,
+            # the unsigned wheel speed's dv/dt has the opposite sign: the gain reads -1; a
+            # shift shakes the driveline, and the wheels' dv/dt with it, for a moment)
+            self._gain.step(t, kin.accel_mps2, kin.z + kin.accel_mps2)
+        else:
+            self._gain.gap()
+        accel_bad = self._gain.holding(t)
         if kin.valid:
             if abs(kin.accel_mps2) > self._max_accel:
                 self._t_env_k = t
@@ -471,7 +498,7 @@ class FusionMethod(FusionFilter):
             self._disagree.step(t, s_k, s_f, spread)
         else:
             self._noise.idle(t)
-        k_ok = k_ok and not self._disagree.holding(t)
+        k_ok = k_ok and not accel_bad and not self._disagree.holding(t)
         if k_ok and t - self._t_upd >= opt.update_period_s:
             # the window already delays the wheel speeds by the current tau: the filter
             # sees z - tau J, the model's z without that correction
@@ -525,7 +552,13 @@ class FusionMethod(FusionFilter):
         if self._tr:
             self._tr.clear()
             self._tr_sums.resum(())
-        if fresh and not speed_bad and self._var_last < math.inf and not self._disagree.holding(t):
+        if (
+            fresh
+            and not speed_bad
+            and not accel_bad
+            and self._var_last < math.inf
+            and not self._disagree.holding(t)
+        ):
             # the gradient held across the few metres where the wheel speeds are no good
             walk = opt.grade_walk_mps2_per_sqrt_m
             var = self._var_last + walk * walk * self._dist

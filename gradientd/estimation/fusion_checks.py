@@ -1,5 +1,6 @@
-"""The fusion method's own checks on the accelerometer: frozen, and disagreeing with the
-force balance (gradientd.estimation.fusion calls them once per row).
+"""The fusion method's own checks on the accelerometer: frozen, out of range, its fast
+part against dv/dt's, and disagreeing with the force balance
+(gradientd.estimation.fusion calls them once per row).
 
 - frozen: a live accelerometer changes from sample to sample (road and engine vibration,
   quantisation noise); the same value for `frozen_s` while the car moves is a substitute
@@ -7,20 +8,41 @@ force balance (gradientd.estimation.fusion calls them once per row).
 - disagreement: the kinematic and the force-balance gradient further apart than their
   one-sigmas allow (5 sigma, at least `max_disagreement_mps2`) for `disagreement_min_s`:
   the accelerometer reads nonsense its sender does not flag; it is then not used for
-  `disagreement_hold_s`.
+  `disagreement_hold_s`;
+- gain (issue #25): the grade changes slowly with distance, so the fast part of what the
+  accelerometer reads is the fast part of dv/dt (plus the body's pitch under it, a few
+  per cent). Both lag-matched through the kinematic window, each high-passed
+  (`gain_highpass_s`), the first regressed on the second with exponential forgetting
+  (`gain_time_constant_s`), once dv/dt's fast part has `gain_min_excitation_mps2` RMS:
+  a gain outside [`gain_min`, `gain_max`] or a correlation below `gain_min_correlation`
+  is an accelerometer that does not measure this car's acceleration (a sign flip reads
+  -1, a scale error its factor, a zero or frozen sensor 0, garbage or a delay a low
+  correlation). Its range: |f_x| above `max_abs_fx_mps2` (no road car does 1.3 g) is
+  no reading either. Either holds the accelerometer for `gain_hold_s`, and a failed
+  gain check until it has passed again for `gain_hold_s` of evaluations (sticky: an
+  accelerometer must be seen right again, not merely unseen). Rows the caller leaves out
+  (a shift, reversing, a speed in doubt: `gap`) are skipped over for up to _MAX_PAUSE_S,
+  not a restart: a launch shifts every second or two, where dv/dt is largest.
 """
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["DisagreementCheck", "FrozenCheck"]
+__all__ = ["AccelGainCheck", "DisagreementCheck", "FrozenCheck"]
+
+_MAX_GAP_S = 0.2  # rows further apart: the high-pass starts afresh
+# rows left out (a shift, a speed in doubt) for at most this long are skipped over: the
+# high-pass goes on as if they were not there (a launch shifts every second or two, and
+# a restart would never let the check settle where dv/dt is largest)
+_MAX_PAUSE_S = 3.0
+_MAX_GRADE_STEP_MPS2 = 0.3
 
 
 class FrozenCheck:
     """The same accelerometer value for frozen_s while moving: not a live reading."""
 
-    __slots__ = ("_prev", "_t_changed", "frozen_s", "min_speed_mps")
+    __slots__ = ("_prev", "_stuck", "_t_changed", "frozen_s", "min_speed_mps")
 
     def __init__(self, frozen_s: float, min_speed_mps: float) -> None:
         self.frozen_s = frozen_s
@@ -30,13 +52,22 @@ class FrozenCheck:
     def reset(self) -> None:
         self._prev = math.nan
         self._t_changed = -math.inf
+        self._stuck = False  # found frozen while moving: not believed until it changes
 
     def fresh(self, t: float, f_x: float, fresh: bool, v: float) -> bool:
-        """`fresh` (valid and not stale), less a reading frozen while the car moves."""
-        if not fresh or f_x != self._prev or v < self.min_speed_mps:
+        """`fresh` (valid and not stale), less a reading frozen while the car moves, and
+        the same reading after that until it changes (a stop does not make it live: at
+        rest a sound reading may hold still)."""
+        if not fresh or f_x != self._prev:
             self._prev = f_x if fresh else math.nan
             self._t_changed = t
+            self._stuck = False
+        elif self._stuck:
+            return False
+        elif v < self.min_speed_mps:
+            self._t_changed = t
         elif t - self._t_changed >= self.frozen_s:
+            self._stuck = True
             return False
         return fresh
 
@@ -73,3 +104,140 @@ class DisagreementCheck:
     def holding(self, t: float) -> bool:
         """The accelerometer is not used at t (within hold_s of the latest disagreement)."""
         return t - self.t_disagree < self.hold_s
+
+
+class AccelGainCheck:
+    """The accelerometer's fast part against dv/dt's, and its range (see the module)."""
+
+    __slots__ = (
+        "_dt",
+        "_hp_s",
+        "_min_var",
+        "_paused",
+        "_start",
+        "_sxx",
+        "_sxy",
+        "_syy",
+        "_t",
+        "_t_pass",
+        "_tau_s",
+        "_x",
+        "_x_raw",
+        "_xh",
+        "_y",
+        "_y_raw",
+        "_yh",
+        "corr",
+        "count",
+        "gain",
+        "gain_max",
+        "gain_min",
+        "hold_s",
+        "max_abs_fx",
+        "min_corr",
+        "t_episode",
+        "t_fail",
+    )
+
+    def __init__(
+        self,
+        highpass_s: float,
+        time_constant_s: float,
+        min_excitation_mps2: float,
+        gain_min: float,
+        gain_max: float,
+        min_corr: float,
+        max_abs_fx_mps2: float,
+        hold_s: float,
+    ) -> None:
+        self._hp_s = highpass_s
+        self._tau_s = time_constant_s
+        self._min_var = min_excitation_mps2 * min_excitation_mps2
+        self.gain_min, self.gain_max, self.min_corr = gain_min, gain_max, min_corr
+        self.max_abs_fx = max_abs_fx_mps2
+        self.hold_s = hold_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.count = 0  # failures seen (each episode counted once)
+        self.t_fail = -math.inf  # the latest failed row
+        self.t_episode = -math.inf  # the first failed row of the latest episode
+        self._t_pass = math.inf  # passing evaluations since (inf: none since the failure)
+        self.gain = self.corr = math.nan  # the latest evaluation
+        self._t = -math.inf
+        self._paused = False
+        self._start = math.inf
+        self._x = self._y = 0.0
+        self._xh = self._yh = 0.0  # the latest fast parts
+        self._x_raw = self._y_raw = 0.0  # the latest inputs
+        self._dt = 0.0  # the latest step's interval
+        self._sxx = self._sxy = self._syy = 0.0
+
+    def _fail(self, t: float) -> None:
+        if not self.holding(t):
+            self.count += 1
+            self.t_episode = t
+        self.t_fail = t
+        self._t_pass = math.inf
+
+    def reading(self, t: float, f_x: float) -> None:
+        """A fresh accelerometer reading: out of any road car's range fails at once."""
+        if abs(f_x) > self.max_abs_fx:
+            self._fail(t)
+
+    def gap(self) -> None:
+        """A row the check does not see (a shift, reversing, a speed in doubt): the next
+        step goes on from the latest one if within _MAX_PAUSE_S, else starts afresh."""
+        self._paused = True
+
+    def step(self, t: float, dvdt: float, accel: float) -> None:
+        """One moving row of the kinematic window: its lag-matched dv/dt and accelerometer."""
+        dt = t - self._t
+        self._t = t
+        if self._paused:
+            self._paused = False
+            if 0.0 < dt <= _MAX_PAUSE_S:
+                # the rows left out are skipped over: what changed meanwhile stays in the
+                # fast parts (a shift's step in dv/dt, and in a sound accelerometer the
+                # same), less a change of the grade (accelerometer - dv/dt) up to
+                # _MAX_GRADE_STEP_MPS2, which goes into the slow part
+                dz = (accel - self._y_raw) - (dvdt - self._x_raw)
+                c = _MAX_GRADE_STEP_MPS2
+                self._y += c if dz > c else (-c if dz < -c else dz)
+                dt = self._dt
+        if not 0.0 < dt <= _MAX_GAP_S:
+            self._x, self._y, self._start = dvdt, accel, t
+            self._xh = self._yh = 0.0
+            self._sxx = self._sxy = self._syy = 0.0
+            return
+        self._dt = dt
+        self._x_raw, self._y_raw = dvdt, accel
+        w = dt / self._hp_s
+        w = 1.0 if w > 1.0 else w
+        self._x += w * (dvdt - self._x)
+        self._y += w * (accel - self._y)
+        xh = dvdt - self._x
+        yh = accel - self._y
+        self._xh, self._yh = xh, yh
+        k = dt / self._tau_s
+        k = 1.0 if k > 1.0 else k
+        self._sxx += k * (xh * xh - self._sxx)
+        self._sxy += k * (xh * yh - self._sxy)
+        self._syy += k * (yh * yh - self._syy)
+        sxx = self._sxx
+        if sxx < self._min_var or t - self._start < 2.0 * self._hp_s:
+            return  # not excited (a steady speed tells nothing of the gain)
+        syy = self._syy
+        self.gain = self._sxy / sxx
+        self.corr = self._sxy / math.sqrt(sxx * syy) if syy > 0.0 else 0.0
+        if not (self.gain_min <= self.gain <= self.gain_max) or self.corr < self.min_corr:
+            self._fail(t)
+        elif self._t_pass == math.inf:
+            self._t_pass = t
+
+    def holding(self, t: float) -> bool:
+        """The accelerometer is not to be used at t: within hold_s of a failure, or a
+        failed gain not yet passing again for hold_s of evaluations."""
+        if t - self.t_fail < self.hold_s:
+            return True
+        return self.count > 0 and not t - self._t_pass >= self.hold_s

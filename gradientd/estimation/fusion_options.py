@@ -144,6 +144,20 @@ class FusionOptions:
     # the same accelerometer value this long while moving: frozen, not used
     frozen_s: float = 1.0
     disagreement_hold_s: float = 2.0
+    # the accelerometer's fast part against dv/dt's (gradientd.estimation.fusion_checks:
+    # AccelGainCheck): high-pass, forgetting, the excitation it needs, the band of gain
+    # and the least correlation of a sound accelerometer, its range, and how long a
+    # failure holds it (and how long it must pass again). Thresholds measured on clean
+    # drives: scripts/accel-gain-survey.py (a gain_min_excitation_mps2 no car reaches,
+    # e.g. 100: the gain check off; the range check stays)
+    gain_highpass_s: float = 2.0
+    gain_time_constant_s: float = 3.0
+    gain_min_excitation_mps2: float = 0.5
+    gain_min: float = 0.25
+    gain_max: float = 3.0
+    gain_min_correlation: float = 0.5
+    max_abs_fx_mps2: float = 13.0
+    gain_hold_s: float = 2.0
     # GNSS altitude (where mapped, fix code > 0): the absolute reference that tells the
     # offset from the resistance bias (gradientd.estimation.fusion_gnss). The receiver's
     # slowly wandering error (one-sigma, time constant) and its white noise: a plain
@@ -211,6 +225,14 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "disagreement_min_s": (0.0, 600.0, False),
     "frozen_s": (0.0, 600.0, True),
     "disagreement_hold_s": (0.0, 600.0, False),
+    "gain_highpass_s": (0.0, 60.0, True),
+    "gain_time_constant_s": (0.0, 600.0, True),
+    "gain_min_excitation_mps2": (0.0, 100.0, True),
+    "gain_min": (-10.0, 10.0, False),
+    "gain_max": (0.0, 10.0, True),
+    "gain_min_correlation": (-1.0, 1.0, False),
+    "max_abs_fx_mps2": (0.0, 1000.0, True),
+    "gain_hold_s": (0.0, 600.0, False),
     "gnss_altitude_std_m": (0.0, 100.0, True),
     "gnss_altitude_tau_s": (0.0, 1e5, True),
     "gnss_altitude_noise_m": (0.0, 100.0, True),

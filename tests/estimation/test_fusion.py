@@ -270,8 +270,8 @@ def test_make_estimator_by_name() -> None:
 @pytest.mark.slow
 def test_an_accelerometer_frozen_without_a_flag_is_caught(loaded_drive, loaded_accel) -> None:
     """From 120 s it repeats one value (a hung ESC, nothing flagged): within frozen_s it
-    is not used and the force balance carries on; without the check the frozen reading
-    is read as gradient."""
+    is not used and the force balance carries on; without the checks (this one, and the
+    gain check, which sees a frozen reading too: gain 0) it is read as gradient."""
     frozen = next(s.value for s in loaded_accel if s.t_s >= 120.0)
     acc = [Sample(s.t_s, s.signal, frozen) if s.t_s >= 120.0 else s for s in loaded_accel]
     samples = merged(loaded_drive.samples, acc)
@@ -280,8 +280,8 @@ def test_an_accelerometer_frozen_without_a_flag_is_caught(loaded_drive, loaded_a
     assert all(e.source == FORCE_BALANCE for e in late)
     _, err, valid = errors(late, loaded_drive.truth)
     assert np.mean(np.abs(err[valid])) < 0.3
-    off = dataclasses.replace(FUSION, options=dataclasses.replace(FUSION.options, frozen_s=1e6))
-    est_off, _ = stream(samples, off)
+    no_checks = dataclasses.replace(FUSION.options, frozen_s=1e6, gain_min_excitation_mps2=100.0)
+    est_off, _ = stream(samples, dataclasses.replace(FUSION, options=no_checks))
     _, err_off, valid_off = errors([e for e in est_off if e.t_s > 121.5], loaded_drive.truth)
     assert np.mean(np.abs(err_off[valid_off])) > 0.5
 
