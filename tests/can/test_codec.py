@@ -6,7 +6,7 @@ import math
 
 import cantools
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from gradientd.can.codec import (
@@ -263,13 +263,18 @@ def test_a_failing_callback_does_not_break_decoding(jaguar) -> None:
     t_s=st.floats(allow_nan=True, allow_infinity=True),
     is_extended=st.booleans(),
 )
+# random bytes that happen to carry a right checksum (1 in 256 for ENGINE_DATA): the first
+# frame of a sequence, not used until the next confirms it (found by this test in a CI run)
+@example(frame_id=0xA0, data=b"\x00\x00\x00\x00\x00\x00`\xff", t_s=0.0, is_extended=False)
 def test_decode_never_raises_and_emits_only_finite_values(
     jaguar, frame_id, data, t_s, is_extended
 ) -> None:
+    """Every frame is accounted for: its samples, one reject, or unconfirmed."""
     can, smap = jaguar
     decoder = FrameDecoder(can.db, smap, can_settings=can)
     samples = decoder.decode(frame_id, data, t_s, is_extended)
     for s in samples:
         assert math.isfinite(s.t_s) and math.isfinite(s.value)
         assert isinstance(s.signal, Signal)
-    assert bool(samples) or decoder.rejected_total == 1 or decoder.used
+    accounted = decoder.rejected_total + sum(decoder.unconfirmed.values())
+    assert bool(samples) or accounted == 1 or decoder.used
