@@ -123,10 +123,8 @@ class AccelGainCheck:
         "_tau_s",
         "_x",
         "_x_raw",
-        "_xh",
         "_y",
         "_y_raw",
-        "_yh",
         "corr",
         "count",
         "gain",
@@ -168,7 +166,6 @@ class AccelGainCheck:
         self._paused = False
         self._start = math.inf
         self._x = self._y = 0.0
-        self._xh = self._yh = 0.0  # the latest fast parts
         self._x_raw = self._y_raw = 0.0  # the latest inputs
         self._dt = 0.0  # the latest step's interval
         self._sxx = self._sxy = self._syy = 0.0
@@ -207,7 +204,6 @@ class AccelGainCheck:
                 dt = self._dt
         if not 0.0 < dt <= _MAX_GAP_S:
             self._x, self._y, self._start = dvdt, accel, t
-            self._xh = self._yh = 0.0
             self._sxx = self._sxy = self._syy = 0.0
             return
         self._dt = dt
@@ -218,7 +214,6 @@ class AccelGainCheck:
         self._y += w * (accel - self._y)
         xh = dvdt - self._x
         yh = accel - self._y
-        self._xh, self._yh = xh, yh
         k = dt / self._tau_s
         k = 1.0 if k > 1.0 else k
         self._sxx += k * (xh * xh - self._sxx)
