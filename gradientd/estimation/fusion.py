@@ -498,7 +498,9 @@ class FusionMethod(FusionFilter):
             self._disagree.step(t, s_k, s_f, spread)
         else:
             self._noise.idle(t)
-        k_ok = k_ok and not accel_bad and not self._disagree.holding(t)
+        # not believed now: failed its own checks, or disagreed with the force balance
+        accel_held = accel_bad or self._disagree.holding(t)
+        k_ok = k_ok and not accel_held
         if k_ok and t - self._t_upd >= opt.update_period_s:
             # the window already delays the wheel speeds by the current tau: the filter
             # sees z - tau J, the model's z without that correction
@@ -552,13 +554,7 @@ class FusionMethod(FusionFilter):
         if self._tr:
             self._tr.clear()
             self._tr_sums.resum(())
-        if (
-            fresh
-            and not speed_bad
-            and not accel_bad
-            and self._var_last < math.inf
-            and not self._disagree.holding(t)
-        ):
+        if fresh and not speed_bad and not accel_held and self._var_last < math.inf:
             # the gradient held across the few metres where the wheel speeds are no good
             walk = opt.grade_walk_mps2_per_sqrt_m
             var = self._var_last + walk * walk * self._dist
