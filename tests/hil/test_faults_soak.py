@@ -25,7 +25,7 @@ def _soak_module():
     return module
 
 
-def test_short_live_soak_memory_flat_no_counter_anomaly(vcan, can_utils, tmp_path: Path):
+def test_short_live_soak_memory_flat_no_counter_anomaly(vcan, can_utils, tmp_path: Path, premise):
     soak = _soak_module()
     res = soak.soak(SOAK_S, tmp_path, channel=vcan, sample_s=2.0, background_gap_ms=2.0)
     print(
@@ -34,7 +34,11 @@ def test_short_live_soak_memory_flat_no_counter_anomaly(vcan, can_utils, tmp_pat
         f"{sum(res.car_sent.values())}, background {res.background_frames}, estimates "
         f"{res.estimates}, statuses {res.statuses}; anomalies {res.anomalies}"
     )
-    assert res.anomalies == []
+    assert res.anomalies == []  # among them: one estimate per speed frame the car sent
     assert res.rss_end_mib - res.rss_start_mib < 1.0
-    assert res.estimates > 0.8 * 50 * SOAK_S
+    # the test's premise, not the daemon's promise: the car (a Python thread in the
+    # guest) sends fewer frames than its 50 Hz when the host is slow; a soak at under
+    # half the rate soaks too little (skipped outside CI, failed in CI)
+    speed_sent = res.car_sent.get("WHEEL_SPEEDS", 0)
+    premise(speed_sent > 0.4 * 50 * SOAK_S, f"the car sent {speed_sent} speed frames")
     assert res.statuses.get("VALID", 0) > 0.8 * res.outputs_seen

@@ -14,6 +14,7 @@ output frames are decoded with cantools through dbc/gradientd.dbc and compared w
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -36,6 +37,7 @@ MAE_BOUND_DEG = 0.45
 LSB_DEG = 0.01  # RoadGradient resolution in the DBC
 LAG_WINDOW_S = 0.25  # a cycle-timer frame may carry the estimate of a speed frame this old
 STALE_WINDOW_S = 0.5  # an INPUT_STALE frame must follow a real input gap within this
+BURST_S = 0.01  # a speed frame closer than this to the one before: the sender catching up
 
 SPEED_ID = 0x0B0  # WHEEL_SPEEDS: one estimate per frame
 OUTPUT_ID = 0x3A0  # GRADIENTD_OUTPUT
@@ -160,7 +162,8 @@ def _compare_with_replay(
             daemon_stall = t_out - prev_out > min(stale_after.values())
             assert silent_now or recent_gap or daemon_stall, (
                 f"live frame #{i} says INPUT_STALE but no input was silent for its timeout "
-                f"in the {STALE_WINDOW_S} s before it, nor was the daemon held up"
+                f"in the {STALE_WINDOW_S} s before it, nor was the daemon held up: "
+                + _stale_context(run.capture, i, last_seen, stale_after)
             )
             if silent_now or recent_gap:
                 stale_frames += 1
@@ -201,6 +204,28 @@ def _compare_with_replay(
         print("live frames the replay never produced:\n  " + "\n  ".join(unmatched))
     assert len(unmatched) <= max(2, stats["frames"] // 1000), unmatched
     return paired, stats
+
+
+def _stale_context(
+    capture: list[hilkit.LoggedFrame],
+    i: int,
+    last_seen: dict[int, float],
+    stale_after: dict[int, float],
+) -> str:
+    """What the bus carried before output frame i: each mapped message's age against its
+    timeout, its longest gap in the STALE_WINDOW_S before, and the output frames' spacing."""
+    t_out = capture[i].t_s
+    parts = []
+    for c, timeout in sorted(stale_after.items()):
+        ts = [f.t_s for f in capture[:i] if f.can_id == c and f.t_s >= t_out - 2 * STALE_WINDOW_S]
+        gap = max((b - a for a, b in itertools.pairwise(ts)), default=math.nan)
+        parts.append(
+            f"0x{c:03X} age {t_out - last_seen.get(c, math.nan):.3f} s, "
+            f"longest gap {gap:.3f} s (timeout {timeout:.3f})"
+        )
+    outs = [f.t_s for f in capture[max(0, i - 400) : i + 1] if f.can_id == OUTPUT_ID][-6:]
+    spacing = ", ".join(f"{b - a:.3f}" for a, b in itertools.pairwise(outs))
+    return "; ".join(parts) + f"; last output frames' spacing (s): {spacing}"
 
 
 def _truth_error(
@@ -244,11 +269,49 @@ def _check_counts(
     return {"played": sum(played.values()), "sent": sent, "estimates": estimates}
 
 
-def _rows_agreement(a: list[hilkit.ReplayRow], b: list[hilkit.ReplayRow]) -> dict[str, float]:
+def _bus_stalls(
+    run: hilkit.LiveRun, rows: list[hilkit.ReplayRow], config: Path
+) -> tuple[int, np.ndarray]:
+    """What the guest's stalls did to the bus, measured on the capture (the same-run
+    baseline of the checks that a stalled guest breaks).
+
+    canplayer plays at real time by the log's time stamps: when the guest is descheduled
+    the bus falls silent, then the sender catches up with a burst, which the daemon
+    answers with one frame for the newest (by design: latency over completeness). A bus
+    silent for longer than a staleness timeout makes the estimator say INPUT_STALE and
+    warm up again, live and in the replay of the capture alike.
+
+    Returns (paced, affected): how many speed frames came at least BURST_S after the one
+    before (each of them is one the daemon can answer on its own), and a mask over `rows`
+    (the capture's speed frames) of those a stall affected: from a mapped message's gap
+    longer than its timeout until the replay of the capture is VALID again."""
+    gaps = []
+    for can_id, timeout in _staleness_by_id(config).items():
+        ts = [f.t_s for f in run.capture if f.can_id == can_id]
+        gaps += [(a, b) for a, b in itertools.pairwise(ts) if b - a > timeout]
+    speed_t = np.array([f.t_s for f in run.capture if f.can_id == SPEED_ID])
+    paced = int(np.sum(np.diff(speed_t) >= BURST_S))
+    affected = np.zeros(len(rows), dtype=bool)
+    t_rows = speed_t[: len(rows)]
+    for start, end in gaps:
+        k = int(np.searchsorted(t_rows, start, side="right"))
+        while k < len(rows) and (t_rows[k] <= end or not rows[k].valid):
+            affected[k] = True
+            k += 1
+    return paced, affected
+
+
+def _rows_agreement(
+    a: list[hilkit.ReplayRow], b: list[hilkit.ReplayRow], skip: np.ndarray
+) -> dict[str, float]:
     """Row-by-row (same speed frame) agreement of two replays of the same drive (the last
-    speed frames of a log stay held: up to 3 more in one of them, 2.5 cycles of 20 ms)."""
+    speed frames of a log stay held: up to 3 more in one of them, 2.5 cycles of 20 ms),
+    without the rows of a that `skip` marks (`_bus_stalls`)."""
     assert abs(len(a) - len(b)) <= 3, "both logs carry the same speed frames"
-    a, b = a[: min(len(a), len(b))], b[: min(len(a), len(b))]
+    n = min(len(a), len(b))
+    keep = ~skip[:n]
+    a = [r for r, k in zip(a[:n], keep, strict=True) if k]
+    b = [r for r, k in zip(b[:n], keep, strict=True) if k]
     va = np.array([r.valid for r in a])
     vb = np.array([r.valid for r in b])
     both = va & vb
@@ -304,23 +367,29 @@ def test_drive_on_vcan_matches_truth_replay_and_metrics(
     #    of ms when UML is descheduled), which the differentiator sees: close, not equal.
     ref_rows = hilkit.replay(log, daemon_config, tmp_path / "replay-ref.csv")
     ref_mae = _replay_mae(ref_rows, truth)
-    agree = _rows_agreement(rows, ref_rows)
+    paced, affected = _bus_stalls(run, rows, daemon_config)
+    agree = _rows_agreement(rows, ref_rows, affected)
+    hit = {k for k, _, _ in paired if affected[k]}
+    live_kept = [s for k, _, s in paired if k not in hit]
     print(
         f"\nlive drive {SCENARIO} {duration_s:.0f} s with the {car} on {base.name} "
         f"({load_config(daemon_config).estimator.method}): played {counts['played']} frames in "
         f"{run.play_s:.1f} s, {counts['sent']:.0f} output frames; live vs replay of the "
         f"capture: {stats}; live MAE vs truth {mae:.3f} deg over {n_valid} valid frames "
         f"(bound {mae_bound}); replay of the original log: MAE {ref_mae:.3f}, "
-        f"row agreement {agree}; SIGTERM -> exit in {run.stop_s:.2f} s"
+        f"row agreement {agree} (without the {int(affected.sum())} rows bus stalls "
+        f"affected); {paced} paced speed frames; SIGTERM -> exit in {run.stop_s:.2f} s"
     )
-    # One output frame per speed frame (20 ms) when the daemon keeps up; when the guest
-    # is descheduled it sends one frame for the newest of a batch, hence the slack.
-    assert stats["frames"] >= 0.85 * duration_s / 0.02, "an output frame about every 20 ms"
+    # The daemon keeps up: one output frame per speed frame that came on its own (20 ms
+    # after the one before); a catch-up burst after a guest stall gets one frame.
+    assert stats["frames"] >= 0.85 * paced, "an output frame for each paced speed frame"
+    assert stats["frames"] >= 0.5 * duration_s / 0.02, "the drive was not mostly stalls"
     assert stats["exact"] >= 0.90 * stats["frames"]
-    assert n_valid > 0.5 * stats["frames"]
+    assert live_kept and sum(s == Status.VALID for s in live_kept) > 0.5 * len(live_kept)
     assert agree["median_abs_diff_deg"] <= 0.02
     assert agree["mean_abs_diff_deg"] <= 0.05
-    # validity differs where a bus stall (UML descheduled) made the live run re-warm
+    # where no bus stall (UML descheduled) made the live run re-warm, the bus's own
+    # timing (canplayer's jitter) changes little
     assert agree["validity_differs_pct"] <= 10.0
     assert abs(mae - ref_mae) <= 0.05, "live accuracy = offline accuracy"
     assert mae <= mae_bound
