@@ -123,6 +123,7 @@ _FIX = Signal.GNSS_FIX
 _NAN = math.nan
 _VALID = Status.VALID
 _IMPLAUSIBLE = Status.IMPLAUSIBLE_INPUT
+_DISAGREEMENT = "accel_force_balance"  # the reason of an IMPLAUSIBLE_INPUT: the two disagree
 _REVERSE = int(Gear.REVERSE)
 # the front end's plausibility reasons that make the wheel speed itself suspect: the
 # kinematic side differentiates it, so it is not used either (a speed unit confused, a
@@ -236,7 +237,10 @@ class FusionMethod(FusionFilter):
             opt.gain_hold_s,
         )
         self._disagree = DisagreementCheck(
-            opt.max_disagreement_mps2, opt.disagreement_min_s, opt.disagreement_hold_s
+            opt.max_disagreement_mps2,
+            opt.disagreement_min_s,
+            opt.disagreement_hold_s,
+            opt.disagreement_isolate_s,
         )
         # the lag-matched measurements' errors are correlated over the window: count one
         # window, not every update, as an independent observation
@@ -495,12 +499,25 @@ class FusionMethod(FusionFilter):
             var_hk = kf.variance(h_k)
             spread = var_hk + r_km + var_f
             spread += kf.variance(self._h_bias(phi_p, v))
-            self._disagree.step(t, s_k, s_f, spread)
+            self._disagree.step(t, s_k, s_f, spread, phi_p)
         else:
             self._noise.idle(t)
         # not believed now: failed its own checks, or disagreed with the force balance
-        accel_held = accel_bad or self._disagree.holding(t)
+        disagreeing = self._disagree.holding(t)
+        accel_held = accel_bad or disagreeing
         k_ok = k_ok and not accel_held
+        if disagreeing and not accel_bad and not self._disagree.isolated(t):
+            # Two views of one gradient contradict each other and neither failed a check
+            # of its own: an accelerometer that tracks dv/dt (its gain, sign and delay
+            # checked) against a force balance whose torque, brake or mass may be the
+            # wrong one. Two witnesses cannot say which one lies, so neither is believed
+            # until they agree again, or the disagreement isolates the accelerometer's
+            # offset: invalid, not the force balance alone (issue #25: a flipped or
+            # frozen torque was published VALID from the force balance).
+            return Estimate(
+                t, 0.0, False, _IMPLAUSIBLE, v, row.accel_measured_mps2,
+                row.accel_flat_mps2, 0.0, self.mass_kg, None, _DISAGREEMENT,
+            )  # fmt: skip
         if k_ok and t - self._t_upd >= opt.update_period_s:
             # the window already delays the wheel speeds by the current tau: the filter
             # sees z - tau J, the model's z without that correction

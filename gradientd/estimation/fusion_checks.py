@@ -7,8 +7,11 @@ part against dv/dt's, and disagreeing with the force balance
   value or a hung sensor, not a reading;
 - disagreement: the kinematic and the force-balance gradient further apart than their
   one-sigmas allow (5 sigma, at least `max_disagreement_mps2`) for `disagreement_min_s`:
-  the accelerometer reads nonsense its sender does not flag; it is then not used for
-  `disagreement_hold_s`;
+  one of the two is wrong (the accelerometer reads nonsense its sender does not flag, or
+  the torque, the brake or the mass the force balance takes). Latched until they have
+  agreed again for `disagreement_hold_s`; meanwhile the output is invalid, unless the
+  disagreement has stayed the same for `disagreement_isolate_s` while the driving force
+  varied: the accelerometer's offset, isolated, and the force balance carries on;
 - gain (issue #25): the grade changes slowly with distance, so the fast part of what the
   accelerometer reads is the fast part of dv/dt (plus the body's pitch under it, a few
   per cent). Both lag-matched through the kinematic window, each high-passed
@@ -37,6 +40,15 @@ _MAX_GAP_S = 0.2  # rows further apart: the high-pass starts afresh
 # a restart would never let the check settle where dv/dt is largest)
 _MAX_PAUSE_S = 3.0
 _MAX_GRADE_STEP_MPS2 = 0.3
+# a lasting disagreement isolated to the accelerometer's offset (DisagreementCheck.isolated):
+# its statistics' time constant, how steady it must be, and how much the driving force
+# must have varied meanwhile (a torque fault's error would have varied with it)
+_ISOLATE_TAU_S = 10.0
+_ISOLATE_REL = 0.25
+_ISOLATE_EXCITATION_MPS2 = 0.3
+# after a disagreement the two are on probation this long: apart again, at once latched
+_PROBATION_S = 30.0
+_RELEASE_REL = 0.5  # a latched disagreement ends where they agree within this x threshold
 
 
 class FrozenCheck:
@@ -73,37 +85,104 @@ class FrozenCheck:
 
 
 class DisagreementCheck:
-    """The kinematic gradient s_k against the force balance's s_f (m/s^2), by their spread."""
+    """The kinematic gradient s_k against the force balance's s_f (m/s^2), by their spread:
+    latched once they disagree, until they agree again; and the one case where a lasting
+    disagreement says which side is wrong (`isolated`)."""
 
-    __slots__ = ("_t_apart", "count", "hold_s", "max_mps2", "min_s", "t_disagree")
+    __slots__ = (
+        "_d_mean",
+        "_d_var",
+        "_phi_mean",
+        "_phi_var",
+        "_t_agree",
+        "_t_apart",
+        "_t_row",
+        "count",
+        "hold_s",
+        "isolate_s",
+        "latched_since",
+        "max_mps2",
+        "min_s",
+        "t_disagree",
+    )
 
-    def __init__(self, max_mps2: float, min_s: float, hold_s: float) -> None:
+    def __init__(self, max_mps2: float, min_s: float, hold_s: float, isolate_s: float) -> None:
         self.max_mps2 = max_mps2
         self.min_s = min_s
         self.hold_s = hold_s
+        self.isolate_s = isolate_s
         self.reset()
 
     def reset(self) -> None:
         self.count = 0  # disagreements seen (each one counted once)
         self.t_disagree = -math.inf  # the latest row the two disagreed on
+        self.latched_since = math.inf  # since when they disagree (inf: not latched)
         self._t_apart = math.inf  # since when they are apart (inf: they agree)
+        self._t_agree = math.inf  # since when they agree again while latched
+        self._t_row = -math.inf
+        self._d_mean = self._d_var = self._phi_mean = self._phi_var = 0.0
 
-    def step(self, t: float, s_k: float, s_f: float, spread: float) -> None:
-        """One row where both sides are valid; spread: the variance of s_k - s_f."""
+    def step(self, t: float, s_k: float, s_f: float, spread: float, phi: float) -> None:
+        """One row where both sides are valid; spread: the variance of s_k - s_f; phi: the
+        force balance's driving force per unit mass (m/s^2)."""
         thr = max(self.max_mps2, 5.0 * math.sqrt(spread))
-        if abs(s_k - s_f) > thr:
+        d = s_k - s_f
+        if abs(d) > thr:
+            self._t_agree = math.inf
             if self._t_apart == math.inf:
                 self._t_apart = t
-            elif t - self._t_apart >= self.min_s:
-                if self.t_disagree < self._t_apart:
+            # within _PROBATION_S of a disagreement they are not given min_s again
+            if t - self._t_apart >= self.min_s or t - self.t_disagree < _PROBATION_S:
+                if self.latched_since == math.inf:
                     self.count += 1
+                    self.latched_since = t
+                    self._d_mean, self._d_var = d, 0.0
+                    self._phi_mean, self._phi_var = phi, 0.0
                 self.t_disagree = t
         else:
             self._t_apart = math.inf
+            if self.latched_since != math.inf:
+                # latched until they have agreed for hold_s on end, within half the
+                # threshold (hysteresis: a fault that hovers just under the threshold
+                # is not let back in), on rows where they can be compared (a timer
+                # alone never clears it)
+                if abs(d) > _RELEASE_REL * thr:
+                    self._t_agree = math.inf
+                elif self._t_agree == math.inf:
+                    self._t_agree = t
+                elif t - self._t_agree >= self.hold_s:
+                    self.latched_since = self._t_agree = math.inf
+        if self.latched_since != math.inf:
+            # exponentially weighted mean and variance of the disagreement and of the
+            # driving force over _ISOLATE_TAU_S of compared rows
+            dt = t - self._t_row
+            a = 1.0 - math.exp(-min(max(dt, 0.0), _MAX_GAP_S) / _ISOLATE_TAU_S)
+            e = d - self._d_mean
+            self._d_mean += a * e
+            self._d_var = (1.0 - a) * (self._d_var + a * e * e)
+            e = phi - self._phi_mean
+            self._phi_mean += a * e
+            self._phi_var = (1.0 - a) * (self._phi_var + a * e * e)
+        self._t_row = t
 
     def holding(self, t: float) -> bool:
-        """The accelerometer is not used at t (within hold_s of the latest disagreement)."""
-        return t - self.t_disagree < self.hold_s
+        """The accelerometer is not used at t: latched, or within hold_s of the latest
+        disagreement."""
+        return self.latched_since != math.inf or t - self.t_disagree < self.hold_s
+
+    def isolated(self, t: float) -> bool:
+        """A disagreement the accelerometer's offset explains: latched for isolate_s, the
+        same (within _ISOLATE_REL of its mean) while the driving force varied by at least
+        _ISOLATE_EXCITATION_MPS2. A torque that is scaled, sign-flipped, frozen or zero,
+        a brake force missing, a wrong mass: each one's error moves with the force or
+        the acceleration; an accelerometer's offset (its mounting moved, a bias) does
+        not. Two witnesses that disagree otherwise say nothing about which one lies."""
+        if t - self.latched_since < self.isolate_s:
+            return False
+        sd = math.sqrt(self._d_var)
+        return sd <= _ISOLATE_REL * abs(self._d_mean) and (
+            self._phi_var >= _ISOLATE_EXCITATION_MPS2**2
+        )
 
 
 class AccelGainCheck:

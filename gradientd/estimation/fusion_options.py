@@ -144,6 +144,9 @@ class FusionOptions:
     # the same accelerometer value this long while moving: frozen, not used
     frozen_s: float = 1.0
     disagreement_hold_s: float = 2.0
+    # a disagreement this long, steady while the driving force varied: the accelerometer's
+    # offset (gradientd.estimation.fusion_checks: DisagreementCheck.isolated)
+    disagreement_isolate_s: float = 20.0
     # the accelerometer's fast part against dv/dt's (gradientd.estimation.fusion_checks:
     # AccelGainCheck): high-pass, forgetting, the excitation it needs, the band of gain
     # and the least correlation of a sound accelerometer, its range, and how long a
@@ -225,6 +228,7 @@ _BOUNDS: dict[str, tuple[float, float, bool]] = {
     "disagreement_min_s": (0.0, 600.0, False),
     "frozen_s": (0.0, 600.0, True),
     "disagreement_hold_s": (0.0, 600.0, False),
+    "disagreement_isolate_s": (0.0, 3600.0, False),
     "gain_highpass_s": (0.0, 60.0, True),
     "gain_time_constant_s": (0.0, 600.0, True),
     "gain_min_excitation_mps2": (0.0, 100.0, True),

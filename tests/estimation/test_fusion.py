@@ -289,20 +289,53 @@ def test_an_accelerometer_frozen_without_a_flag_is_caught(loaded_drive, loaded_a
 @pytest.mark.slow
 def test_an_accelerometer_off_by_a_lot_without_a_flag_is_caught(loaded_drive, loaded_accel):
     """From 120 s it reads 1 m/s^2 high (a fault the sender does not flag): the two
-    gradients disagree by far more than their sigmas, it is set aside."""
+    gradients disagree by far more than their sigmas. Two witnesses do not say which one
+    lies: invalid, until the disagreement has stayed the same for disagreement_isolate_s
+    while the driving force varied, which only an offset of the accelerometer does; then
+    the force balance carries on. No row in between is a wrong VALID."""
     acc = [Sample(s.t_s, s.signal, s.value + 1.0) if s.t_s >= 120.0 else s for s in loaded_accel]
     samples = merged(loaded_drive.samples, acc)
     est, front = stream(samples, FUSION)
-    late = [e for e in est if e.t_s > 125.0 and e.valid]
     assert front.method.disagreements >= 1
-    assert np.mean([e.source == FORCE_BALANCE for e in late]) > 0.9
-    _, err, valid = errors(late, loaded_drive.truth)
-    assert np.mean(np.abs(err[valid])) < 0.3
+    held = [e for e in est if e.reason == "accel_force_balance"]
+    assert held and all(not e.valid for e in held)
+    after = [e for e in est if e.t_s >= held[0].t_s]
+    _, err, valid = errors(after, loaded_drive.truth)
+    assert not np.any(valid & (np.abs(err) > 1.0)), "no wrong VALID once it disagrees"
+    isolate_s = FUSION.options.disagreement_isolate_s
+    late = [e for e in after if e.valid and e.t_s > 125.0 + isolate_s]
+    assert len(late) > 0.5 * sum(e.t_s > 125.0 + isolate_s for e in after)
+    assert all(e.source == FORCE_BALANCE for e in late)
+    _, err_l, _ = errors(late, loaded_drive.truth)
+    assert np.mean(np.abs(err_l)) < 0.3
     off = dataclasses.replace(FUSION, options=dataclasses.replace(
         FUSION.options, max_disagreement_mps2=100.0))  # fmt: skip
     est_off, _ = stream(samples, off)
     _, err_off, valid_off = errors([e for e in est_off if e.t_s > 125.0], loaded_drive.truth)
     assert np.mean(np.abs(err_off[valid_off])) > 1.0
+
+
+@pytest.mark.slow
+def test_a_flipped_torque_against_a_sound_accelerometer_is_never_valid(loaded_drive, loaded_accel):
+    """From 120 s the engine torque's sign is flipped: the force balance disagrees with
+    an accelerometer that passes its own checks. Before issue #25's change the
+    accelerometer was set aside and the force balance, with the flipped torque, was
+    published VALID; now neither is believed while they disagree (the disagreement moves
+    with the torque: no offset explains it)."""
+    torque = Signal.ENGINE_TORQUE
+    flipped = [
+        Sample(s.t_s, s.signal, -s.value) if s.signal is torque and s.t_s >= 120.0 else s
+        for s in loaded_drive.samples
+    ]
+    est, front = stream(merged(flipped, loaded_accel), FUSION)
+    assert front.method.disagreements >= 1
+    held = [e for e in est if e.reason == "accel_force_balance"]
+    assert held and held[0].t_s < 125.0, "found within seconds of the torque's first pull"
+    after = [e for e in est if e.t_s >= held[0].t_s]
+    _, err, valid = errors(after, loaded_drive.truth)
+    wrong = valid & (np.abs(err) > 1.0)
+    assert not wrong.any(), f"{wrong.sum()} wrong VALID of {len(after)} once found"
+    assert len(held) > 0.5 * len(after)  # (main at c2b5f57: 3,959 wrong VALID here)
 
 
 def crests_and_sags(s_m: float) -> float:
