@@ -503,7 +503,7 @@ class FusionMethod(FusionFilter):
         else:
             self._noise.idle(t)
         # not believed now: failed its own checks, or disagreed with the force balance
-        disagreeing = self._disagree.holding(t)
+        disagreeing = self._disagree.holding()
         accel_held = accel_bad or disagreeing
         k_ok = k_ok and not accel_held
         if disagreeing and not accel_bad and not self._disagree.isolated(t):

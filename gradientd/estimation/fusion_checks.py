@@ -165,10 +165,10 @@ class DisagreementCheck:
             self._phi_var = (1.0 - a) * (self._phi_var + a * e * e)
         self._t_row = t
 
-    def holding(self, t: float) -> bool:
-        """The accelerometer is not used at t: latched, or within hold_s of the latest
-        disagreement."""
-        return self.latched_since != math.inf or t - self.t_disagree < self.hold_s
+    def holding(self) -> bool:
+        """The accelerometer is not used now: latched (a latch ends only after hold_s of
+        agreement since the latest disagreement, so no timer is needed beside it)."""
+        return self.latched_since != math.inf
 
     def isolated(self, t: float) -> bool:
         """A disagreement the accelerometer's offset explains: latched for isolate_s, the

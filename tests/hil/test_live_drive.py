@@ -369,8 +369,7 @@ def test_drive_on_vcan_matches_truth_replay_and_metrics(
     ref_mae = _replay_mae(ref_rows, truth)
     paced, affected = _bus_stalls(run, rows, daemon_config)
     agree = _rows_agreement(rows, ref_rows, affected)
-    hit = {k for k, _, _ in paired if affected[k]}
-    live_kept = [s for k, _, s in paired if k not in hit]
+    live_kept = [s for k, _, s in paired if not affected[k]]
     print(
         f"\nlive drive {SCENARIO} {duration_s:.0f} s with the {car} on {base.name} "
         f"({load_config(daemon_config).estimator.method}): played {counts['played']} frames in "
