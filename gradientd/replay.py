@@ -285,7 +285,7 @@ def replay(
                 while tick * period <= t_s and tick < last_tick:
                     t_tick = tick * period
                     # the estimator runs the decoder's hold behind the log (can.codec)
-                    now = estimator.current(t_tick - decoder.hold_s)
+                    now = estimator.current(decoder.known_until(t_tick))
                     on_output_frame(t_tick, encoder.encode(now))
                     summary.output_frames += 1
                     tick += 1

@@ -341,6 +341,16 @@ class FrameDecoder:
             self.reject(plan.name if plan is not None else "other", "decode_error")
             return []
 
+    def known_until(self, now_s: float) -> float:
+        """Up to when the inputs are known at now_s, the time to judge staleness at: now_s
+        less the hold; but while frames still come (the newest less than a hold before
+        now_s), the newest frame's time less the hold, since the frames after that are
+        held, not missing: a message that came just inside its timeout is not stale."""
+        hold = self.hold_s
+        if not hold or not now_s - self._t_now < hold:
+            return now_s - hold
+        return min(now_s, self._t_now) - hold
+
     def advance(self, t_s: float) -> list[Sample]:
         """Time passes with no frame (the daemon's output tick): the samples of the held
         frames whose hold has ended by t_s."""

@@ -163,7 +163,7 @@ class OutputSender(DaemonBase):
                 return  # the held samples' estimate went out and re-armed the cycle
             if self.bus is not None:
                 # the estimator runs the decoder's hold behind the bus (gradientd.can.codec)
-                estimate = self.pipe.estimator.current(now - self.pipe.decoder.hold_s)
+                estimate = self.pipe.estimator.current(self.pipe.decoder.known_until(now))
                 self._send(estimate, None, next_in=1.0)
             self._progress_seq += 1
         except Exception as exc:

@@ -209,6 +209,25 @@ def test_rejects_are_counted_by_reason(jaguar) -> None:
     assert hold == 0.0  # nothing held before the first protected frame
 
 
+def test_staleness_is_judged_where_the_held_frames_end(jaguar) -> None:
+    """While frames come, those of the last hold are held, not missing: inputs are known
+    up to the newest frame less the hold; once the bus is quiet for a hold, up to now less
+    the hold (a message due just inside its timeout must not read as stale)."""
+    can, smap = jaguar
+    decoder = FrameDecoder(can.db, smap, integrity="strict")
+    assert decoder.known_until(5.0) == 5.0  # nothing held yet: known up to now
+    for k in range(4):
+        decoder.decode(0xD0, packed(can, "BRAKE_DATA", counter=k), k * 0.02)
+    hold = decoder.hold_s
+    assert hold == pytest.approx(0.05)
+    newest = 3 * 0.02
+    assert decoder.known_until(newest + 0.01) == pytest.approx(newest - hold)
+    assert decoder.known_until(newest + hold - 1e-6) == pytest.approx(newest - hold)
+    assert decoder.known_until(newest + hold) == pytest.approx(newest)  # quiet for a hold
+    assert decoder.known_until(newest + 1.0) == pytest.approx(newest + 1.0 - hold)
+    assert decoder.known_until(newest - 0.01) == pytest.approx(newest - 0.01 - hold)
+
+
 def test_strict_integrity_rejects_zero_counters_from_the_first_frame(jaguar) -> None:
     can, smap = jaguar
     decoder = FrameDecoder(can.db, smap, integrity="strict")
