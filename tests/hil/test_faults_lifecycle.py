@@ -419,11 +419,18 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
             )
             time.sleep(max(0.0, t0 + 1.0 - time.monotonic()))  # at least 1 s of output
             window = mon.since(t0)
+            window_s = time.monotonic() - t0
             own, gap, stall = faultkit.own_gap(faultkit.output_gaps(window, car))
             # 2. a good reload after it is applied
             unstick()
             d.signal(signal.SIGHUP)
             hilkit.wait_until(lambda: _reloaded(d) >= 2, 60.0, 0.05, "later reload applied")
+            # 2b. the yardstick for a window that long: the largest gap of as long a window
+            #     without a stuck reload grows with its length under host load (the hang's
+            #     ~10 s against the good reload's 1 s: 0.81 s beside two CPU hogs)
+            t_quiet = time.monotonic()
+            time.sleep(window_s)
+            quiet_own, _, _ = faultkit.own_gap(faultkit.output_gaps(mon.since(t_quiet), car))
             # 3. SIGTERM while a reload is stuck ends the process within a second
             stick()
             d.signal(signal.SIGHUP)
@@ -441,7 +448,8 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
         f"{how}: stuck reload refused after {t_refused:.2f} s ({refused_stalled:.2f} s of it "
         f"taken by load), output meanwhile {len(window)} frames (largest own gap "
         f"{own * 1e3:.0f} ms: a gap of {gap * 1e3:.0f} ms, load took "
-        f"{stall * 1e3:.0f} ms of it; during a good reload {base_own * 1e3:.0f} ms), a "
+        f"{stall * 1e3:.0f} ms of it; during a good reload {base_own * 1e3:.0f} ms, in as "
+        f"long a window after it {quiet_own * 1e3:.0f} ms), a "
         f"later reload applied; SIGTERM during a stuck reload: exit {rc} after "
         f"{took * 1e3:.0f} ms ({stalled * 1e3:.0f} ms taken by load)"
     )
@@ -450,10 +458,11 @@ def test_stuck_reload_is_abandoned_and_sigterm_still_ends_it(how, vcan, tmp_path
     # or its CPU shared out too thin): a 0.78 s output gap under host load once failed a
     # plain 0.5 s bound, gaps of 1.1 s came with the car on time and the daemon's loop
     # waiting for the CPU.
-    # The output: no gap of 0.5 s more than a good reload's in the same run (a reload
-    # that blocked the loop would stop it for the whole second, or for ever)
+    # The output: no gap of 0.5 s more than a good reload's, or an as long window's, in the
+    # same run (a reload that blocked the loop would stop it for the whole second, or for
+    # ever)
     assert took - stalled < 1.0
-    assert own < 0.5 + base_own
+    assert own < 0.5 + max(base_own, quiet_own)
     log = d.log_text()
     assert "reload refused" in log
     if how == "hanging-estimator":
