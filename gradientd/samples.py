@@ -140,3 +140,6 @@ class Estimate:
     # trend (method fusion; 0 otherwise): grade_deg - lead_deg is the lag-matched
     # estimate, the road where the car was the filter's lag ago (what a map places there)
     lead_deg: float = 0.0
+    # the input a failed check no longer trusts (issue #25; gradientd.estimation.suspects),
+    # also on a VALID row a view without it still gives; None: every input is trusted
+    suspect: Signal | None = None

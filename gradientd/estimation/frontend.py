@@ -79,6 +79,7 @@ from gradientd.estimation.frontend_inputs import (
 from gradientd.estimation.frontend_row import FlatRoadPrediction, FrontRow
 from gradientd.estimation.frontend_status import StatusGates, current_estimate, input_status
 from gradientd.estimation.plausibility import WheelCheck, max_torque_nm
+from gradientd.estimation.suspects import SUSPECT_BY_REASON
 from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.samples import Estimate, Sample, Signal, Status
 
@@ -109,6 +110,8 @@ _NEG_INF = -math.inf
 _VALID = Status.VALID
 _INPUT_INVALID = Status.INPUT_INVALID
 _IMPLAUSIBLE_INPUT = Status.IMPLAUSIBLE_INPUT
+_SUSPECT = SUSPECT_BY_REASON.get
+_BRAKE_SIGNAL = Signal.BRAKE_PRESSURE
 
 
 class Method(Protocol):
@@ -488,6 +491,9 @@ class Estimator:
         row.status = status
         row.stale_signal = bad_signal
         row.reason = reason
+        row.suspect = (
+            _SUSPECT(reason) if reason else (_BRAKE_SIGNAL if self._pred.brake_latched else None)
+        )
         row.gear = gear
         row.model_gear = ratio_gear
         row.ratio = ratio

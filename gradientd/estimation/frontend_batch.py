@@ -36,6 +36,7 @@ from gradientd.estimation.frontend import (
     modes,
 )
 from gradientd.estimation.plausibility import WheelCheck, check_row, max_torque_nm_array
+from gradientd.estimation.suspects import SUSPECT_BY_REASON
 from gradientd.model.driveline import DrivelineModel, wheel_force_n
 from gradientd.model.params import GRAVITY_MPS2, EstimatorSettings, VehicleParams
 from gradientd.model.vehicle import (
@@ -63,6 +64,7 @@ _RATIO = SLOT[Signal.GEAR_RATIO]
 _SWITCH = SLOT[Signal.BRAKE_SWITCH]
 _SHIFTING = int(Gear.SHIFTING)
 _REVERSE = int(Gear.REVERSE)
+_BRAKE_SIGNAL = Signal.BRAKE_PRESSURE
 _IGNORED = -2  # the slot code of a signal taken and ignored (not counted as unknown)
 
 
@@ -91,6 +93,7 @@ class FrontBatch:
     mu: np.ndarray | None = None
     slip_rpm: np.ndarray | None = None
     stale_signal: tuple[Signal | None, ...] = ()
+    suspect: tuple[Signal | None, ...] = ()  # FrontRow.suspect of each row
     raw_grade_deg: np.ndarray | None = None  # the force-balance gradient, unmasked
     have_slopes: np.ndarray | None = None
 
@@ -108,6 +111,7 @@ class FrontBatch:
         row.status = Status(int(self.status[i]))
         row.stale_signal = self.stale_signal[i]
         row.reason = self.reason[i]
+        row.suspect = self.suspect[i]
         row.ratio = float(self.ratio[i])  # type: ignore[index]
         row.gear = int(self.gear[i])
         row.model_gear = int(self.model_gear[i])  # type: ignore[index]
@@ -369,6 +373,7 @@ def _front_end_arrays(
     gate = settings.speed_gate_mps
     brake = vals[_BRAKE]
     reasons = np.where(geared & reason_cvt, "cvt_ratio", "").astype(object)
+    brake_held = np.zeros(m, dtype=bool)  # the brake held suspect (brake_with_drive)
     reasons = np.where(inputs_ok & wheels_bad & (v >= gate) & (reasons == ""), "wheel_speeds",
                        reasons)  # fmt: skip
     if pl.checks - {"wheel_speeds"}:
@@ -412,6 +417,10 @@ def _front_end_arrays(
             )
             latched = np.zeros(m, dtype=bool)
             latched[ok] = latched_ok
+            # the streaming front end keeps its latch over rows it does not check (an
+            # input stale): each row as the latest row with every input fresh left it
+            last_ok = np.maximum.accumulate(np.where(inputs_ok, np.arange(m), -1))
+            brake_held = np.where(last_ok >= 0, latched[np.maximum(last_ok, 0)], False)
             reasons = np.where((reasons == "brake_with_drive") & ~latched, "", reasons)
             reasons = np.where(cand & (reasons == "") & latched, "brake_with_drive", reasons)
     implausible_row = reasons != ""
@@ -518,6 +527,12 @@ def _front_end_arrays(
     valid = status == int(Status.VALID)
     held_signals = list(SLOT)
     implausible = status == int(Status.IMPLAUSIBLE_INPUT)
+    final_reasons = np.where(implausible, reasons, "").tolist()
+    named = SUSPECT_BY_REASON.get
+    suspect = tuple(
+        named(r) if r else (_BRAKE_SIGNAL if held else None)
+        for r, held in zip(final_reasons, brake_held.tolist(), strict=True)
+    )
     return FrontBatch(
         t_s=tr,
         grade_deg=np.where(valid, grade, 0.0),
@@ -530,7 +545,8 @@ def _front_end_arrays(
         ignored=ignored,
         model_gear=np.where(geared, ratio_gear, -1),
         ratio=np.where(geared, ratio, 0.0),
-        reason=tuple(np.where(implausible, reasons, "").tolist()),
+        reason=tuple(final_reasons),
+        suspect=suspect,
         brake_bar=brake,
         torque_nm=vals[_TORQUE],
         mu=np.where(geared, mu, 1.0),

@@ -76,6 +76,7 @@ class FrontRow:
         "speed_mps",
         "stale_signal",
         "status",
+        "suspect",
         "t_s",
         "torque_nm",
     )
@@ -90,6 +91,9 @@ class FrontRow:
         self.status = Status.NOT_AVAILABLE
         self.stale_signal: Signal | None = None
         self.reason = ""
+        # the input the front end no longer trusts (Estimate.suspect): named by a failed
+        # check, or the brake for as long as it is held suspect
+        self.suspect: Signal | None = None
         self.gear = NO_GEAR
         self.model_gear = -1
         self.ratio = 0.0
@@ -153,6 +157,11 @@ class FlatRoadPrediction:
         self._brake_min_s = pl.brake_drive_min_s
         self._brake_latched = False
         self._brake_t0 = math.nan  # since when the brake and the drive coincide
+
+    @property
+    def brake_latched(self) -> bool:
+        """The brake is held suspect (brake_with_drive tripped, not read released since)."""
+        return self._brake_latched
 
     def reset(self) -> None:
         """Forget the suspect brake (a new recording)."""

@@ -165,6 +165,7 @@ class FusionMethod(FusionFilter):
         "_m0",
         "_max_accel",
         "_max_s",
+        "_named",
         "_noise",
         "_opt",
         "_prior",
@@ -317,6 +318,7 @@ class FusionMethod(FusionFilter):
         self._stops.reset()
         self._kp = 0.0
         self._seen_accel = False
+        self._named: Signal | None = None  # Estimate.suspect of the latest row
         self.k_updates = 0
         self.f_updates = 0
         self._disagree.reset()
@@ -413,7 +415,16 @@ class FusionMethod(FusionFilter):
         fix: float = _NAN,
     ) -> Estimate:
         """`step` with the accelerometer's (and GNSS altitude's and fix's) held value and
-        time given (the batch twin's)."""
+        time given (the batch twin's); the estimate names the input no longer trusted."""
+        est = self._step_row(row, f_x, f_x_t_s, alt_m, alt_t_s, fix)
+        named = self._named
+        if named is not est.suspect:
+            return dataclasses.replace(est, suspect=named)
+        return est
+
+    def _step_row(
+        self, row: FrontRow, f_x: float, f_x_t_s: float, alt_m: float, alt_t_s: float, fix: float
+    ) -> Estimate:
         opt = self._opt
         t, v = row.t_s, row.speed_mps
         dt = t - self._t_prev
@@ -505,6 +516,15 @@ class FusionMethod(FusionFilter):
         # not believed now: failed its own checks, or disagreed with the force balance
         disagreeing = self._disagree.holding()
         accel_held = accel_bad or disagreeing
+        # the input named (Estimate.suspect): the front end's failed check where it names
+        # one, else the accelerometer where its own checks set it aside or a lasting
+        # disagreement isolated its offset (a plain disagreement names neither side)
+        named = row.suspect
+        if named is None and (
+            accel_bad or self._frozen.stuck or (disagreeing and self._disagree.isolated(t))
+        ):
+            named = _ACCEL
+        self._named = named
         k_ok = k_ok and not accel_held
         if disagreeing and not accel_bad and not self._disagree.isolated(t):
             # Two views of one gradient contradict each other and neither failed a check

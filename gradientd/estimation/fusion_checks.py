@@ -66,6 +66,11 @@ class FrozenCheck:
         self._t_changed = -math.inf
         self._stuck = False  # found frozen while moving: not believed until it changes
 
+    @property
+    def stuck(self) -> bool:
+        """Found frozen while moving, and not changed since."""
+        return self._stuck
+
     def fresh(self, t: float, f_x: float, fresh: bool, v: float) -> bool:
         """`fresh` (valid and not stale), less a reading frozen while the car moves, and
         the same reading after that until it changes (a stop does not make it live: at

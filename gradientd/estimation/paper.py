@@ -52,6 +52,9 @@ class PaperMethod:
             0.0,
             row.stale_signal,
             row.reason,
+            0,
+            0.0,
+            row.suspect,
         )
 
 

@@ -416,8 +416,9 @@ class RobustMethod:
         af = row.accel_flat_mps2
         if status != Status.VALID:
             return Estimate(
-                t, 0.0, False, status, v, am, af, 0.0, lrn.m, row.stale_signal, row.reason
-            )
+                t, 0.0, False, status, v, am, af, 0.0, lrn.m, row.stale_signal, row.reason, 0,
+                0.0, row.suspect,
+            )  # fmt: skip
         force, extra = self._force_and_learn(row, gear)
         m0 = self._m0
         ca = self._coeffs[0]
