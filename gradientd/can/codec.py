@@ -64,7 +64,7 @@ from gradientd.can.sequence import (
     START,
     CounterTrack,
 )
-from gradientd.samples import Estimate, Sample, Status
+from gradientd.samples import Estimate, Sample, Signal, Status
 
 __all__ = [
     "CONFIRM_FRAMES",
@@ -111,6 +111,28 @@ TIME_BACK_S = 1.0  # time going back by more than this (another log, a clock ste
 DUPLICATE_FRACTION = 0.1  # an unprotected message's duplicate window: this x its cycle
 DUPLICATE_DEFAULT_S = 0.001  # ... where the DBC gives no cycle time
 _STATUS_CODES = frozenset(int(s) for s in Status)
+# SuspectSignal in GRADIENTD_OUTPUT (issue #25): 0 none, then the estimator's inputs in
+# gradientd.samples.Signal's order (its VAL_ table in dbc/gradientd.dbc), 31 another
+SUSPECT_CODES: dict[Signal, int] = {
+    s: i
+    for i, s in enumerate(
+        (
+            Signal.VEHICLE_SPEED,
+            Signal.ENGINE_TORQUE,
+            Signal.ENGINE_SPEED,
+            Signal.TURBINE_SPEED,
+            Signal.TC_SLIP,
+            Signal.GEAR,
+            Signal.BRAKE_PRESSURE,
+            Signal.INCLINOMETER,
+            Signal.GEAR_RATIO,
+            Signal.BRAKE_SWITCH,
+            Signal.LONGITUDINAL_ACCEL,
+        ),
+        start=1,
+    )
+}
+SUSPECT_OTHER = 31
 MAX_UNKNOWN_KEYS = 256  # distinct unknown IDs counted separately; the rest as "other"
 EXTENDED_FLAG = 0x80000000  # key bit separating 29-bit IDs from 11-bit ones
 
@@ -572,9 +594,12 @@ class OutputEncoder:
             std = float(estimate.grade_std_deg)
             mass = float(estimate.mass_kg)
             source = int(getattr(estimate, "source", 0)) if valid else 0
+            named = getattr(estimate, "suspect", None)
+            suspect = 0 if named is None else SUSPECT_CODES.get(named, SUSPECT_OTHER)
         except (TypeError, ValueError, AttributeError, OverflowError):
             grade, status, std, mass, source = 0.0, int(Status.NOT_AVAILABLE), 0.0, 0.0, 0
             valid = False
+            suspect = 0
         # never VALID without a valid, finite gradient behind it (in range: clamped below)
         if valid and not math.isfinite(grade):
             valid, grade, status = False, 0.0, int(Status.NOT_AVAILABLE)
@@ -587,6 +612,8 @@ class OutputEncoder:
             "EstimatedMass": mass if math.isfinite(mass) else 0.0,
             # (issue #13) where a valid gradient came from; a DBC without it skips it
             "GradientSource": source if 0 <= source <= 3 and valid else 0,
+            # (issue #25) the input the estimator no longer trusts, whatever the status
+            "SuspectSignal": suspect,
         }
         data = self.packer.pack(values, self.counter)
         self.counter = (self.counter + 1) & 0xFF

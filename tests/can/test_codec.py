@@ -10,6 +10,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from gradientd.can.codec import (
+    SUSPECT_CODES,
+    SUSPECT_OTHER,
     BitField,
     FrameDecoder,
     MessagePacker,
@@ -122,6 +124,7 @@ estimates = st.builds(
     status=st.sampled_from(Status),
     grade_std_deg=st.floats(allow_nan=True),
     mass_kg=st.floats(allow_nan=True),
+    suspect=st.none() | st.sampled_from(Signal),
 )
 
 
@@ -148,6 +151,9 @@ def test_output_frame_round_trips_through_cantools(jaguar, items) -> None:
         assert out["EstimatedMass"] == pytest.approx(min(max(mass, 0), 8190), abs=1 + 1e-9)
         assert out["OutputCounter"] == k % 16
         assert out["OutputChecksum"] == checksum(payload, 7, encoder.frame_id)
+        # the suspect whatever the status: its code, 0 none, 31 a signal without one
+        named = 0 if est.suspect is None else SUSPECT_CODES.get(est.suspect, SUSPECT_OTHER)
+        assert out["SuspectSignal"] == named
 
 
 def test_invalid_estimate_sends_zero_gradient_with_reason(jaguar) -> None:
