@@ -16,6 +16,7 @@ from gradientd.can.logs import BackgroundTraffic, write_drive_log
 from gradientd.commands import replay as replay_command
 from gradientd.config import default_config_path, load_config
 from gradientd.estimation import make_estimator
+from gradientd.estimation.suspects import SUSPECT_BY_REASON
 from gradientd.replay import load_samples, replay
 from gradientd.samples import Sample, Status
 
@@ -117,7 +118,10 @@ def test_cli_writes_csv_frames_summary_and_plot(drive_log, tmp_path: Path, capsy
     assert "frames read:" in err and "frames rejected: 0" in err and "estimates:" in err
     assert "vs the inclinometer benchmark" in err
     # why and where from (issue #26 item 4): the last two columns and the summary's counts
-    assert list(rows[0])[-2:] == ["reason", "source"]
+    assert list(rows[0])[-3:] == ["reason", "source", "suspect"]
+    # (issue #25) the input a failed check names, as the estimator names it
+    named = {r: s.value for r, s in SUSPECT_BY_REASON.items()}
+    assert all(r["suspect"] == named.get(r["reason"], "") for r in rows if r["valid"] == "0")
     assert {r["source"] for r in rows if r["valid"] == "1"} == {"FORCE_BALANCE"}
     assert all(r["source"] == "" for r in rows if r["valid"] == "0")
     assert all(r["reason"] for r in rows if r["status"] == "IMPLAUSIBLE_INPUT")

@@ -107,8 +107,8 @@ class _CsvSink:
         header = "t_s,grade_deg,valid,status,speed_mps,accel_measured_mps2,accel_flat_mps2"
         extra = ",inclinometer_deg,reference_deg" if with_inclinometer else ""
         # last, so that positional readers keep their columns: why not VALID (the check
-        # that failed) and where a VALID one came from
-        stream.write(header + extra + ",reason,source\n")
+        # that failed), where a VALID one came from, the input no longer trusted (#25)
+        stream.write(header + extra + ",reason,source,suspect\n")
         self.rows = 0
 
     def __call__(self, est: Estimate, incl: float, gear: float, ref: float) -> None:
@@ -120,7 +120,8 @@ class _CsvSink:
             row += f",{incl:.3f}" if incl == incl else ","
             row += f",{ref:.4f}" if ref == ref else ","
         source = SOURCE_NAMES.get(est.source, str(est.source)) if est.valid else ""
-        row += f",{est.reason},{source}\n"
+        suspect = est.suspect.value if est.suspect is not None else ""  # the config key
+        row += f",{est.reason},{source},{suspect}\n"
         self.stream.write(row)
         self.rows += 1
 

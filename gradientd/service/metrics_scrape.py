@@ -21,7 +21,10 @@ from prometheus_client.core import (
 from prometheus_client.registry import Collector
 from prometheus_client.utils import floatToGoString
 
-from gradientd.samples import SOURCE_NAMES, Status
+from gradientd.can.codec import SUSPECT_CODES
+from gradientd.samples import SOURCE_NAMES, Signal, Status
+
+SUSPECT_SIGNALS = tuple(SUSPECT_CODES)  # each has a gradientd_suspect_signal series
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +77,7 @@ class HotCounts:
         "sent",
         "source",
         "status",
+        "suspect",
     )
 
     def __init__(self) -> None:
@@ -84,6 +88,7 @@ class HotCounts:
         self.grade_std_deg = 0.0  # its one-sigma uncertainty (0 when the method gives none)
         self.mass_kg = 0.0  # estimated mass (0 when the method does not estimate it)
         self.status = Status.NOT_AVAILABLE  # of the last output frame
+        self.suspect: Signal | None = None  # the input it names (issue #25)
         self.source = -1  # where its gradient came from (Estimate.source; -1 not VALID)
         self.latency_counts = [0] * (len(LATENCY_BUCKETS_S) + 1)  # per bucket, last = +Inf
         self.latency_sum = 0.0
@@ -138,6 +143,7 @@ class ScrapeCollector(Collector):
             CounterMetricFamily("gradientd_implausible_estimates", "", labels=["reason"]),
             CounterMetricFamily("gradientd_frames_lost", "", labels=["message"]),
             GaugeMetricFamily("gradientd_integrity_hold_seconds", ""),
+            GaugeMetricFamily("gradientd_suspect_signal", "", labels=["signal"]),
         ]
 
     def collect(self):
@@ -255,6 +261,18 @@ class ScrapeCollector(Collector):
             "Status code of the last output frame (GradientStatus in the DBC; 0 = VALID)",
             value=int(status),
         )
+        suspects = GaugeMetricFamily(
+            "gradientd_suspect_signal",
+            "1 for the input the last output frame names as no longer trusted (its "
+            "SuspectSignal, issue #25), 0 for the others",
+            labels=["signal"],
+        )
+        named = h.suspect
+        for sig in SUSPECT_SIGNALS:
+            suspects.add_metric([sig.value], 1.0 if sig is named else 0.0)
+        if named is not None and named not in SUSPECT_CODES:
+            suspects.add_metric([named.value], 1.0)
+        yield suspects
         sources = GaugeMetricFamily(
             "gradientd_gradient_source",
             "Where the last output frame's VALID gradient came from (GradientSource in the "

@@ -106,6 +106,7 @@ class OutputSender(DaemonBase):
         hot.grade_std_deg = est.grade_std_deg if est.valid else 0.0
         hot.mass_kg = est.mass_kg
         hot.status = est.status
+        hot.suspect = est.suspect
         hot.source = est.source if est.valid else -1
         self.last_output = est
         if self.on_output is not None and payload is not None:

@@ -10,7 +10,7 @@ import urllib.request
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from gradientd.samples import Status
+from gradientd.samples import Signal, Status
 from gradientd.service.metrics import DaemonMetrics
 from gradientd.service.metrics_http import MetricsServer
 
@@ -105,6 +105,24 @@ def test_values_and_scrape_callbacks_reach_the_scrape(served):
     assert v[("gradientd_input_age_seconds", (("signal", "engine_torque"),))] == math.inf
     key = ("gradientd_frames_rejected_total", (("message", "ENGINE_DATA"), ("reason", "checksum")))
     assert v[key] == 4
+
+
+def test_suspect_signal_names_the_last_output_frames_input(served):
+    """Issue #25: gradientd_suspect_signal{signal} is 1 for the input the last output
+    frame names (every estimator input has a series, all 0 when none is named)."""
+    metrics, server = served
+    v = scrape(server.url)
+    speed = ("gradientd_suspect_signal", (("signal", "vehicle_speed"),))
+    brake = ("gradientd_suspect_signal", (("signal", "brake_pressure"),))
+    assert v[speed] == 0 and v[brake] == 0
+    metrics.hot.suspect = Signal.BRAKE_PRESSURE
+    metrics.hot.status = Status.IMPLAUSIBLE_INPUT
+    v = scrape(server.url)
+    assert v[brake] == 1 and v[speed] == 0
+    assert sum(val for (name, _), val in v.items() if name == "gradientd_suspect_signal") == 1
+    metrics.hot.suspect = None
+    v = scrape(server.url)
+    assert v[brake] == 0
 
 
 def test_two_instances_do_not_share_values(served):
