@@ -98,6 +98,8 @@ def _extract(f: BitField, le: np.ndarray, be: np.ndarray, length: int) -> np.nda
         if f.bits == 32:
             return raw.astype(np.uint32).view(np.float32).astype(float)
         return raw.view(np.float64).copy()
+    if f.bits == 64:  # (as int64, an unsigned one with its top bit set would read negative)
+        return raw.view(np.int64).copy() if f.signed else raw
     out = raw.astype(np.int64)
     if f.signed:
         out = np.where(out >> (f.bits - 1) & 1, out - (1 << f.bits), out)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from gradientd.can.codec import FrameDecoder
@@ -44,6 +44,8 @@ def _db(name: str) -> Any:
 
 
 @settings(max_examples=40, deadline=None)
+# a 64-bit unsigned signal with its top bit set (read as a negative int64 before)
+@example(which="hyundai", pick=1311, payloads=[b"\x00" * 7 + b"\x80"])
 @given(
     which=st.sampled_from(sorted(DBCS)),
     pick=st.integers(0, 10_000),
