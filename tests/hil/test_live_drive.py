@@ -14,6 +14,7 @@ output frames are decoded with cantools through dbc/gradientd.dbc and compared w
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 from pathlib import Path
@@ -131,6 +132,14 @@ def _compare_with_replay(
     unmatched: list[str] = []
     stale_stall = 0
     prev_out = -math.inf
+    # each mapped message's newest frame the daemon had surely read at its last estimate
+    seen_prev: dict[int, float] = {}
+    times_by_id: dict[int, list[float]] = {c: [] for c in stale_after}
+    for f in run.capture:
+        if f.can_id in times_by_id:
+            times_by_id[f.can_id].append(f.t_s)
+    for ts in times_by_id.values():
+        ts.sort()
     stale_frames = 0
     max_diff = 0.0
     k = -1
@@ -157,9 +166,16 @@ def _compare_with_replay(
             # STALE_WINDOW_S (frames the daemon had not read yet when it said so)
             silent_now = any(t_out - last_seen[c] > stale_after[c] for c in last_seen)
             recent_gap = bool(gap_ends) and t_out - gap_ends[-1] <= STALE_WINDOW_S
-            # or the daemon itself was held up (no output frame for longer than a
-            # timeout): on waking, its cycle timer judged what it had read so far
-            daemon_stall = t_out - prev_out > min(stale_after.values())
+            # or the daemon itself was held up: no output frame for longer than a timeout,
+            # or long enough that, had it read nothing beyond what its previous estimate
+            # proves it had read (its speed frame's hold), an input would be stale where
+            # it judges (a hold behind). On waking, its cycle timer judged what it had
+            # read so far; inside UML a flood starves the daemon, or leaves the kernel's
+            # backlog holding frames not yet in its socket (their time stamps are taken
+            # on enqueue, so the capture shows them in time).
+            daemon_stall = t_out - prev_out > min(stale_after.values()) or any(
+                t_out - hold - seen_prev[c] > stale_after[c] for c in seen_prev
+            )
             assert silent_now or recent_gap or daemon_stall, (
                 f"live frame #{i} says INPUT_STALE but no input was silent for its timeout "
                 f"in the {STALE_WINDOW_S} s before it, nor was the daemon held up: "
@@ -190,6 +206,12 @@ def _compare_with_replay(
         lags[matched] = lags.get(matched, 0) + 1
         paired.append((k - matched, grade, status))
         prev_out = t_out
+        # read by then: the frames up to the one that ended its speed frame's hold
+        known = speed_t[k - matched] + hold
+        for c, ts in times_by_id.items():
+            j = bisect.bisect_right(ts, known)
+            if j:
+                seen_prev[c] = ts[j - 1]
     stats = {
         "frames": len(paired) + stale_frames + stale_stall + len(unmatched),
         "exact": lags.get(0, 0),
@@ -225,7 +247,15 @@ def _stale_context(
         )
     outs = [f.t_s for f in capture[max(0, i - 400) : i + 1] if f.can_id == OUTPUT_ID][-6:]
     spacing = ", ".join(f"{b - a:.3f}" for a, b in itertools.pairwise(outs))
-    return "; ".join(parts) + f"; last output frames' spacing (s): {spacing}"
+    recent = " ".join(
+        f"{f.can_id:03X}@{f.t_s - t_out:+.3f}"
+        for f in capture[max(0, i - 400) : i + 1]
+        if f.t_s >= t_out - 0.3
+    )
+    return (
+        "; ".join(parts)
+        + f"; last output frames' spacing (s): {spacing}; the bus before it (id@s): {recent}"
+    )
 
 
 def _truth_error(
