@@ -490,6 +490,7 @@ class FusionMethod(FusionFilter):
         h_k = ((_O, 1.0), (_K, kin.pitch_reg), (_TAU, -kin.delay_reg), (_EPS, -kin.slip_reg))
         r_km = self._r_k_model(v)
         var_hk = s_f = _NAN  # (computed once a row where both sides are valid)
+        apart = False
         if k_ok and f_ok and self._kf_ready:
             # an accelerometer the sender does not flag but that reads nonsense (stuck, a
             # substitute value, a fault): the two gradients disagree, for a while, by far
@@ -511,6 +512,7 @@ class FusionMethod(FusionFilter):
             spread = var_hk + r_km + var_f
             spread += kf.variance(self._h_bias(phi_p, v))
             self._disagree.step(t, s_k, s_f, spread, phi_p)
+            apart = self._disagree.apart
         else:
             self._noise.idle(t)
         # not believed now: failed its own checks, or disagreed with the force balance
@@ -534,10 +536,20 @@ class FusionMethod(FusionFilter):
             # until they agree again, or the disagreement isolates the accelerometer's
             # offset: invalid, not the force balance alone (issue #25: a flipped or
             # frozen torque was published VALID from the force balance).
-            return Estimate(
-                t, 0.0, False, _IMPLAUSIBLE, v, row.accel_measured_mps2,
-                row.accel_flat_mps2, 0.0, self.mass_kg, None, _DISAGREEMENT,
-            )  # fmt: skip
+            return self._disputed(t, v, row)
+        if apart and not disagreeing and not accel_bad:
+            # apart, not latched yet (disagreement_min_s), the accelerometer not set aside
+            # by its own checks: neither side is believed for now, the grade from before they parted is held where it can be (right
+            # whichever side went wrong). Fused, a brake stuck on (it enters the force
+            # balance when its pressure settles, ~2 m/s^2 off) was published VALID for
+            # the half second before the latch; the kinematic side alone follows a
+            # noisy or sign-flipped accelerometer before its gain check trips.
+            walk = opt.grade_walk_mps2_per_sqrt_m
+            var = self._var_last + walk * walk * self._dist
+            if var <= opt.hold_max_std_mps2**2:
+                am_f, af = row.accel_measured_mps2, row.accel_flat_mps2
+                return self._estimate(t, v, am_f, af, self._s_last, var, KINEMATIC, self._lead_last)
+            return self._disputed(t, v, row)
         if k_ok and t - self._t_upd >= opt.update_period_s:
             # the window already delays the wheel speeds by the current tau: the filter
             # sees z - tau J, the model's z without that correction
@@ -615,6 +627,13 @@ class FusionMethod(FusionFilter):
         if self._seen_accel and self._mass_var_kg2() < self._robust.learner.p_m:
             return dataclasses.replace(rob, mass_kg=self.mass_kg)
         return rob
+
+    def _disputed(self, t: float, v: float, row: FrontRow) -> Estimate:
+        """No VALID: the accelerometer and the force balance disagree (neither named)."""
+        return Estimate(
+            t, 0.0, False, _IMPLAUSIBLE, v, row.accel_measured_mps2,
+            row.accel_flat_mps2, 0.0, self.mass_kg, None, _DISAGREEMENT,
+        )  # fmt: skip
 
     def _trend(self, t: float, s: float) -> float:
         """ds/dt of the kinematic output (before its own lead), over the last

@@ -170,6 +170,11 @@ class DisagreementCheck:
             self._phi_var = (1.0 - a) * (self._phi_var + a * e * e)
         self._t_row = t
 
+    @property
+    def apart(self) -> bool:
+        """They disagreed on the latest compared row (latched or not yet)."""
+        return self._t_apart != math.inf
+
     def holding(self) -> bool:
         """The accelerometer is not used now: latched (a latch ends only after hold_s of
         agreement since the latest disagreement, so no timer is needed beside it)."""

@@ -8,9 +8,9 @@ and checksum. After a clean stretch one input goes wrong with its valid flag set
 checksum right: the accelerometer pinned at +20 m/s^2, or the brake pressure stuck at 15
 bar while driving. The pinned accelerometer: from 1 s after the onset no output frame is
 VALID more than 1 deg from the level road (the fusion method goes on from the force
-balance). The stuck brake: none from the frame that names it on (fusion goes on from the
-accelerometer and the wheels; the paper's config, one view, gives none VALID), but not yet
-from 1 s after the onset (below). The output names the input
+balance). The stuck brake with fusion: none from 1 s after the onset either (it goes on from the
+accelerometer and the wheels); with the paper's config, one view, none VALID from the frame
+that names it on, but not yet from 1 s after the onset (below). The output names the input
 (SuspectSignal, decoded by the DBC) on every frame from the first that names it: at once
 for the accelerometer (out of its range), for the brake once the engine has driven hard
 against it for brake_drive_min_s (the cruise's torque swings through that every 10 s).
@@ -185,12 +185,13 @@ def test_a_wrong_input_is_named_and_no_valid_frame_is_off(
     assert all(str(f["SuspectSignal"]) == signal for f in since), Counter(
         str(f["SuspectSignal"]) for f in since
     )
-    if message == "BRAKE_DATA":
-        # Not met yet (issue #25, docs/faults.md): a brake stuck on while the engine drives
-        # gently is a steep downhill to the force balance until the engine drives hard
-        # against it for brake_drive_min_s (within one 10 s swing of the cruise's torque).
-        # The paper config has no second view; with fusion, 25 frames at -10 deg came
-        # VALID before the naming in one run of three. Held here: none once it is named.
+    if message == "BRAKE_DATA" and config_path == PAPER:
+        # Not met yet (issue #25, docs/faults.md): with one view only, a brake stuck on
+        # while the engine drives gently is a steep downhill to the force balance until
+        # the engine drives hard against it for brake_drive_min_s (within one 10 s swing
+        # of the cruise's torque). Held here: none once it is named. (Fusion holds from
+        # 1 s: the two views part when the brake enters the force balance, and neither is
+        # believed from then until the latch.)
         off = [
             f for f in since if str(f["GradientStatus"]) == "VALID" and abs(f["RoadGradient"]) > 1.0
         ]
