@@ -539,11 +539,12 @@ class FusionMethod(FusionFilter):
             return self._disputed(t, v, row)
         if apart and not disagreeing and not accel_bad:
             # apart, not latched yet (disagreement_min_s), the accelerometer not set aside
-            # by its own checks: neither side is believed for now, the grade from before they parted is held where it can be (right
-            # whichever side went wrong). Fused, a brake stuck on (it enters the force
-            # balance when its pressure settles, ~2 m/s^2 off) was published VALID for
-            # the half second before the latch; the kinematic side alone follows a
-            # noisy or sign-flipped accelerometer before its gain check trips.
+            # by its own checks: neither side is believed for now; the grade from before
+            # they parted is held where it can be (right whichever side went wrong).
+            # Fused, a brake stuck on (it enters the force balance when its pressure
+            # settles, ~2 m/s^2 off) was published VALID for the half second before the
+            # latch; the kinematic side alone follows a noisy or sign-flipped
+            # accelerometer before its gain check trips.
             walk = opt.grade_walk_mps2_per_sqrt_m
             var = self._var_last + walk * walk * self._dist
             if var <= opt.hold_max_std_mps2**2:
