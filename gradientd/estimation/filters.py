@@ -202,3 +202,27 @@ def slope_window_batch(
         s2 += e * y2[ic]
     safe = np.where(ok, s, 1.0)
     return np.where(ok, s1 / safe, 0.0), np.where(ok, s2 / safe, 0.0), ok
+
+
+# The shortest time base a rate is judged over (s). Frames come in bursts (a guest or a
+# reader thread descheduled, a USB adapter's or a gateway's batches): rows a fraction of
+# a millisecond apart, where a pressure's noise between two of them read as a rate of
+# thousands of bar/s (issue #29's HIL: 11-18 % of a drive's rows gated out live and not
+# in the log's replay). Half a cycle of a 20 ms message: rows that come at their cycle
+# are judged over their own spacing, as before.
+RATE_BASE_S = 0.01
+
+
+def rate_exceeded(
+    t_s: float, x: float, t_ref: float, x_ref: float, rate: float, max_gap_s: float = 0.2
+) -> tuple[bool, float, float]:
+    """Is x moving faster than rate (per s) since the reference (t_ref, x_ref), judged over
+    at least RATE_BASE_S? Returns (fast, the new reference): it moves on once RATE_BASE_S
+    old, and restarts after a gap longer than max_gap_s or time going back."""
+    dt = t_s - t_ref
+    if not 0.0 <= dt <= max_gap_s:
+        return False, t_s, x
+    fast = abs(x - x_ref) > rate * (dt if dt > RATE_BASE_S else RATE_BASE_S)
+    if dt >= RATE_BASE_S:
+        return fast, t_s, x
+    return fast, t_ref, x_ref

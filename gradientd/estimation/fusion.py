@@ -82,6 +82,7 @@ import dataclasses
 import math
 from collections import deque
 
+from gradientd.estimation.filters import rate_exceeded
 from gradientd.estimation.frontend import Estimator, FrontRow
 from gradientd.estimation.fusion_checks import AccelGainCheck, DisagreementCheck, FrozenCheck
 from gradientd.estimation.fusion_filter import FusionFilter
@@ -662,10 +663,12 @@ class FusionMethod(FusionFilter):
         of it): the pressure held here is not in step with the force at the wheels (master
         cylinder, not calipers; held up to one message cycle), the robust method's gate."""
         rate = self._opt.fallback.max_brake_rate_bar_per_s
-        dtb = t - self._t_bp
-        if rate > 0.0 and 0.0 < dtb <= 0.2 and abs(brake_bar - self._bp_prev) > rate * dtb:
-            self._t_brake_rate = t
-        self._t_bp, self._bp_prev = t, brake_bar
+        if rate > 0.0:
+            fast, self._t_bp, self._bp_prev = rate_exceeded(
+                t, brake_bar, self._t_bp, self._bp_prev, rate
+            )
+            if fast:
+                self._t_brake_rate = t
         return t - self._t_brake_rate < self._window_s
 
 

@@ -43,6 +43,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from gradientd.estimation.filters import rate_exceeded
 from gradientd.estimation.frontend import Estimator, FrontRow
 from gradientd.estimation.frontend_batch import MethodBatchResult, front_end_batch, walk_rows
 from gradientd.estimation.standstill import StopClock
@@ -404,11 +405,13 @@ class RobustMethod:
         # Brake pressure moving fast: the pressure held here is not in step with the force
         # at the wheels (master cylinder, not calipers; held up to one message cycle), and
         # the lag-matched window then holds a brake force the wheels did not see.
-        dtb = t - self._t_bp
         rate = opt.max_brake_rate_bar_per_s
-        if rate > 0.0 and 0.0 < dtb <= 0.2 and abs(brake - self._bp_prev) > rate * dtb:
-            self._t_brake_rate = t
-        self._t_bp, self._bp_prev = t, brake
+        if rate > 0.0:
+            fast, self._t_bp, self._bp_prev = rate_exceeded(
+                t, brake, self._t_bp, self._bp_prev, rate
+            )
+            if fast:
+                self._t_brake_rate = t
         status = row.status
         if status == Status.VALID and t - self._t_brake_rate < self._hold_brake_rate_s:
             status = Status.OUTSIDE_ENVELOPE

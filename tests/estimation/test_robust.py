@@ -304,6 +304,20 @@ def test_fast_brake_pressure_change_invalidates_for_one_window() -> None:
     assert all(e.status != Status.OUTSIDE_ENVELOPE for e in slow)
 
 
+def test_a_burst_of_frames_is_not_a_fast_brake() -> None:
+    # Frames that come in bursts (a descheduled reader, an adapter's batches) put rows a
+    # fraction of a millisecond apart: the pressure's noise between two of them is no rate
+    # (judged over at least RATE_BASE_S). Before, 0.2 bar in 0.5 ms read as 400 bar/s and
+    # gated the drive out (tests/hil/test_live_drive.py, golf_dsg: 11-18 % of the rows).
+    method = RobustMethod(VEHICLE, ROBUST)
+    out = []
+    for k in range(150):
+        t = (k // 2) * 0.04 + (0.0005 if k % 2 else 0.0)  # pairs 0.5 ms apart, 39.5 between
+        brake = 3.0 + (0.1 if k % 2 else -0.1)  # a light brake held, its sensor's noise
+        out.append(method.step(_row(t, 20.0, brake, 4, Status.VALID, -0.5, -0.5)))
+    assert all(e.status != Status.OUTSIDE_ENVELOPE for e in out)
+
+
 # -- learned state (gradientd.service.state keeps it across restarts) -------------------------
 
 BIAS_ON = dataclasses.replace(ROBUST, options=RobustOptions(bias_time_constant_s=30.0))
