@@ -546,12 +546,8 @@ class FusionMethod(FusionFilter):
             # settles, ~2 m/s^2 off) was published VALID for the half second before the
             # latch; the kinematic side alone follows a noisy or sign-flipped
             # accelerometer before its gain check trips.
-            walk = opt.grade_walk_mps2_per_sqrt_m
-            var = self._var_last + walk * walk * self._dist
-            if var <= opt.hold_max_std_mps2**2:
-                am_f, af = row.accel_measured_mps2, row.accel_flat_mps2
-                return self._estimate(t, v, am_f, af, self._s_last, var, KINEMATIC, self._lead_last)
-            return self._disputed(t, v, row)
+            held = self._held(t, v, row.accel_measured_mps2, row.accel_flat_mps2)
+            return held if held is not None else self._disputed(t, v, row)
         if k_ok and t - self._t_upd >= opt.update_period_s:
             # the window already delays the wheel speeds by the current tau: the filter
             # sees z - tau J, the model's z without that correction
@@ -607,10 +603,9 @@ class FusionMethod(FusionFilter):
             self._tr_sums.resum(())
         if fresh and not speed_bad and not accel_held and self._var_last < math.inf:
             # the gradient held across the few metres where the wheel speeds are no good
-            walk = opt.grade_walk_mps2_per_sqrt_m
-            var = self._var_last + walk * walk * self._dist
-            if var <= opt.hold_max_std_mps2**2:
-                return self._estimate(t, v, am_f, af, self._s_last, var, KINEMATIC, self._lead_last)
+            held = self._held(t, v, am_f, af)
+            if held is not None:
+                return held
         if f_ok and self._seen_accel:
             # the force balance with what the accelerometer taught (mass, bias) while that
             # is better known than the sensorless method's mass and its unlearned bias
@@ -629,6 +624,16 @@ class FusionMethod(FusionFilter):
         if self._seen_accel and self._mass_var_kg2() < self._robust.learner.p_m:
             return dataclasses.replace(rob, mass_kg=self.mass_kg)
         return rob
+
+    def _held(self, t: float, v: float, am: float, af: float) -> Estimate | None:
+        """The last gradient held, its variance grown by the grade's random walk over the
+        distance since (None once beyond hold_max_std_mps2)."""
+        opt = self._opt
+        walk = opt.grade_walk_mps2_per_sqrt_m
+        var = self._var_last + walk * walk * self._dist
+        if var <= opt.hold_max_std_mps2**2:
+            return self._estimate(t, v, am, af, self._s_last, var, KINEMATIC, self._lead_last)
+        return None
 
     def _disputed(self, t: float, v: float, row: FrontRow) -> Estimate:
         """No VALID: the accelerometer and the force balance disagree (neither named)."""
